@@ -1,0 +1,121 @@
+"""Config helpers: OmegaConf resolvers, validation before any compute, agent construction.
+
+Every invalid value raises ValueError naming its field, before an environment or network is built.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from ccfdm.protocol import action_repeat_for
+
+CONFIG_DIR = Path(__file__).parent / "config"
+
+
+def method_label(agent_name: str, ablation: str | None) -> str:
+    """The label runs are grouped by in the tables: the agent preset, plus its ablation if any."""
+    return agent_name if not ablation else f"{agent_name}+{ablation}"
+
+
+def _by_task(task: str, overrides, default):
+    """${by_task:${task},{cheetah_run:2e-4},1e-3}: a per-task value with a default."""
+    return overrides.get(task, default) if overrides else default
+
+
+def register_resolvers() -> None:
+    for name, fn in {
+        "protocol_action_repeat": action_repeat_for,
+        "method_label": method_label,
+        "by_task": _by_task,
+    }.items():
+        if not OmegaConf.has_resolver(name):
+            OmegaConf.register_new_resolver(name, fn)
+
+
+register_resolvers()
+
+
+def agent_names() -> list[str]:
+    return sorted(p.stem for p in (CONFIG_DIR / "agent").glob("*.yaml") if not p.stem.startswith("_"))
+
+
+def compose(overrides: list[str] | None = None) -> DictConfig:
+    """The config `python -m ccfdm.train <overrides>` would run (Hydra's compose API)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    overrides = list(overrides or [])
+    for o in overrides:
+        if o.startswith("agent=") and o.split("=", 1)[1] not in agent_names():
+            raise ValueError(f"agent: unknown agent {o.split('=', 1)[1]!r}; valid agents: {', '.join(agent_names())}")
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return hydra_compose(config_name="config", overrides=overrides)
+
+
+def _positive_int(value, field: str, allow_zero: bool = False) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{field}: must be an integer, got {value!r}")
+    if value < 0 or (value == 0 and not allow_zero):
+        raise ValueError(f"{field}: must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+    return value
+
+
+def validate(cfg: DictConfig) -> None:
+    """Check every field the run depends on; the first problem raises ValueError naming it."""
+    from ccfdm.augment import AUGMENTATIONS
+    from ccfdm.protocol import split_task
+
+    split_task(cfg.task)  # unknown task -> lists valid ones
+    if cfg.agent.get("name") not in agent_names():
+        raise ValueError(f"agent: unknown agent {cfg.agent.get('name')!r}; valid agents: {', '.join(agent_names())}")
+    _positive_int(cfg.seed, "seed", allow_zero=True)
+    ar = _positive_int(cfg.action_repeat, "action_repeat")
+    budget = _positive_int(cfg.env_steps, "env_steps")
+    if budget % ar:
+        raise ValueError(f"env_steps: {budget} is not a multiple of action_repeat {ar}")
+    t, a, e = cfg.train, cfg.agent, cfg.env
+    batch = _positive_int(a.batch_size, "agent.batch_size")
+    cap = _positive_int(t.replay_capacity, "train.replay_capacity")
+    if cap < batch:
+        raise ValueError(f"train.replay_capacity: {cap} is smaller than agent.batch_size {batch}")
+    every = _positive_int(t.eval_every_env_steps, "train.eval_every_env_steps")
+    if every % ar:
+        raise ValueError(f"train.eval_every_env_steps: {every} is not a multiple of action_repeat {ar}")
+    if budget % every:
+        raise ValueError(f"train.eval_every_env_steps: {every} does not divide the budget env_steps={budget}")
+    _positive_int(t.eval_episodes, "train.eval_episodes")
+    _positive_int(t.checkpoint_every_env_steps, "train.checkpoint_every_env_steps")
+    _positive_int(t.warmup_agent_steps, "train.warmup_agent_steps")  # >= 1: the first update needs data
+    _positive_int(t.log_every_updates, "train.log_every_updates")
+    _positive_int(e.frame_stack, "env.frame_stack")
+    if e.shadow_size is not None:
+        _positive_int(e.shadow_size, "env.shadow_size")
+    if e.gl not in ("auto", "egl", "osmesa"):
+        raise ValueError(f"env.gl: must be auto, egl or osmesa, got {e.gl!r}")
+    if a.obs_type not in ("pixels", "state"):
+        raise ValueError(f"agent.obs_type: must be pixels or state, got {a.obs_type!r}")
+    if a.augmentation not in AUGMENTATIONS:
+        raise ValueError(f"agent.augmentation: {a.augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
+    if a.obs_type == "pixels" and a.augmentation == "crop" and a.render_size < a.crop_size:
+        raise ValueError(f"agent.render_size: {a.render_size} is smaller than agent.crop_size {a.crop_size}")
+    for field in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature"):
+        if not a[field] > 0:
+            raise ValueError(f"agent.{field}: must be > 0, got {a[field]}")
+    for field in ("critic_tau", "encoder_tau"):
+        if not 0 < a[field] <= 1:
+            raise ValueError(f"agent.{field}: must be in (0, 1], got {a[field]}")
+    for field in ("actor_update_every", "target_update_every", "num_target_augs", "num_q_augs", "aux_update_every"):
+        _positive_int(a[field], f"agent.{field}")
+    if cfg.device not in ("auto", "cpu") and not str(cfg.device).startswith("cuda"):
+        raise ValueError(f"device: must be auto, cpu or cuda[:n], got {cfg.device!r}")
+    validate_agent = getattr(hydra.utils.get_class(a._target_), "validate_config", None)
+    if validate_agent is not None:
+        validate_agent(a)
+
+
+def instantiate_agent(cfg: DictConfig, obs_shape, action_shape, device):
+    return hydra.utils.instantiate(cfg.agent, obs_shape=tuple(obs_shape), action_shape=tuple(action_shape),
+                                   device=device, _convert_="all")

@@ -1,0 +1,39 @@
+# python -m ccfdm.train agent=<name> task=<task> seed=<n> env_steps=<budget> run_dir=<path>
+# Budgets and evaluation steps count env (physics) steps = agent steps x action repeat.
+defaults:
+  - agent: sac_pixel
+  - _self_
+  - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
+
+task: cartpole_swingup
+seed: 1
+env_steps: 100000            # training budget in env steps (100k / 500k in the paper's Table 1)
+action_repeat: ${protocol_action_repeat:${task}}   # the protocol's per-task value (README); override allowed
+ablation: null               # a label suffix for ablation runs: method = <agent.name>+<ablation>
+run_dir: results/runs/${task}/${method_label:${agent.name},${ablation}}/seed${seed}-${now:%Y%m%d-%H%M%S}
+device: auto                 # auto: cuda if available, else cpu
+
+env:
+  frame_stack: 3
+  camera_id: 0
+  shadow_size: null          # null keeps the model's own shadow map (faithful); 1024 renders ~1.5x faster on CPU
+  gl: auto                   # auto tries EGL then OSMesa; or egl / osmesa. MUJOCO_GL, when set, wins
+
+train:
+  warmup_agent_steps: 1000   # uniform random actions, no updates
+  replay_capacity: 100000    # slots (one frame each; episode-start frames take a slot too)
+  replay_device: auto        # auto: the training device, so sampling needs no host round trip
+  eval_every_env_steps: 10000
+  eval_episodes: 10
+  eval_at_start: true        # also evaluate at env step 0
+  checkpoint_every_env_steps: 10000   # checkpoints land on the first episode end past each interval
+  log_every_updates: 250
+  progress: true
+
+hydra:
+  run:
+    dir: .                   # run_dir is ours; Hydra writes nothing (output_subdir null, no log files)
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,155 @@
+"""The CURL / RAD / CCFDM networks (SAC-AE lineage), see README "Protocol".
+
+- ConvTrunk: obs/255 -> conv3x3(32, stride 2) -> 3 x conv3x3(32, stride 1), ReLU after each
+  (84 -> 41 -> 39 -> 37 -> 35; 39,200 features). Shared by critic and actor (tied weights).
+- Head: Linear -> 50 -> LayerNorm (no tanh; DrQ and SAC-AE add tanh). The critic's head is part
+  of the encoder the critic loss trains; the actor has its own head over the same conv output.
+- Actor: MLP 50 -> 1024 -> 1024 -> 2|A|, tanh-squashed Gaussian, log_std in [-10, 2] by tanh
+  rescaling. Critic: two Q MLPs on concat(feature, action), 1024 x 2 hidden.
+For state observations (SAC-state) the trunk and heads are identities.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+
+
+def weight_init(m: nn.Module) -> None:
+    """Orthogonal Linear init; delta-orthogonal conv init (Xiao et al. 2018), as CURL/SAC-AE."""
+    if isinstance(m, nn.Linear):
+        nn.init.orthogonal_(m.weight.data)
+        m.bias.data.fill_(0.0)
+    elif isinstance(m, nn.Conv2d):
+        m.weight.data.fill_(0.0)
+        m.bias.data.fill_(0.0)
+        mid = m.weight.size(2) // 2
+        nn.init.orthogonal_(m.weight.data[:, :, mid, mid], nn.init.calculate_gain("relu"))
+
+
+class ConvTrunk(nn.Module):
+    def __init__(self, obs_shape: tuple[int, ...], num_filters: int = 32, num_layers: int = 4):
+        super().__init__()
+        layers = [nn.Conv2d(obs_shape[0], num_filters, 3, stride=2), nn.ReLU()]
+        for _ in range(num_layers - 1):
+            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
+        self.convs = nn.Sequential(*layers)
+        with torch.no_grad():
+            self.out_dim = int(self.convs(torch.zeros(1, *obs_shape)).numel())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.convs(obs.float() / 255.0).flatten(1)
+
+
+class Head(nn.Module):
+    """Linear -> LayerNorm (-> tanh for DrQ/SAC-AE)."""
+
+    def __init__(self, in_dim: int, feature_dim: int, tanh: bool = False):
+        super().__init__()
+        self.linear = nn.Linear(in_dim, feature_dim)
+        self.norm = nn.LayerNorm(feature_dim)
+        self.tanh = tanh
+        self.out_dim = feature_dim
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        z = self.norm(self.linear(h))
+        return torch.tanh(z) if self.tanh else z
+
+
+class Identity(nn.Module):
+    def __init__(self, dim: int):
+        super().__init__()
+        self.out_dim = dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x.float()
+
+
+class Encoder(nn.Module):
+    """Trunk then head: the critic's encoder, which the critic (and auxiliary) losses train."""
+
+    def __init__(self, trunk: nn.Module, head: nn.Module):
+        super().__init__()
+        self.trunk, self.head = trunk, head
+        self.out_dim = head.out_dim
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.trunk(obs))
+
+
+def mlp(in_dim: int, hidden_dim: int, out_dim: int, depth: int = 2) -> nn.Sequential:
+    layers, d = [], in_dim
+    for _ in range(depth):
+        layers += [nn.Linear(d, hidden_dim), nn.ReLU()]
+        d = hidden_dim
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+def make_encoder(obs_type: str, obs_shape, feature_dim: int, tanh: bool) -> Encoder:
+    if obs_type == "pixels":
+        trunk = ConvTrunk(obs_shape)
+        return Encoder(trunk, Head(trunk.out_dim, feature_dim, tanh))
+    dim = int(obs_shape[0])
+    return Encoder(Identity(dim), Identity(dim))
+
+
+class QFunction(nn.Module):
+    def __init__(self, feature_dim: int, action_dim: int, hidden_dim: int):
+        super().__init__()
+        self.net = mlp(feature_dim + action_dim, hidden_dim, 1)
+
+    def forward(self, z: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([z, action], dim=-1))
+
+
+class Critic(nn.Module):
+    """Encoder + twin Q heads (clipped double Q)."""
+
+    def __init__(self, encoder: Encoder, action_dim: int, hidden_dim: int):
+        super().__init__()
+        self.encoder = encoder
+        self.Q1 = QFunction(encoder.out_dim, action_dim, hidden_dim)
+        self.Q2 = QFunction(encoder.out_dim, action_dim, hidden_dim)
+
+    def q_from_conv(self, conv: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        z = self.encoder.head(conv)
+        return self.Q1(z, action), self.Q2(z, action)
+
+    def forward(self, obs, action):
+        return self.q_from_conv(self.encoder.trunk(obs), action)
+
+
+def squashed_gaussian_log_prob(noise: torch.Tensor, log_std: torch.Tensor, pi: torch.Tensor) -> torch.Tensor:
+    """log pi(a|s) of a = tanh(mu + std * noise), with the tanh change of variables (SAC App. C)."""
+    gaussian = (-0.5 * noise.pow(2) - log_std).sum(-1, keepdim=True) - 0.5 * math.log(2 * math.pi) * noise.size(-1)
+    return gaussian - torch.log(torch.relu(1 - pi.pow(2)) + 1e-6).sum(-1, keepdim=True)
+
+
+class Actor(nn.Module):
+    """Own head over the (detached) conv features, then a tanh-Gaussian policy MLP."""
+
+    def __init__(self, head: nn.Module, action_dim: int, hidden_dim: int, log_std_min: float, log_std_max: float):
+        super().__init__()
+        self.head = head
+        self.policy = mlp(head.out_dim, hidden_dim, 2 * action_dim)
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    def forward(self, conv: torch.Tensor, sample: bool = True):
+        """Returns (mean action, sampled action, log_pi, log_std); conv must already be detached."""
+        mu, log_std = self.policy(self.head(conv)).chunk(2, dim=-1)
+        log_std = torch.tanh(log_std)
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (log_std + 1)
+        if not sample:
+            return torch.tanh(mu), None, None, log_std
+        noise = torch.randn_like(mu)
+        pi = torch.tanh(mu + noise * log_std.exp())
+        return torch.tanh(mu), pi, squashed_gaussian_log_prob(noise, log_std, pi), log_std
+
+
+@torch.no_grad()
+def soft_update(net: nn.Module, target: nn.Module, tau: float) -> None:
+    """theta_target <- tau * theta + (1 - tau) * theta_target (Polyak / EMA)."""
+    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)

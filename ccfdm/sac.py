@@ -1,0 +1,329 @@
+"""The SAC core shared by every agent of the suite (Haarnoja et al. 2018; CURL's pixel variant).
+
+One update, in the order of the CURL / CCFDM code:
+
+    sample -> augment -> critic step (Eq. 3-4, the critic loss trains the encoder)
+           -> actor and temperature step (Eq. 5, every `actor_update_every`, conv detached)
+           -> target EMA (every `target_update_every`: Q heads tau 0.01, encoder tau 0.05)
+           -> auxiliary step (every `aux_update_every`, agents that have one)
+
+Agents are small deltas on this class and override only hooks:
+
+- `augment(obs)`: the training augmentation (random crop, shift, none);
+- `td_reward(ctx)`: the reward of the TD target (CCFDM adds its intrinsic reward here);
+- `auxiliary_loss(ctx, conv)`: a representation loss on the critic encoder (CURL, CCFDM);
+- `num_target_augs` / `num_q_augs`: DrQ's K and M.
+
+Passes are shared where the weights have not changed in between: the target encoder on
+next_obs is computed once per update (TD target and any hook), and the conv of obs after the
+critic step is computed once for the actor, the actor's Q and the auxiliary query.
+No tensor is read back to the host during an update: metrics are returned as device tensors.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ccfdm.augment import AUGMENTATIONS, center_crop
+from ccfdm.nets import Actor, Critic, Head, Identity, make_encoder, soft_update, weight_init
+from ccfdm.replay import Batch
+
+
+@dataclass
+class UpdateContext:
+    """What one update computed, for the hooks to reuse instead of recomputing."""
+
+    batch: Batch
+    obs: list[torch.Tensor]  # M augmented views of obs (M = num_q_augs)
+    next_obs: list[torch.Tensor]  # K augmented views of next_obs (K = num_target_augs)
+    env_step: int
+    update: int  # 1-based count of updates
+    target_z_next: list[torch.Tensor] = field(default_factory=list)  # target encoder on next_obs views
+    metrics: dict[str, torch.Tensor] = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def frozen(module: torch.nn.Module):
+    """No parameter gradients for `module` inside (the actor loss must not train the critic)."""
+    flags = [(p, p.requires_grad) for p in module.parameters()]
+    for p, _ in flags:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in flags:
+            p.requires_grad_(flag)
+
+
+class SACAgent:
+    """SAC on pixels (or states) with the CURL architecture; the base of every agent."""
+
+    uses_aux = False  # agents with an auxiliary loss set this
+
+    def __init__(
+        self,
+        obs_shape,
+        action_shape,
+        device,
+        *,
+        name: str = "sac",
+        obs_type: str = "pixels",
+        render_size: int = 100,
+        crop_size: int = 84,
+        augmentation: str = "crop",
+        batch_size: int = 128,
+        discount: float = 0.99,
+        hidden_dim: int = 1024,
+        feature_dim: int = 50,
+        encoder_tanh: bool = False,
+        actor_lr: float = 1e-3,
+        critic_lr: float = 1e-3,
+        actor_betas=(0.9, 0.999),
+        critic_betas=(0.9, 0.999),
+        alpha_lr: float = 1e-4,
+        alpha_betas=(0.5, 0.999),
+        init_temperature: float = 0.1,
+        actor_log_std_min: float = -10.0,
+        actor_log_std_max: float = 2.0,
+        actor_update_every: int = 2,
+        target_update_every: int = 2,
+        critic_tau: float = 0.01,
+        encoder_tau: float = 0.05,
+        num_target_augs: int = 1,
+        num_q_augs: int = 1,
+        aux_update_every: int = 1,
+        aux_lr: float = 1e-3,
+        aux_merged: bool = False,
+        double_encoder_step: bool = False,
+    ):
+        if augmentation not in AUGMENTATIONS:
+            raise ValueError(f"agent.augmentation: {augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
+        self.name = name
+        self.device = torch.device(device)
+        self.obs_type = obs_type
+        self.augmentation = augmentation
+        self.crop_size = crop_size
+        self.batch_size = batch_size
+        self.discount = discount
+        self.actor_update_every, self.target_update_every = actor_update_every, target_update_every
+        self.aux_update_every, self.aux_merged = aux_update_every, aux_merged
+        self.double_encoder_step = double_encoder_step
+        self.critic_tau, self.encoder_tau = critic_tau, encoder_tau
+        self.num_target_augs, self.num_q_augs = num_target_augs, num_q_augs
+        self.target_entropy = -float(np.prod(action_shape))
+        self.num_updates = 0
+
+        # The network sees the crop (84) when frames are rendered larger (100) and cropped.
+        self.crops = obs_type == "pixels" and obs_shape[-1] > crop_size
+        net_obs_shape = (obs_shape[0], crop_size, crop_size) if self.crops else tuple(obs_shape)
+        action_dim = int(np.prod(action_shape))
+
+        def encoder():
+            return make_encoder(obs_type, net_obs_shape, feature_dim, encoder_tanh)
+
+        self.critic = Critic(encoder(), action_dim, hidden_dim)
+        self.critic_target = Critic(encoder(), action_dim, hidden_dim)
+        trunk = self.critic.encoder.trunk
+        actor_head = Head(trunk.out_dim, feature_dim, encoder_tanh) if obs_type == "pixels" else Identity(trunk.out_dim)
+        self.actor = Actor(actor_head, action_dim, hidden_dim, actor_log_std_min, actor_log_std_max)
+        for net in (self.critic, self.actor):
+            net.apply(weight_init)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic.to(self.device)
+        self.critic_target.to(self.device)
+        self.actor.to(self.device)
+        self.log_alpha = torch.tensor(np.log(init_temperature), dtype=torch.float32, device=self.device, requires_grad=True)
+
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, betas=tuple(actor_betas))
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr, betas=tuple(critic_betas))
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr, betas=tuple(alpha_betas))
+        self.aux_lr = aux_lr
+        self.aux_opts: list[torch.optim.Optimizer] = []
+
+    # ---- hooks ---------------------------------------------------------------------------------
+    def augment(self, obs: torch.Tensor) -> torch.Tensor:
+        return AUGMENTATIONS[self.augmentation](obs, self.crop_size)
+
+    def td_reward(self, ctx: UpdateContext) -> torch.Tensor:
+        """The reward inside the TD target; extrinsic here (CCFDM adds curiosity)."""
+        return ctx.batch.reward
+
+    def auxiliary_loss(self, ctx: UpdateContext, conv: torch.Tensor) -> torch.Tensor:
+        """A representation loss on the critic encoder; `conv` is trunk(ctx.obs[0]) with grad."""
+        raise NotImplementedError
+
+    def build_aux_optimizer(self, aux_params) -> None:
+        """Optimizers of the auxiliary loss. Sequential mode steps the encoder with them (as CURL's
+        code); `double_encoder_step` adds CURL's second Adam on the encoder (faithful mode)."""
+        encoder_params = list(self.critic.encoder.parameters())
+        params = list(aux_params) + ([] if self.aux_merged else encoder_params)
+        self.aux_opts = [torch.optim.Adam(params, lr=self.aux_lr)]
+        if self.double_encoder_step and not self.aux_merged:
+            self.aux_opts.append(torch.optim.Adam(encoder_params, lr=self.aux_lr))
+
+    def extra_state(self) -> dict:
+        """Agent state beyond networks and optimizers (e.g. running maxima), for checkpoints."""
+        return {}
+
+    def load_extra_state(self, state: dict) -> None:
+        pass
+
+    # ---- acting --------------------------------------------------------------------------------
+    def _net_input(self, obs: torch.Tensor) -> torch.Tensor:
+        return center_crop(obs, self.crop_size) if self.crops else obs
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, eval_mode: bool) -> np.ndarray:
+        """The mean action (tanh(mu)) in evaluation, a policy sample in training; centre crop."""
+        x = self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
+        mu, pi, _, _ = self.actor(self.critic.encoder.trunk(x), sample=not eval_mode)
+        return (mu if eval_mode else pi)[0].cpu().numpy()
+
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray, action: np.ndarray) -> tuple[float, float]:
+        x = self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
+        a = torch.as_tensor(action, dtype=torch.float32, device=self.device).unsqueeze(0)
+        q1, q2 = self.critic(x, a)
+        return float(q1), float(q2)
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.exp()
+
+    # ---- the update ----------------------------------------------------------------------------
+    def _due(self, every: int) -> bool:
+        return (self.num_updates - 1) % every == 0
+
+    def td_target(self, reward, discount, next_obs, target_z_next) -> torch.Tensor:
+        """Eq. 3-4: r + gamma * d * (min_i Q*_i(o', a') - alpha log pi(a'|o')), a' ~ pi(.|o')."""
+        _, next_action, log_pi, _ = self.actor(self.critic.encoder.trunk(next_obs))
+        target_q1 = self.critic_target.Q1(target_z_next, next_action)
+        target_q2 = self.critic_target.Q2(target_z_next, next_action)
+        target_v = torch.min(target_q1, target_q2) - self.alpha.detach() * log_pi
+        return reward + discount * self.discount * target_v
+
+    def critic_loss(self, ctx: UpdateContext, target_q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Bellman error of both Q heads, summed over the M augmented views of obs (DrQ).
+
+        Returns (loss, conv of the first view, with grad) so an auxiliary loss can share it."""
+        loss, first_conv = 0.0, None
+        for view in ctx.obs:
+            conv = self.critic.encoder.trunk(view)
+            first_conv = conv if first_conv is None else first_conv
+            q1, q2 = self.critic.q_from_conv(conv, ctx.batch.action)
+            loss = loss + F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        ctx.metrics.update(critic_loss=loss.detach(), q1=q1.detach().mean())
+        return loss, first_conv
+
+    def actor_and_alpha_loss(self, ctx: UpdateContext, conv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eq. 5: E[alpha log pi(a|o) - min_i Q_i(o, a)], conv detached (the actor never trains it);
+        temperature: E[alpha (-log pi - target_entropy)]."""
+        _, pi, log_pi, log_std = self.actor(conv.detach())
+        with frozen(self.critic):
+            q1, q2 = self.critic.q_from_conv(conv.detach(), pi)
+        actor_loss = (self.alpha.detach() * log_pi - torch.min(q1, q2)).mean()
+        alpha_loss = (self.alpha * (-log_pi - self.target_entropy).detach()).mean()
+        entropy = 0.5 * log_std.shape[1] * (1.0 + np.log(2 * np.pi)) + log_std.sum(dim=-1)
+        ctx.metrics.update(
+            actor_loss=actor_loss.detach(), alpha_loss=alpha_loss.detach(),
+            alpha=self.alpha.detach(), entropy=entropy.mean().detach(),
+        )
+        return actor_loss, alpha_loss
+
+    def _step(self, loss: torch.Tensor, optimizers) -> None:
+        for opt in optimizers:
+            opt.zero_grad(set_to_none=True)
+        loss.backward()
+        for opt in optimizers:
+            opt.step()
+
+    def update_target(self) -> None:
+        soft_update(self.critic.Q1, self.critic_target.Q1, self.critic_tau)
+        soft_update(self.critic.Q2, self.critic_target.Q2, self.critic_tau)
+        soft_update(self.critic.encoder, self.critic_target.encoder, self.encoder_tau)
+
+    def make_context(self, batch: Batch, env_step: int) -> UpdateContext:
+        return UpdateContext(
+            batch=batch,
+            obs=[self.augment(batch.obs) for _ in range(self.num_q_augs)],
+            next_obs=[self.augment(batch.next_obs) for _ in range(self.num_target_augs)],
+            env_step=env_step,
+            update=self.num_updates,
+        )
+
+    def update(self, replay, env_step: int) -> dict[str, torch.Tensor]:
+        self.num_updates += 1
+        ctx = self.make_context(replay.sample(self.batch_size, self.device), env_step)
+        return self.update_from_context(ctx)
+
+    def update_from_context(self, ctx: UpdateContext) -> dict[str, torch.Tensor]:
+        aux_due = self.uses_aux and self._due(self.aux_update_every)
+
+        # Critic (and, when merged, the auxiliary loss in the same backward).
+        with torch.no_grad():
+            ctx.target_z_next = [self.critic_target.encoder(v) for v in ctx.next_obs]
+            reward = self.td_reward(ctx)
+            target_q = torch.stack([
+                self.td_target(reward, ctx.batch.discount, v, z) for v, z in zip(ctx.next_obs, ctx.target_z_next)
+            ]).mean(0)
+        loss, conv = self.critic_loss(ctx, target_q)
+        optimizers = [self.critic_opt]
+        if aux_due and self.aux_merged:
+            loss = loss + self.auxiliary_loss(ctx, conv)
+            optimizers += self.aux_opts
+        self._step(loss, optimizers)
+
+        # Actor and temperature; one conv pass of obs (post critic step) serves them and the aux query.
+        actor_due = self._due(self.actor_update_every)
+        aux_after = aux_due and not self.aux_merged
+        if actor_due or aux_after:
+            with torch.set_grad_enabled(aux_after):
+                conv = self.critic.encoder.trunk(ctx.obs[0])
+        if actor_due:
+            actor_loss, alpha_loss = self.actor_and_alpha_loss(ctx, conv)
+            self._step(actor_loss, [self.actor_opt])
+            self._step(alpha_loss, [self.alpha_opt])
+
+        if self._due(self.target_update_every):
+            self.update_target()
+
+        if aux_after:
+            self._step(self.auxiliary_loss(ctx, conv), self.aux_opts)
+        ctx.metrics["batch_reward"] = ctx.batch.reward.mean()
+        return ctx.metrics
+
+    # ---- checkpoints ---------------------------------------------------------------------------
+    def modules(self) -> dict[str, torch.nn.Module]:
+        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        opts = {"actor": self.actor_opt, "critic": self.critic_opt, "alpha": self.alpha_opt}
+        opts.update({f"aux{i}": opt for i, opt in enumerate(self.aux_opts)})
+        return opts
+
+    def state_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "modules": {k: m.state_dict() for k, m in self.modules().items()},
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers().items()},
+            "log_alpha": self.log_alpha.detach().clone(),
+            "num_updates": self.num_updates,
+            "extra": self.extra_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("name") != self.name:
+            raise ValueError(f"agent: checkpoint is of agent {state.get('name')!r}, config says {self.name!r}")
+        for k, m in self.modules().items():
+            m.load_state_dict(state["modules"][k])
+        for k, o in self.optimizers().items():
+            o.load_state_dict(state["optimizers"][k])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.num_updates = int(state["num_updates"])
+        self.load_extra_state(state["extra"])

@@ -1,0 +1,325 @@
+"""The training loop: `python -m ccfdm.train agent=<name> task=<task> seed=<n> env_steps=<budget> run_dir=<path>`.
+
+Protocol (README "Protocol"): budgets and evaluations count env (physics) steps = agent steps x
+action repeat; warm-up of `warmup_agent_steps` uniform random actions without updates, then one
+update per agent step; evaluation on a grid of env steps that hits 100k and 500k exactly
+(10 episodes, deterministic policy, centre crop, extrinsic return, a separate environment).
+
+Re-running the same command with the same run_dir resumes from the last checkpoint exactly
+(networks, optimizers, replay, RNG states, counters); a finished run is left as it is.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from ccfdm import cfg as config_lib
+from ccfdm.records import RunRecord, atomic_write_text, base_meta, config_fingerprint, now_iso
+
+
+class RunFailed(RuntimeError):
+    pass
+
+
+class AlreadyFinished(Exception):
+    pass
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict:
+    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+class Trainer:
+    """One run: builds env, eval env, replay and agent from a validated config, then trains."""
+
+    def __init__(self, cfg: DictConfig, on_eval: Callable[[int, float], None] | None = None):
+        self.cfg = cfg
+        self.on_eval = on_eval  # e.g. Optuna's trial.report + prune check; may raise to stop
+        self.record = RunRecord(cfg.run_dir)
+        self.resolved = OmegaConf.to_container(cfg, resolve=True)
+        self.fingerprint = config_fingerprint(self.resolved)
+        self._check_run_dir()
+
+        from ccfdm.envs import DMCEnv, configure_gl
+
+        a = cfg.agent
+        if a.obs_type == "pixels":
+            self.gl_backend = configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl)
+        else:
+            self.gl_backend = None
+        self.device = resolve_device(cfg.device)
+        seed_everything(cfg.seed)
+        env_kwargs = dict(
+            action_repeat=cfg.action_repeat, obs_type=a.obs_type, frame_stack=cfg.env.frame_stack,
+            image_size=a.render_size, camera_id=cfg.env.camera_id, shadow_size=cfg.env.shadow_size,
+        )
+        self.env = DMCEnv(cfg.task, seed=cfg.seed, **env_kwargs)
+        self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + 1_000_000, **env_kwargs)  # separate RNG stream
+        spec = self.env.spec
+        from ccfdm.replay import FrameReplay
+
+        replay_device = self.device if cfg.train.replay_device == "auto" else torch.device(cfg.train.replay_device)
+        self.replay = FrameReplay(
+            cfg.train.replay_capacity, spec.frame_shape, spec.frame_dtype, spec.action_shape,
+            spec.frame_stack, device=replay_device, seed=cfg.seed,
+        )
+        self.agent = config_lib.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
+        self.action_rng = np.random.default_rng(cfg.seed)  # warm-up actions
+        self.env_step = 0
+        self.agent_step = 0
+        self.episode = 0
+        self.episode_return = 0.0
+        self.last_train_return = math.nan
+        self.last_eval = math.nan
+        self.last_metrics: dict[str, torch.Tensor] = {}
+        self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
+        self.last_checkpoint_step = -1
+
+    # ---- run directory -------------------------------------------------------------------------
+    def _check_run_dir(self) -> None:
+        rec = self.record
+        if not rec.exists():
+            return
+        old = rec.meta.get("config_fingerprint")
+        if old is not None and old != self.fingerprint:
+            raise ValueError(
+                f"run_dir: {rec.dir} holds a run with a different config (fingerprint {old}, this one "
+                f"{self.fingerprint}); nothing was changed. Choose another run_dir."
+            )
+        if rec.meta.get("status") == "finished":
+            raise AlreadyFinished(str(rec.dir))
+
+    # ---- evaluation ----------------------------------------------------------------------------
+    def evaluate(self) -> list[float]:
+        returns = []
+        for _ in range(self.cfg.train.eval_episodes):
+            obs, done, total = self.eval_env.reset(), False, 0.0
+            while not done:
+                obs, reward, done, _ = self.eval_env.step(self.agent.act(obs, eval_mode=True))
+                total += reward
+            returns.append(total)
+        return returns
+
+    def _record_eval(self) -> None:
+        returns = self.evaluate()
+        self.last_eval = float(np.mean(returns))
+        self.record.eval.write({
+            "env_step": self.env_step, "agent_step": self.agent_step,
+            "mean_return": f"{self.last_eval:.4f}", "std_return": f"{np.std(returns):.4f}",
+            "episode_returns": ";".join(f"{r:.4f}" for r in returns),
+            "wall_time_s": f"{self.wall_time():.1f}",
+        })
+        if self.on_eval is not None:
+            self.on_eval(self.env_step, self.last_eval)
+
+    # ---- checkpoints ---------------------------------------------------------------------------
+    def wall_time(self) -> float:
+        return self.wall_offset + time.time() - self.t_start
+
+    def checkpoint(self) -> None:
+        self._check_finite()
+        self.replay.save_new(self.record.replay_dir)
+        self.record.save_checkpoint({
+            "fingerprint": self.fingerprint,
+            "agent": self.agent.state_dict(),
+            "replay": self.replay.state_dict(),
+            "counters": {
+                "env_step": self.env_step, "agent_step": self.agent_step, "episode": self.episode,
+                "last_eval": self.last_eval, "last_train_return": self.last_train_return,
+                "wall_time": self.wall_time(),
+            },
+            "rng": rng_state(),
+            "action_rng": self.action_rng.bit_generator.state,
+            "env_rng": [e._env.task.random.get_state() for e in (self.env, self.eval_env)],
+        })
+        self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
+        self.last_checkpoint_step = self.env_step
+
+    def restore(self) -> bool:
+        if not self.record.checkpoint_path.exists():
+            return False
+        state = self.record.load_checkpoint(map_location=self.device)
+        if state.get("fingerprint") != self.fingerprint:
+            raise ValueError(f"checkpoint: {self.record.checkpoint_path} belongs to another config")
+        self.agent.load_state_dict(state["agent"])
+        self.replay.load_snapshots(self.record.replay_dir, state["replay"])
+        c = state["counters"]
+        self.env_step, self.agent_step, self.episode = c["env_step"], c["agent_step"], c["episode"]
+        self.last_eval, self.last_train_return, self.wall_offset = c["last_eval"], c["last_train_return"], c["wall_time"]
+        set_rng_state(state["rng"])
+        self.action_rng.bit_generator.state = state["action_rng"]
+        for env, s in zip((self.env, self.eval_env), state["env_rng"]):
+            env._env.task.random.set_state(s)
+        self.record.eval.truncate_after(self.env_step)  # rows past the checkpoint are recomputed
+        self.record.train.truncate_after(self.env_step)
+        self.last_checkpoint_step = self.env_step
+        return True
+
+    def _check_finite(self) -> None:
+        for name, value in self.last_metrics.items():
+            v = float(value)
+            if not math.isfinite(v):
+                self.record.write_meta(
+                    status="failed", end_time=now_iso(),
+                    failure={"env_step": self.env_step, "update": self.agent.num_updates, "loss": name, "value": v,
+                             "last_good_checkpoint_env_step": self.last_checkpoint_step},
+                )
+                raise RunFailed(f"non-finite {name}={v} at env_step {self.env_step}; last good checkpoint kept")
+
+    # ---- the loop ------------------------------------------------------------------------------
+    def _log_train(self, steps_per_s: float) -> None:
+        self._check_finite()
+        row = {"env_step": self.env_step, "agent_step": self.agent_step, "update": self.agent.num_updates,
+               "episode": self.episode, "episode_return": self.last_train_return, "steps_per_s": round(steps_per_s, 2)}
+        row.update({k: float(v) for k, v in self.last_metrics.items()})
+        self.record.train.write(row)
+
+    def train(self) -> RunRecord:
+        cfg, tc = self.cfg, self.cfg.train
+        resumed = self.restore()
+        if not resumed:
+            self.record.dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
+            self.record.write_meta(
+                task=cfg.task, agent=cfg.agent.name, method=config_lib.method_label(cfg.agent.name, cfg.ablation),
+                ablation=cfg.ablation, seed=cfg.seed, env_steps=cfg.env_steps, action_repeat=cfg.action_repeat,
+                batch_size=cfg.agent.batch_size, config_fingerprint=self.fingerprint,
+                status="running", start_time=now_iso(), end_time=None, failure=None,
+            )
+        self.record.write_meta(
+            **base_meta(self.resolved, self.device), status="running",
+            gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
+            replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
+        )
+        self.t_start = time.time()
+        if not resumed:
+            if tc.eval_at_start:
+                self._record_eval()
+            self.checkpoint()  # a run always has a checkpoint to resume from
+
+        obs = self.env.reset()
+        self.replay.add_first(self.env.last_frame)
+        self.episode_return = 0.0
+        ar = cfg.action_repeat
+        bar = _progress(cfg, initial=self.env_step)
+        seg_t, seg_step = time.time(), self.env_step
+        while self.env_step < cfg.env_steps:
+            if self.agent_step < tc.warmup_agent_steps:
+                action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
+            else:
+                action = self.agent.act(obs, eval_mode=False)
+                self.last_metrics = self.agent.update(self.replay, self.env_step)
+                if self.agent.num_updates % tc.log_every_updates == 0:
+                    self._log_train((self.env_step - seg_step) / max(time.time() - seg_t, 1e-9))
+            obs, reward, done, discount = self.env.step(action)
+            self.replay.add(action, reward, discount, self.env.last_frame)
+            self.episode_return += reward
+            self.env_step += ar
+            self.agent_step += 1
+            bar.update(ar)
+            if self.env_step % tc.eval_every_env_steps == 0:
+                self._record_eval()
+                bar.set_postfix(eval=f"{self.last_eval:.1f}", ep_return=f"{self.last_train_return:.1f}")
+            if done:
+                self.episode += 1
+                self.last_train_return = self.episode_return
+                # Checkpoints land on episode ends: the env needs only its RNG state to resume.
+                if self.env_step - self.last_checkpoint_step >= tc.checkpoint_every_env_steps or self.env_step >= cfg.env_steps:
+                    self.checkpoint()
+                if self.env_step < cfg.env_steps:
+                    obs = self.env.reset()
+                    self.replay.add_first(self.env.last_frame)
+                    self.episode_return = 0.0
+        bar.close()
+        if self.last_checkpoint_step != self.env_step:
+            self.checkpoint()
+        self.record.write_meta(status="finished", end_time=now_iso(), wall_time_s=round(self.wall_time(), 1),
+                               final_eval=self.last_eval)
+        return self.record
+
+    def _gl_renderer(self) -> str | None:
+        if self.gl_backend is None:
+            return None
+        from ccfdm.envs import gl_renderer_string
+
+        self.env.render()
+        return gl_renderer_string(self.env.physics)
+
+
+def _progress(cfg, initial: int):
+    from tqdm import tqdm
+
+    return tqdm(total=cfg.env_steps, initial=initial, unit="env step", unit_scale=True, dynamic_ncols=True,
+                disable=not cfg.train.progress, desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
+
+
+def run(cfg: DictConfig, on_eval=None) -> RunRecord:
+    """Validate, build, train; a failure after start is recorded in meta.json."""
+    config_lib.validate(cfg)
+    try:
+        trainer = Trainer(cfg, on_eval=on_eval)
+    except AlreadyFinished as done:
+        print(f"run already finished, nothing to do: {done}", file=sys.stderr)
+        return RunRecord(str(done))
+    try:
+        return trainer.train()
+    except RunFailed:
+        raise
+    except BaseException as exc:
+        if trainer.record.exists() and trainer.record.meta.get("status") == "running":
+            status = getattr(exc, "run_status", "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed")
+            trainer.record.write_meta(status=status, end_time=now_iso(),
+                                      failure={"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}"})
+        raise
+
+
+def main() -> None:
+    import hydra
+
+    @hydra.main(config_path="config", config_name="config", version_base="1.3")
+    def _main(cfg: DictConfig) -> None:
+        try:
+            record = run(cfg)
+        except (ValueError, RunFailed) as err:
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(2 if isinstance(err, ValueError) else 1)
+        print(record.dir)
+
+    _main()
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("HYDRA_FULL_ERROR", "0")
+    main()
