@@ -1,0 +1,209 @@
+"""`python -m analysis.curves` (`make curves`): learning curves and the paper's Fig. 3.
+
+Writes under --out/figures (default results/figures/):
+    curves_<task>.png/.pdf   evaluation return vs environment steps, mean over seeds with a 95%
+                             bootstrap band, one line per method (ours and published curves)
+    curves_all.png/.pdf      the six tasks in one grid
+    fig3_mean_score.png/.pdf mean normalised score over the six tasks at 100k and 500k, per method,
+                             with 95% stratified bootstrap CIs (the paper's Fig. 3)
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; never needs a display
+import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402,F401
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from analysis import BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, budget_label, reference_dir  # noqa: E402
+from analysis import stats  # noqa: E402
+from analysis.runs import curve_points  # noqa: E402
+from analysis.table import collect  # noqa: E402
+
+PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m analysis.curves", description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", nargs="+", type=Path, default=None, metavar="ROOT",
+                        help="run roots, searched recursively for meta.json (default: results/runs)")
+    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
+                        help="output directory; figures go to DIR/figures (default: results/)")
+    parser.add_argument("--paper", type=Path, default=None, metavar="FILE",
+                        help="the paper's Table 1 (default: results/reference/paper_table1.csv)")
+    parser.add_argument("--external", nargs="+", type=Path, default=[], metavar="FILE",
+                        help="extra published curves in the DrQ-v2 CSV format")
+    parser.add_argument("--no-external", action="store_true", help="leave out the shipped DrQ-v2 curves")
+    parser.add_argument("--max-env-step", type=int, default=max(BUDGETS), metavar="N",
+                        help="right end of the x axis (default: 500000, the paper's longest budget)")
+    parser.add_argument("--format", nargs="+", default=["png", "pdf"], choices=["png", "pdf", "svg"],
+                        help="file formats (default: png pdf)")
+    args = parser.parse_args(argv)
+    if args.runs is None:
+        args.runs = [Path("results/runs")]
+    else:
+        for root in args.runs:
+            if not root.is_dir():
+                parser.error(f"--runs: no such directory: {root}")
+    for path in args.external:
+        if not path.is_file():
+            parser.error(f"--external: no such file: {path}")
+    if args.paper is None:
+        args.paper = reference_dir() / "paper_table1.csv"
+    if not args.paper.is_file():
+        parser.error(f"--paper: no such file: {args.paper}")
+    if args.max_env_step <= 0:
+        parser.error(f"--max-env-step must be positive: {args.max_env_step}")
+    args.methods = None  # collect() shares the table's options
+    return args
+
+
+def curve_summary(points: pd.DataFrame) -> pd.DataFrame:
+    """Per env_step: mean over seeds, 95% bootstrap CI of the mean (nan with one seed), n."""
+    rows = []
+    for step, g in points.groupby("env_step"):
+        low, high = stats.mean_ci_over_seeds(g["score"])
+        rows.append({"env_step": step, "mean": g["score"].mean(), "low": low, "high": high, "n": len(g)})
+    return pd.DataFrame(rows, columns=["env_step", "mean", "low", "high", "n"])
+
+
+def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
+    paths = []
+    for fmt in formats:
+        path = out_dir / f"{name}.{fmt}"
+        fig.savefig(path, dpi=150, bbox_inches="tight")
+        paths.append(path)
+    plt.close(fig)
+    return paths
+
+
+def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataFrame, max_step: int) -> None:
+    sel = curves[(curves["task"] == task) & (curves["env_step"] <= max_step)]
+    for label, g in sel.groupby("label", sort=False):
+        s = curve_summary(g)
+        seeds = g["seed"].nunique()
+        line, = ax.plot(s["env_step"], s["mean"], marker="o", markersize=2.5, lw=1.5, color=colors[label],
+                        label=f"{label} ({seeds} seed{'s' if seeds != 1 else ''})")
+        # NaN bounds (steps with one seed) leave a gap in the band: just the point there.
+        if s["low"].notna().any():
+            ax.fill_between(s["env_step"], s["low"], s["high"], color=line.get_color(), alpha=0.2, lw=0)
+    ref = paper[(paper["task"] == task) & (paper["method"] == PAPER_FOCUS)]
+    if len(ref):
+        ax.errorbar(ref["env_steps"], ref["mean"], yerr=ref["std"], fmt="*", color="black", ms=8, capsize=3,
+                    label=f"{PAPER_FOCUS} (paper, mean ± std)")
+    ax.set_title(task)
+    ax.set_xlim(0, max_step * 1.03)  # room for the markers at the last budget
+    ax.set_ylim(0, MAX_RETURN)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episode return")
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: budget_label(int(x))))
+    ax.grid(alpha=0.3)
+
+
+def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -> None:
+    """Mean over tasks of the per-task mean normalised score, per method and budget."""
+    series = []  # (label, budget, value, low, high, n_tasks, has_ci)
+    for label in run_scores["column"].unique():
+        for budget in BUDGETS:
+            sel = run_scores[(run_scores["column"] == label) & (run_scores["env_steps"] == budget)]
+            per_task = [sel.loc[sel["task"] == t, "score"].to_numpy(float) / MAX_RETURN
+                        for t in TASKS if (sel["task"] == t).any()]
+            if per_task:
+                low, high = stats.stratified_bootstrap_ci(per_task, statistic="mean")
+                series.append((label, budget, stats.mean_of_task_means(per_task), low, high, len(per_task), True))
+    for method in PAPER_METHODS:
+        for budget in BUDGETS:
+            sel = paper[(paper["method"] == method) & (paper["env_steps"] == budget) & paper["task"].isin(TASKS)]
+            if len(sel):
+                series.append((f"{method} (paper)", budget, sel["mean"].mean() / MAX_RETURN, np.nan, np.nan,
+                               len(sel), False))
+    labels = list(dict.fromkeys(s[0] for s in series))
+    budgets = sorted(BUDGETS)
+    width = 0.8 / max(len(labels), 1)
+    for i, label in enumerate(labels):
+        pts = [s for s in series if s[0] == label]
+        n_tasks = sorted({s[5] for s in pts})
+        suffix = "" if n_tasks == [len(TASKS)] else f" ({'/'.join(map(str, n_tasks))} of {len(TASKS)} tasks)"
+        xs = [budgets.index(s[1]) - 0.4 + width * (i + 0.5) for s in pts]
+        ys = [s[2] for s in pts]
+        err = np.array([[s[2] - s[3], s[4] - s[2]] if not np.isnan(s[3]) else [0, 0] for s in pts]).T
+        paper_pt = not pts[0][6]
+        ax.errorbar(xs, ys, yerr=err, fmt="s" if paper_pt else "o", mfc="white" if paper_pt else None,
+                    color=colors.get(label, "gray"), capsize=3, ms=6,
+                    label=label + suffix + ("" if paper_pt else " [95% CI]"))
+    ax.set_xticks(range(len(budgets)), [f"{budget_label(b)} environment steps" for b in budgets])
+    ax.set_xlim(-0.5, len(budgets) - 0.5)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("mean normalised score (return / 1000)")
+    ax.set_title("Score averaged over the six DMC tasks\n(filled: per-run data with 95% stratified bootstrap CI;"
+                 " hollow: paper's Table 1, no CI)", fontsize=9)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        data = collect(args)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    for s in data["runset"].skipped:
+        print(f"skipped {s.path}: {s.reason}", file=sys.stderr)
+    label_of = {(c.kind, c.method): c.label for c in data["columns"]}
+    ours = curve_points(data["runset"])
+    ours["label"] = [label_of.get(("ours", m), m) for m in ours["method"]]
+    ext = data["curves"].copy()
+    ext["label"] = [label_of[("external", m)] for m in ext["method"]]
+    curves = pd.concat([ours, ext], ignore_index=True)
+
+    all_labels = list(dict.fromkeys(list(curves["label"]) + list(data["run_scores"]["column"])
+                                    + [f"{m} (paper)" for m in PAPER_METHODS]))
+    # Distinct colours for the run-level methods; the paper's hollow markers get their own palette.
+    ours_cycle, paper_cycle = plt.get_cmap("tab10").colors, plt.get_cmap("Dark2").colors
+    run_labels = [lab for lab in all_labels if not lab.endswith("(paper)")]
+    paper_labels = [lab for lab in all_labels if lab.endswith("(paper)")]
+    colors = {lab: ours_cycle[i % len(ours_cycle)] for i, lab in enumerate(run_labels)}
+    colors |= {lab: paper_cycle[i % len(paper_cycle)] for i, lab in enumerate(paper_labels)}
+
+    out_dir = args.out / "figures"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for task in TASKS:
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step)
+        ax.legend(fontsize=7, loc="best")
+        written += _save(fig, out_dir, f"curves_{task}", args.format)
+
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), sharex=True, sharey=True)
+    for ax, task in zip(axes.ravel(), TASKS):
+        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step)
+    handles = {}  # one legend entry per method; seed counts differ per task, so drop them here
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(re.sub(r" \(\d+ seeds?\)$", "", lab), h)
+    fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=min(len(handles), 6), fontsize=8)
+    fig.suptitle("Evaluation return (mean over seeds, 95% bootstrap band)")
+    fig.tight_layout(rect=(0, 0.06, 1, 0.96))
+    written += _save(fig, out_dir, "curves_all", args.format)
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    plot_fig3(ax, data["run_scores"], data["paper"], colors)
+    written += _save(fig, out_dir, "fig3_mean_score", args.format)
+
+    print(f"wrote {len(written)} files under {out_dir}")
+    if ours.empty:
+        print("no finished runs: plotted the published curves and the paper's numbers only")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

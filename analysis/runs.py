@@ -1,0 +1,246 @@
+"""Load our run directories into tidy DataFrames, validating them on the way.
+
+A run is a directory holding `meta.json` and `eval.csv` (written by the training harness).
+Anything that cannot be trusted is never averaged in: it goes to `RunSet.skipped` with its
+path and the reason, and the table prints that list.
+
+    runset = load_runs([Path("results/runs")])
+    scores, notes = scores_at_budget(runset, 100_000)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+STATUSES = ("running", "finished", "failed", "pruned")
+EVAL_COLUMNS = ("env_step", "agent_step", "mean_return", "std_return", "episode_returns", "wall_time_s")
+NUMERIC_EVAL_COLUMNS = ("env_step", "agent_step", "mean_return", "std_return", "wall_time_s")
+
+# Columns of `RunSet.runs` (one row per loaded run).
+RUN_COLUMNS = [
+    "path", "task", "method", "seed", "budget", "status", "config_fingerprint",
+    "start_time", "end_time", "n_evals", "last_env_step",
+]
+# Columns of `RunSet.evals` (one row per run and evaluation).
+EVAL_TIDY_COLUMNS = ["path", "task", "method", "seed", "budget", "status", "env_step", "score"]
+# Columns of the per-run scores used by the table, the intervals and Fig. 3.
+SCORE_COLUMNS = ["source", "method", "task", "seed", "env_steps", "read_at_env_step", "score", "origin"]
+
+
+class EvalFormatError(ValueError):
+    """An eval.csv that cannot be trusted (truncated, missing columns, non-numeric, duplicates)."""
+
+
+@dataclass
+class Skipped:
+    path: str
+    reason: str
+
+
+@dataclass
+class RunSet:
+    runs: pd.DataFrame  # RUN_COLUMNS, only runs whose files parsed
+    evals: pd.DataFrame  # EVAL_TIDY_COLUMNS
+    skipped: list[Skipped] = field(default_factory=list)  # bad input, never averaged in
+
+
+def display_path(path: Path) -> str:
+    """Path relative to the current directory when possible: shorter footnotes, still exact."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def read_eval_csv(path: Path) -> pd.DataFrame:
+    """Parse and validate one eval.csv; raise EvalFormatError naming the problem."""
+    try:
+        df = pd.read_csv(path, dtype={"episode_returns": str})
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        raise EvalFormatError(f"eval.csv unreadable: {str(err).strip()}") from None
+    missing = [c for c in EVAL_COLUMNS if c not in df.columns]
+    if missing:
+        raise EvalFormatError(f"eval.csv missing column(s): {', '.join(missing)}")
+    for col in NUMERIC_EVAL_COLUMNS:
+        values = pd.to_numeric(df[col], errors="coerce")
+        bad = values.isna() | ~np.isfinite(values.astype(float))
+        if bad.any():
+            # A truncated last line leaves the trailing columns empty, so it lands here.
+            row = int(np.flatnonzero(bad.to_numpy())[0]) + 2  # +2: header line, 1-based
+            raise EvalFormatError(f"eval.csv column '{col}' empty or non-numeric at line {row} (truncated?)")
+        df[col] = values.astype(float)
+    if (df["env_step"] != df["env_step"].round()).any():
+        raise EvalFormatError("eval.csv column 'env_step' has non-integer values")
+    df["env_step"] = df["env_step"].astype(np.int64)
+    dup = df["env_step"][df["env_step"].duplicated()]
+    if len(dup):
+        raise EvalFormatError(f"eval.csv duplicate env_step rows: {sorted(set(dup.tolist()))}")
+    if not df["env_step"].is_monotonic_increasing:
+        raise EvalFormatError("eval.csv column 'env_step' is not increasing")
+    # The score is the mean over the evaluation episodes; check it agrees with the episodes.
+    for i, (text, mean) in enumerate(zip(df["episode_returns"], df["mean_return"])):
+        if not isinstance(text, str) or not text.strip():
+            raise EvalFormatError(f"eval.csv column 'episode_returns' empty at line {i + 2}")
+        try:
+            episodes = [float(v) for v in text.split(";")]
+        except ValueError:
+            raise EvalFormatError(f"eval.csv column 'episode_returns' non-numeric at line {i + 2}") from None
+        if not math.isclose(np.mean(episodes), mean, abs_tol=max(1.0, 1e-3 * abs(mean))):
+            raise EvalFormatError(
+                f"eval.csv line {i + 2}: mean_return {mean:g} != mean of episode_returns {np.mean(episodes):g}"
+            )
+    return df
+
+
+def _read_meta(path: Path) -> dict:
+    """Parse and validate meta.json; raise ValueError naming the field."""
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"meta.json is not valid JSON: {err}") from None
+    if not isinstance(meta, dict):
+        raise ValueError("meta.json is not a JSON object")
+    for key, kind in (("task", str), ("method", str), ("seed", int), ("env_steps", int), ("status", str)):
+        if key not in meta or meta[key] is None:
+            raise ValueError(f"meta.json missing field '{key}'")
+        if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
+            raise ValueError(f"meta.json field '{key}' is not {kind.__name__}: {meta[key]!r}")
+    if meta["status"] not in STATUSES:
+        raise ValueError(f"meta.json field 'status' is {meta['status']!r}, expected one of {', '.join(STATUSES)}")
+    if meta["env_steps"] <= 0:
+        raise ValueError(f"meta.json field 'env_steps' must be positive: {meta['env_steps']}")
+    return meta
+
+
+def load_runs(roots: list[Path]) -> RunSet:
+    """Every run below `roots` (found by meta.json, recursively), validated.
+
+    Skipped (reported, never averaged in): unreadable meta.json, malformed eval.csv, an eval.csv
+    with no meta.json beside it, a finished run with no eval.csv, and every finished run of a
+    task/method/budget group whose runs have different config fingerprints (mixed configs).
+    """
+    runs, evals, skipped = [], [], []
+    for root in roots:
+        root = Path(root)
+        if not root.is_dir():
+            continue
+        for eval_path in sorted(root.rglob("eval.csv")):
+            if not (eval_path.parent / "meta.json").is_file():
+                skipped.append(Skipped(display_path(eval_path.parent), "eval.csv without meta.json"))
+        for meta_path in sorted(root.rglob("meta.json")):
+            run_dir = meta_path.parent
+            where = display_path(run_dir)
+            try:
+                meta = _read_meta(meta_path)
+            except ValueError as err:
+                skipped.append(Skipped(where, str(err)))
+                continue
+            eval_path = run_dir / "eval.csv"
+            if eval_path.is_file():
+                try:
+                    ev = read_eval_csv(eval_path)
+                except EvalFormatError as err:
+                    skipped.append(Skipped(where, str(err)))
+                    continue
+            elif meta["status"] == "finished":
+                skipped.append(Skipped(where, "status finished but no eval.csv"))
+                continue
+            else:
+                ev = pd.DataFrame({"env_step": pd.Series(dtype=np.int64), "mean_return": pd.Series(dtype=float)})
+            runs.append({
+                "path": where,
+                "task": meta["task"],
+                "method": meta["method"],
+                "seed": meta["seed"],
+                "budget": meta["env_steps"],
+                "status": meta["status"],
+                "config_fingerprint": str(meta.get("config_fingerprint") or "<missing>"),
+                "start_time": str(meta.get("start_time") or ""),
+                "end_time": str(meta.get("end_time") or ""),
+                "n_evals": len(ev),
+                "last_env_step": int(ev["env_step"].iloc[-1]) if len(ev) else None,
+            })
+            for step, score in zip(ev["env_step"], ev["mean_return"]):
+                evals.append((where, meta["task"], meta["method"], meta["seed"], meta["env_steps"],
+                              meta["status"], int(step), float(score)))
+
+    runs_df = pd.DataFrame(runs, columns=RUN_COLUMNS)
+    evals_df = pd.DataFrame(evals, columns=EVAL_TIDY_COLUMNS)
+
+    # Mixed configs under one label: drop the whole group (no majority vote), report every run.
+    finished = runs_df[runs_df["status"] == "finished"]
+    bad_paths = set()
+    for (task, method, budget), group in finished.groupby(["task", "method", "budget"]):
+        if group["config_fingerprint"].nunique() > 1:
+            prints = ", ".join(sorted({fp[:10] for fp in group["config_fingerprint"]}))
+            for path in group["path"]:
+                skipped.append(Skipped(path, f"mixed config_fingerprint in group {task}/{method}/"
+                                             f"{budget} ({prints}); whole group skipped"))
+                bad_paths.add(path)
+    runs_df = runs_df[~runs_df["path"].isin(bad_paths)].reset_index(drop=True)
+    evals_df = evals_df[~evals_df["path"].isin(bad_paths)].reset_index(drop=True)
+    return RunSet(runs=runs_df, evals=evals_df, skipped=skipped)
+
+
+def scores_at_budget(runset: RunSet, budget: int) -> tuple[pd.DataFrame, list[str]]:
+    """Per-run scores at exactly `budget` env steps, and notes on runs that were not used.
+
+    A run contributes iff its status is "finished" and eval.csv has env_step == budget. A run
+    trained for a longer budget contributes its eval at `budget` (read from the same run, as
+    the paper does). One run per (task, method, seed): a run whose own budget equals `budget`
+    is preferred, then the shortest budget, then the latest end_time; the others are noted.
+    """
+    runs, evals = runset.runs, runset.evals
+    notes = []
+    for row in runs[runs["status"] != "finished"].itertuples():
+        last = "none" if row.last_env_step is None or pd.isna(row.last_env_step) else int(row.last_env_step)
+        if row.budget >= budget:
+            notes.append(f"not averaged in: {row.path} ({row.status}, last env_step {last})")
+
+    at = evals[(evals["status"] == "finished") & (evals["env_step"] == budget)]
+    finished = runs[(runs["status"] == "finished") & (runs["budget"] >= budget)]
+    for row in finished[~finished["path"].isin(at["path"])].itertuples():
+        last = "none" if pd.isna(row.last_env_step) else int(row.last_env_step)
+        notes.append(f"not averaged in: {row.path} (finished, but no eval at exactly env_step "
+                     f"{budget}; last env_step {last})")
+
+    at = at.merge(runs[["path", "end_time"]], on="path")
+    at = at.assign(own=(at["budget"] != budget).astype(int))
+    at = at.sort_values(["own", "budget", "end_time"], ascending=[True, True, False])
+    keep = at.drop_duplicates(["task", "method", "seed"], keep="first")
+    for row in at[~at.index.isin(keep.index)].itertuples():
+        used = keep[(keep["task"] == row.task) & (keep["method"] == row.method) & (keep["seed"] == row.seed)]
+        notes.append(f"not averaged in at {budget}: {row.path} (same seed as {used['path'].iloc[0]}, "
+                     f"which is used)")
+
+    scores = pd.DataFrame({
+        "source": "ours",
+        "method": keep["method"],
+        "task": keep["task"],
+        "seed": keep["seed"],
+        "env_steps": budget,
+        "read_at_env_step": keep["env_step"],
+        "score": keep["score"],
+        "origin": keep["path"],
+    }, columns=SCORE_COLUMNS)
+    return scores.sort_values(["task", "method", "seed"]).reset_index(drop=True), notes
+
+
+def curve_points(runset: RunSet) -> pd.DataFrame:
+    """Evaluation curves of finished runs: one run per (task, method, seed), the longest one.
+
+    Columns: source, method, task, seed, env_step, score.
+    """
+    runs = runset.runs[runset.runs["status"] == "finished"]
+    runs = runs.sort_values(["budget", "end_time"], ascending=[False, False])
+    keep = runs.drop_duplicates(["task", "method", "seed"], keep="first")["path"]
+    ev = runset.evals[runset.evals["path"].isin(keep)]
+    out = ev[["method", "task", "seed", "env_step", "score"]].copy()
+    out.insert(0, "source", "ours")
+    return out.reset_index(drop=True)

@@ -1,0 +1,114 @@
+"""Aggregate statistics for few-run deep RL evaluation.
+
+Reference: R. Agarwal, M. Schwarzer, P. S. Castro, A. Courville, M. G. Bellemare, "Deep
+Reinforcement Learning at the Edge of the Statistical Precipice", NeurIPS 2021.
+
+Implemented with scipy only (rliable does not work with pandas 3). Scores passed here are
+already normalised (DMC return / 1000). Input per method: a list of 1-D arrays, one per task,
+each holding that task's per-run scores.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+CONFIDENCE = 0.95
+N_RESAMPLES = 10_000
+SEED = 0  # fixed, so regenerated tables are identical
+
+
+def iqm(scores) -> float:
+    """Interquartile mean: mean of the middle 50% of all runs pooled across tasks.
+
+    Agarwal et al. 2021, Sec. 4.3: trims 25% at each end (scipy.stats.trim_mean), robust to
+    outlier runs yet less noisy than the median.
+    """
+    x = np.concatenate([np.asarray(s, float).ravel() for s in scores]) if isinstance(scores, list) \
+        else np.asarray(scores, float).ravel()
+    return float(stats.trim_mean(x, 0.25)) if x.size else float("nan")
+
+
+def mean_of_task_means(scores_per_task) -> float:
+    """Mean over tasks of each task's mean run score (the 'mean' aggregate, Agarwal et al. 2021)."""
+    return float(np.mean([np.mean(s) for s in scores_per_task])) if len(scores_per_task) else float("nan")
+
+
+def _iqm_stat(*samples, axis=-1):
+    return stats.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
+
+
+def _mean_stat(*samples, axis=-1):
+    return np.mean([np.mean(s, axis=axis) for s in samples], axis=0)
+
+
+def stratified_bootstrap_ci(scores_per_task, statistic: str = "iqm", confidence: float = CONFIDENCE,
+                            n_resamples: int = N_RESAMPLES, seed: int = SEED) -> tuple[float, float]:
+    """Percentile stratified-bootstrap CI of an aggregate (Agarwal et al. 2021, Sec. 4.2).
+
+    Runs are resampled with replacement within each task (one scipy sample per task,
+    paired=False), then the aggregate is recomputed on the pooled resample. Every task needs at
+    least 2 runs: a single-run task cannot be resampled and would fake certainty, so the
+    interval is (nan, nan) then ("CI n/a").
+    """
+    samples = [np.asarray(s, float).ravel() for s in scores_per_task]
+    if not samples or min(len(s) for s in samples) < 2:
+        return float("nan"), float("nan")
+    fn = {"iqm": _iqm_stat, "mean": _mean_stat}[statistic]
+    res = stats.bootstrap(samples, fn, paired=False, vectorized=True, n_resamples=n_resamples,
+                          confidence_level=confidence, method="percentile",
+                          rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def probability_of_improvement(x_per_task, y_per_task) -> float:
+    """P(X > Y): chance a random run of X beats a random run of Y on a random task.
+
+    Agarwal et al. 2021, Sec. 4.4: per task the Mann-Whitney U statistic over n_x * n_y
+    (ties count 1/2), averaged over the tasks given (pass only tasks both methods have).
+    """
+    per_task = []
+    for x, y in zip(x_per_task, y_per_task):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        u = stats.mannwhitneyu(x, y, alternative="two-sided").statistic
+        per_task.append(u / (len(x) * len(y)))
+    return float(np.mean(per_task)) if per_task else float("nan")
+
+
+def _poi_stat(*samples, axis=-1):
+    # samples = x_1..x_T, y_1..y_T; U / (n_x n_y) via all pairwise comparisons, vectorised.
+    half = len(samples) // 2
+    per_task = []
+    for x, y in zip(samples[:half], samples[half:]):
+        gt = (x[..., :, None] > y[..., None, :]).mean(axis=(-2, -1))
+        eq = (x[..., :, None] == y[..., None, :]).mean(axis=(-2, -1))
+        per_task.append(gt + 0.5 * eq)
+    return np.mean(per_task, axis=0)
+
+
+def probability_of_improvement_ci(x_per_task, y_per_task, confidence: float = CONFIDENCE,
+                                  n_resamples: int = N_RESAMPLES, seed: int = SEED) -> tuple[float, float]:
+    """Stratified-bootstrap CI of probability_of_improvement (Agarwal et al. 2021, Sec. 4.4).
+
+    Runs of X and of Y are resampled independently within each task; (nan, nan) unless every
+    task has at least 2 runs of each method.
+    """
+    samples = [np.asarray(s, float).ravel() for s in list(x_per_task) + list(y_per_task)]
+    if not samples or min(len(s) for s in samples) < 2:
+        return float("nan"), float("nan")
+    res = stats.bootstrap(samples, _poi_stat, paired=False, vectorized=True, n_resamples=n_resamples,
+                          confidence_level=confidence, method="percentile",
+                          rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def mean_ci_over_seeds(values, confidence: float = CONFIDENCE, n_resamples: int = 2_000,
+                       seed: int = SEED) -> tuple[float, float]:
+    """Percentile bootstrap CI of the mean over seeds (for learning-curve bands); nan if < 2 seeds."""
+    x = np.asarray(values, float).ravel()
+    if x.size < 2:
+        return float("nan"), float("nan")
+    res = stats.bootstrap((x,), np.mean, vectorized=True, n_resamples=n_resamples,
+                          confidence_level=confidence, method="percentile",
+                          rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)

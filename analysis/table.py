@@ -1,0 +1,424 @@
+"""`python -m analysis.table` (`make table`): the paper's Table 1 regenerated from runs.
+
+Writes, under --out (default results/):
+    table.md, table.tex, table.csv   mean ± std over seeds per task, method and budget, beside the
+                                     paper's own numbers and published DrQ-v2 curves
+    table_intervals.csv              IQM and mean with 95% stratified bootstrap CIs across tasks,
+                                     and the probability of improvement of ccfdm over each method
+                                     (Agarwal et al. 2021); also a section of table.md and table.tex
+
+    python -m analysis.table
+    python -m analysis.table --runs results/runs other/runs --out /tmp/t --no-external
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_METHOD, MAX_RETURN, PAPER_METHODS, TASKS,
+                      budget_label, reference_dir)
+from analysis import stats
+from analysis.external import default_files, external_scores_at_budget, load_external
+from analysis.runs import RunSet, load_runs, scores_at_budget
+
+TABLE_COLUMNS = ["task", "method", "env_steps", "mean", "std", "n_seeds", "source", "read_at_env_step",
+                 "column", "cell"]
+INTERVAL_COLUMNS = ["env_steps", "method", "statistic", "versus", "value", "ci_low", "ci_high",
+                    "n_tasks", "n_runs", "tasks", "note"]
+
+
+@dataclass
+class Column:
+    label: str  # header shown in the table
+    kind: str  # "ours", "external", "paper"
+    method: str  # method label in the source data
+
+
+# ----------------------------------------------------------------------------- inputs
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m analysis.table", description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", nargs="+", type=Path, default=None, metavar="ROOT",
+                        help="run roots, searched recursively for meta.json (default: results/runs)")
+    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
+                        help="output directory (default: results/)")
+    parser.add_argument("--paper", type=Path, default=None, metavar="FILE",
+                        help="the paper's Table 1 (default: results/reference/paper_table1.csv)")
+    parser.add_argument("--external", nargs="+", type=Path, default=[], metavar="FILE",
+                        help="extra published curves in the DrQ-v2 CSV format")
+    parser.add_argument("--no-external", action="store_true",
+                        help="leave out the shipped DrQ-v2 curves (results/reference/drqv2_curves)")
+    parser.add_argument("--methods", nargs="+", default=None, metavar="LABEL",
+                        help=f"our method columns (default: {' '.join(DEFAULT_METHODS)} plus labels found)")
+    args = parser.parse_args(argv)
+    # Errors name the option at fault.
+    if args.runs is None:
+        args.runs = [Path("results/runs")]
+    else:
+        for root in args.runs:
+            if not root.is_dir():
+                parser.error(f"--runs: no such directory: {root}")
+    for path in args.external:
+        if not path.is_file():
+            parser.error(f"--external: no such file: {path}")
+    if args.paper is None:
+        args.paper = reference_dir() / "paper_table1.csv"
+    if not args.paper.is_file():
+        parser.error(f"--paper: no such file: {args.paper}")
+    return args
+
+
+def load_paper(path: Path) -> pd.DataFrame:
+    """The paper's Table 1: env_steps, task, method, mean, std (absent rows = '-' in the paper)."""
+    df = pd.read_csv(path)
+    missing = [c for c in ("env_steps", "task", "method", "mean", "std") if c not in df.columns]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {', '.join(missing)}")
+    return df
+
+
+def external_files(args: argparse.Namespace) -> list[Path]:
+    files = [] if args.no_external else default_files(reference_dir())
+    seen = {f.resolve() for f in files}
+    files += [f for f in args.external if f.resolve() not in seen]
+    return files
+
+
+# ----------------------------------------------------------------------------- cells
+
+def _read_at(steps: pd.Series) -> str:
+    values = sorted(set(int(s) for s in steps))
+    return ";".join(str(v) for v in values)
+
+
+def build_cells(columns: list[Column], ours: pd.DataFrame, ext: pd.DataFrame,
+                paper: pd.DataFrame) -> pd.DataFrame:
+    """One row per (column, budget, task): mean, sample std (ddof=1), n_seeds, source."""
+    rows = []
+    for col in columns:
+        for budget in BUDGETS:
+            for task in TASKS:
+                row = {"task": task, "method": col.method, "env_steps": budget, "column": col.label,
+                       "mean": np.nan, "std": np.nan, "n_seeds": 0, "read_at_env_step": ""}
+                if col.kind == "paper":
+                    hit = paper[(paper["method"] == col.method) & (paper["task"] == task)
+                                & (paper["env_steps"] == budget)]
+                    row.update(source="paper", n_seeds=pd.NA)
+                    if len(hit):
+                        row.update(mean=float(hit["mean"].iloc[0]), std=float(hit["std"].iloc[0]),
+                                   read_at_env_step=str(budget))
+                else:
+                    data = ours if col.kind == "ours" else ext
+                    hit = data[(data["method"] == col.method) & (data["task"] == task)
+                               & (data["env_steps"] == budget)]
+                    if col.kind == "ours":
+                        row["source"] = "ours"
+                    else:
+                        names = sorted(set(hit["origin"])) or ["-"]
+                        row["source"] = "external:" + ";".join(names)
+                    if len(hit):
+                        scores = hit["score"].to_numpy(float)
+                        row.update(mean=float(scores.mean()),
+                                   std=float(scores.std(ddof=1)) if len(scores) > 1 else np.nan,
+                                   n_seeds=len(scores), read_at_env_step=_read_at(hit["read_at_env_step"]))
+                row["cell"] = format_cell(row, col.kind, "md")
+                rows.append(row)
+    return pd.DataFrame(rows, columns=TABLE_COLUMNS)
+
+
+def format_cell(row: dict, kind: str, style: str) -> str:
+    pm = " ± " if style == "md" else r" $\pm$ "
+    if pd.isna(row["mean"]):
+        return "no run" if kind == "ours" else "-"
+    if kind == "paper":
+        return f"{row['mean']:.0f}{pm}{row['std']:.0f}"
+    std = "n/a" if pd.isna(row["std"]) else f"{row['std']:.0f}"
+    text = f"{row['mean']:.0f}{pm}{std} (n={row['n_seeds']})"
+    if row["read_at_env_step"] != str(row["env_steps"]):
+        text += "†" if style == "md" else r"$^\dagger$"
+    return text
+
+
+# ----------------------------------------------------------------------------- intervals
+
+def _per_task(scores: pd.DataFrame, label: str, budget: int) -> dict[str, np.ndarray]:
+    sel = scores[(scores["column"] == label) & (scores["env_steps"] == budget)]
+    return {t: sel.loc[sel["task"] == t, "score"].to_numpy(float) / MAX_RETURN
+            for t in TASKS if (sel["task"] == t).any()}
+
+
+def build_intervals(scores: pd.DataFrame, labels: list[str], focus: str | None) -> tuple[pd.DataFrame, list[str]]:
+    """IQM and mean (normalised by 1000) with stratified bootstrap CIs; probability of improvement.
+
+    `scores` holds per-run scores with a `column` label (ours and external; the paper gives only
+    mean and std, so it cannot enter run-level statistics).
+    """
+    rows, notes = [], []
+    for budget in BUDGETS:
+        for label in labels:
+            per_task = _per_task(scores, label, budget)
+            if not per_task:
+                continue
+            samples = list(per_task.values())
+            note = []
+            if len(per_task) < len(TASKS):
+                note.append(f"{len(per_task)}/{len(TASKS)} tasks")
+            singles = [t for t, s in per_task.items() if len(s) < 2]
+            if singles:
+                note.append("CI n/a: 1 run on " + ", ".join(singles))
+            base = {"env_steps": budget, "method": label, "versus": "", "n_tasks": len(per_task),
+                    "n_runs": int(sum(len(s) for s in samples)), "tasks": ";".join(per_task),
+                    "note": "; ".join(note)}
+            for name, point in (("iqm", stats.iqm(samples)), ("mean", stats.mean_of_task_means(samples))):
+                low, high = stats.stratified_bootstrap_ci(samples, statistic=name)
+                rows.append({**base, "statistic": name, "value": point, "ci_low": low, "ci_high": high})
+        if focus is None:
+            continue
+        x_all = _per_task(scores, focus, budget)
+        if not x_all:
+            notes.append(f"{budget_label(budget)}: no finished {focus} run, so no probability of improvement.")
+            continue
+        for label in labels:
+            if label == focus:
+                continue
+            y_all = _per_task(scores, label, budget)
+            common = [t for t in TASKS if t in x_all and t in y_all]
+            if not common:
+                continue
+            xs, ys = [x_all[t] for t in common], [y_all[t] for t in common]
+            low, high = stats.probability_of_improvement_ci(xs, ys)
+            singles = [t for t in common if min(len(x_all[t]), len(y_all[t])) < 2]
+            rows.append({"env_steps": budget, "method": focus, "statistic": "prob_improvement",
+                         "versus": label, "value": stats.probability_of_improvement(xs, ys),
+                         "ci_low": low, "ci_high": high, "n_tasks": len(common),
+                         "n_runs": int(sum(len(x) + len(y) for x, y in zip(xs, ys))),
+                         "tasks": ";".join(common),
+                         "note": ("CI n/a: 1 run on " + ", ".join(singles)) if singles else ""})
+    return pd.DataFrame(rows, columns=INTERVAL_COLUMNS), notes
+
+
+def _fmt_ci(value: float, low: float, high: float) -> str:
+    if pd.isna(low):
+        return f"{value:.3f} [CI n/a]"
+    return f"{value:.3f} [{low:.3f}, {high:.3f}]"
+
+
+# ----------------------------------------------------------------------------- rendering
+
+def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    def esc(s):
+        return str(s).replace("|", r"\|")
+    lines = ["| " + " | ".join(esc(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
+    return lines
+
+
+def tex_escape(text: str) -> str:
+    table = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+             "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+    return "".join(table.get(ch, ch) for ch in str(text))
+
+
+def _tex_table(header: list[str], rows: list[list[str]], blocks: list[int], caption: str) -> list[str]:
+    """booktabs tabular; `blocks` = row indices before which a \\midrule goes."""
+    lines = [r"\begin{table*}[t]", r"\centering", r"\scriptsize",
+             r"\begin{tabular}{" + "l" * 2 + "c" * (len(header) - 2) + "}", r"\toprule",
+             " & ".join(header) + r" \\", r"\midrule"]
+    for i, r in enumerate(rows):
+        if i in blocks and i > 0:
+            lines.append(r"\midrule")
+        lines.append(" & ".join(r) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", r"\caption{" + caption + "}", r"\end{table*}"]
+    return lines
+
+
+def rules(focus: str | None) -> list[str]:
+    return [
+        "Each cell is the mean ± sample standard deviation (ddof=1) over seeds of each run's score, "
+        "and n is the number of seeds; '± n/a' means a single seed. A run's score at a step is the mean "
+        "return of its evaluation episodes at that step, never a best episode or a maximum over training.",
+        "Our runs: a run is averaged in iff its meta.json status is 'finished' and its eval.csv has a row at "
+        "exactly that env step (our eval grid hits 100k and 500k exactly). A run trained for 500k also gives "
+        "its 100k evaluation; one run per seed (a run trained for exactly that budget is preferred). Runs that "
+        "are running, failed, pruned or stopped early are listed below, never averaged in.",
+        "'no run': no finished run of that method at that budget. '-': the source does not report that cell "
+        "(a '-' in the paper's Table 1, or no published curve for that task).",
+        "'(paper)' columns: numbers as printed in the paper's Table 1 (results/reference/paper_table1.csv).",
+        "External columns (published curves in the DrQ-v2 format; the shipped DrQ-v2 curves are included by "
+        "default, `--no-external` leaves them out): per seed, the last evaluation at or before the row's env "
+        "step (frames, action repeat included); seeds whose curve ends before that step are left out; † marks "
+        "a cell read before the exact step. The shipped DrQ-v2 curves evaluate every 20k frames, so 100k and "
+        "500k are read exactly.",
+        "Interval estimates (Agarwal et al. 2021): scores normalised by 1000; IQM = 25% trimmed mean of all "
+        "runs pooled over the tasks a method has; mean = mean over tasks of the per-task mean; 95% percentile "
+        f"stratified bootstrap CIs ({stats.N_RESAMPLES} resamples of runs within each task, seed {stats.SEED}); "
+        "CI n/a when some task has a single run. Aggregates over different task sets are not directly "
+        "comparable (see 'Tasks'). The paper's columns have no per-run data and are not in this section."
+        + (f" Probability of improvement P({focus} > Y) = Mann-Whitney U / (n_x n_y) per task, averaged over "
+           "the tasks both methods have." if focus else ""),
+    ]
+
+
+def render(columns, cells, intervals, interval_notes, runset, notes, missing, focus, no_runs, ext_files):
+    """Markdown and LaTeX text of the whole report."""
+    labels = [c.label for c in columns]
+    kinds = {c.label: c.kind for c in columns}
+    md = ["# Table 1: DMC scores at 100k and 500k environment steps", "",
+          "Generated by `python -m analysis.table` from the run records; do not edit by hand.", ""]
+    if no_runs:
+        md += ["**No finished runs found**: our columns are empty ('no run'); the paper's columns and "
+               "published curves are shown for reference.", ""]
+    if ext_files:
+        md += ["External curves: " + ", ".join(f"`{f.name}`" for f in ext_files) + ".", ""]
+
+    header = ["Env steps", "Task"] + labels
+    md_rows, tex_rows, blocks = [], [], []
+    for budget in BUDGETS:
+        blocks.append(len(md_rows))
+        for task in TASKS:
+            sel = cells[(cells["env_steps"] == budget) & (cells["task"] == task)].set_index("column")
+            md_rows.append([budget_label(budget), task] + [sel.loc[c, "cell"] for c in labels])
+            tex_rows.append([budget_label(budget).upper(), tex_escape(task)]
+                            + [format_cell(sel.loc[c].to_dict(), kinds[c], "tex") for c in labels])
+    md += ["## Mean ± std over seeds", ""] + _md_table(header, md_rows) + [""]
+
+    iv_header = ["Env steps", "Method", "Tasks", "Runs", "IQM [95% CI]", "Mean [95% CI]", "Note"]
+    iv_md, iv_tex = [], []
+    for (budget, method), g in intervals[intervals["statistic"] != "prob_improvement"].groupby(
+            ["env_steps", "method"], sort=False):
+        g = g.set_index("statistic")
+        cells_ = [budget_label(budget), method, str(g.loc["iqm", "n_tasks"]), str(g.loc["iqm", "n_runs"]),
+                  _fmt_ci(*g.loc["iqm", ["value", "ci_low", "ci_high"]]),
+                  _fmt_ci(*g.loc["mean", ["value", "ci_low", "ci_high"]]), g.loc["iqm", "note"] or ""]
+        iv_md.append(cells_)
+        iv_tex.append([tex_escape(c) for c in cells_])
+    poi = intervals[intervals["statistic"] == "prob_improvement"]
+    poi_header = ["Env steps", "Y", f"P({focus} > Y) [95% CI]", "Tasks", "Note"]
+    poi_md = [[budget_label(r.env_steps), r.versus, _fmt_ci(r.value, r.ci_low, r.ci_high), str(r.n_tasks),
+               r.note] for r in poi.itertuples()]
+
+    md += ["## Interval estimates (Agarwal et al. 2021)", "",
+           "Normalised score (return / 1000), across tasks; ours and external curves (per-run data only).", ""]
+    md += (_md_table(iv_header, iv_md) if iv_md else ["No per-run data at 100k or 500k."]) + [""]
+    if focus is None:
+        md += [f"Probability of improvement skipped: no `{FOCUS_METHOD}` runs.", ""]
+    else:
+        md += ["### Probability of improvement", ""]
+        md += (_md_table(poi_header, poi_md) if poi_md else ["No method to compare with."]) + [""]
+    md += [f"- {n}" for n in interval_notes] + ([""] if interval_notes else [])
+
+    md += ["## Notes", ""] + [f"{i}. {r}" for i, r in enumerate(rules(focus), 1)] + [""]
+    if notes:
+        md += ["## Runs not averaged in", ""] + [f"- {n}" for n in notes] + [""]
+    if runset.skipped:
+        md += ["## Skipped (bad input, never averaged in)", ""]
+        md += [f"- `{s.path}`: {s.reason}" for s in runset.skipped] + [""]
+    outside = runset.runs[~runset.runs["task"].isin(TASKS)]
+    if len(outside):
+        md += [f"{len(outside)} run(s) on tasks outside Table 1 are not shown: "
+               + ", ".join(sorted(set(outside["task"]))) + ".", ""]
+    if missing:
+        md += ["## Cells with no run yet", "", "Each line fills one cell:", "", "```"] + missing + ["```", ""]
+
+    tex = ["% Generated by `python -m analysis.table`; do not edit by hand.",
+           "% Requires \\usepackage{booktabs}."]
+    tex += _tex_table([r"Steps", "Task"] + [tex_escape(c) for c in labels], tex_rows, blocks,
+                      r"Mean $\pm$ sample std over seeds (n seeds) of the evaluation return at exactly "
+                      r"100k and 500k environment steps. `no run': no finished run yet; `-': not reported "
+                      r"by that source; $^\dagger$: read at the last evaluation before that step.")
+    if iv_tex:
+        tex += [""] + _tex_table([tex_escape(h) for h in iv_header], iv_tex, [], r"IQM and mean normalised "
+                                 r"score (return / 1000) across tasks with 95\% stratified bootstrap "
+                                 r"confidence intervals (Agarwal et al.\ 2021).")
+    if poi_md:
+        tex += [""] + _tex_table([tex_escape(h) for h in poi_header], [[tex_escape(c) for c in r] for r in poi_md],
+                                 [], r"Probability of improvement (Agarwal et al.\ 2021).")
+    tex += ["", r"\begin{itemize}\footnotesize"] + [r"\item " + tex_escape(r.replace("`", "")) for r in rules(focus)]
+    tex += [r"\item " + tex_escape(n) for n in notes]
+    tex += [r"\item skipped: " + tex_escape(f"{s.path}: {s.reason}") for s in runset.skipped]
+    tex += [r"\end{itemize}"]
+    return "\n".join(md) + "\n", "\n".join(tex).replace("±", r"$\pm$").replace("†", r"$^\dagger$") + "\n"
+
+
+# ----------------------------------------------------------------------------- main
+
+def collect(args) -> dict:
+    """Everything the table and the figures need, from the run roots and the reference files."""
+    runset: RunSet = load_runs(args.runs)
+    ext_files = external_files(args)
+    curves = load_external(ext_files)
+    ours, ext, notes = [], [], []
+    for budget in BUDGETS:
+        scores, budget_notes = scores_at_budget(runset, budget)
+        ours.append(scores)
+        notes += [n for n in budget_notes if n not in notes]
+        ext.append(external_scores_at_budget(curves, budget))
+    ours = pd.concat(ours, ignore_index=True)
+    ext = pd.concat(ext, ignore_index=True)
+
+    # --methods fixes the columns; by default the suite's methods, then any other label found.
+    our_labels = list(args.methods) if args.methods else \
+        list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
+    columns = [Column(m, "ours", m) for m in our_labels]
+    for m in sorted(set(ext["method"]) | set(curves["method"])):
+        columns.append(Column(m if m not in our_labels else f"{m} (external)", "external", m))
+    paper = load_paper(args.paper)
+    columns += [Column(f"{m} (paper)", "paper", m) for m in PAPER_METHODS]
+
+    # Per-run scores under their column label, for interval estimates and Fig. 3.
+    label_of = {(c.kind, c.method): c.label for c in columns}
+    run_scores = pd.concat([ours.assign(column=[label_of[("ours", m)] for m in ours["method"]]),
+                            ext.assign(column=[label_of[("external", m)] for m in ext["method"]])],
+                           ignore_index=True)
+    return dict(runset=runset, ext_files=ext_files, curves=curves, ours=ours, ext=ext, notes=notes,
+                columns=columns, paper=paper, run_scores=run_scores)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        data = collect(args)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    runset, columns, ours = data["runset"], data["columns"], data["ours"]
+    for s in runset.skipped:
+        print(f"skipped {s.path}: {s.reason}", file=sys.stderr)
+
+    cells = build_cells(columns, ours, data["ext"], data["paper"])
+    focus = FOCUS_METHOD if (ours["method"] == FOCUS_METHOD).any() else None
+    labels = [c.label for c in columns if c.kind != "paper"]
+    intervals, interval_notes = build_intervals(data["run_scores"], labels, focus)
+    no_runs = ours.empty
+    our_cells = cells[cells["source"] == "ours"]
+    missing = [f"make reproduce TASKS={r.task} METHODS={r.method} BUDGET={r.env_steps}"
+               for r in our_cells[our_cells["n_seeds"] == 0].itertuples()]
+    md, tex = render(columns, cells, intervals, interval_notes, runset, data["notes"], missing, focus,
+                     no_runs, data["ext_files"])
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    paths = {name: args.out / name for name in ("table.md", "table.tex", "table.csv", "table_intervals.csv")}
+    paths["table.md"].write_text(md)
+    paths["table.tex"].write_text(tex)
+    cells.to_csv(paths["table.csv"], index=False)
+    intervals.to_csv(paths["table_intervals.csv"], index=False)
+
+    used = ours["origin"].nunique()
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    print(f"runs: {used} averaged in, {len(data['notes'])} not averaged in (see notes), "
+          f"{len(runset.skipped)} skipped as bad input; external files: {len(data['ext_files'])}; "
+          f"{len(missing)} cells with no run")
+    if no_runs:
+        print(f"no finished runs under {' '.join(str(r) for r in args.runs)}: "
+              "wrote the table with the paper's columns and empty cells")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

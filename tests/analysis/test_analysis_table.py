@@ -1,0 +1,151 @@
+import re
+
+import pandas as pd
+import pytest
+
+from analysis import BUDGETS, DEFAULT_METHODS, PAPER_METHODS, TASKS
+from analysis.table import main
+
+
+def run_table(tmp_path, runs, *extra):
+    out = tmp_path / "out"
+    assert main(["--runs", str(runs), "--out", str(out), *extra]) == 0
+    return out
+
+
+def md_tables(md: str) -> list[list[list[str]]]:
+    """Pipe tables of a markdown text, as lists of rows of cells."""
+    tables, current = [], []
+    for line in md.splitlines() + [""]:
+        if line.startswith("|"):
+            current.append([c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]])
+        elif current:
+            tables.append(current)
+            current = []
+    return tables
+
+
+def cell(csv, task, column, budget):
+    row = csv[(csv["task"] == task) & (csv["column"] == column) & (csv["env_steps"] == budget)]
+    assert len(row) == 1
+    return row.iloc[0]
+
+
+def test_aggregation_on_fixture_runs(tmp_path, fixture_runs, capsys):
+    out = run_table(tmp_path, fixture_runs, "--no-external")
+    csv = pd.read_csv(out / "table.csv")
+    c = cell(csv, "cartpole_swingup", "ccfdm", 100_000)
+    assert (c["mean"], c["std"], c["n_seeds"], c["source"]) == (800.0, 100.0, 3, "ours")
+    assert c["read_at_env_step"] == 100_000 and c["cell"] == "800 ± 100 (n=3)"
+    one = cell(csv, "cartpole_swingup", "curl", 100_000)
+    assert one["cell"] == "600 ± n/a (n=1)" and pd.isna(one["std"])
+    w = cell(csv, "walker_walk", "ccfdm", 500_000)
+    assert (w["mean"], w["n_seeds"]) == (625.0, 2)
+    assert w["std"] == pytest.approx(pd.Series([500.0, 750.0]).std())
+    assert cell(csv, "walker_walk", "ccfdm", 100_000)["mean"] == 125.0
+    assert cell(csv, "finger_spin", "ccfdm", 100_000)["cell"] == "no run"
+    assert cell(csv, "walker_walk", "curl", 500_000)["cell"] == "no run"  # only a running run
+    paper = cell(csv, "cartpole_swingup", "CCFDM (paper)", 100_000)
+    assert (paper["mean"], paper["std"], paper["source"]) == (785, 87, "paper")
+    assert cell(csv, "cartpole_swingup", "SLAC (paper)", 100_000)["cell"] == "-"
+    assert {"task", "method", "env_steps", "mean", "std", "n_seeds", "source", "read_at_env_step"} <= set(csv)
+    assert len(csv) == len(TASKS) * len(BUDGETS) * (len(DEFAULT_METHODS) + len(PAPER_METHODS))
+
+    md = (out / "table.md").read_text()
+    assert "seed_4 (failed, last env_step 100000)" in md
+    assert "(running, last env_step 300000)" in md
+    assert "make reproduce TASKS=finger_spin METHODS=ccfdm BUDGET=100000" in md
+    assert "TASKS=cartpole_swingup METHODS=ccfdm BUDGET=100000" not in md  # that cell has runs
+    stdout = capsys.readouterr().out
+    assert "table.md" in stdout and "averaged in" in stdout
+
+
+def test_markdown_and_latex_parse(tmp_path, fixture_runs):
+    out = run_table(tmp_path, fixture_runs)
+    tables = md_tables((out / "table.md").read_text())
+    assert len(tables) == 3  # mean ± std, intervals, probability of improvement
+    for rows in tables:
+        assert len({len(r) for r in rows}) == 1
+    main_table = tables[0]
+    assert main_table[0][:3] == ["Env steps", "Task", "ccfdm"] and "DrQ-v2" in main_table[0]
+    assert len(main_table) == 2 + len(TASKS) * len(BUDGETS)
+
+    tex = (out / "table.tex").read_text()
+    assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == 3
+    assert tex.count(r"\begin{table*}") == tex.count(r"\end{table*}")
+    for block in re.findall(r"\\begin\{tabular\}\{(\w+)\}(.*?)\\end\{tabular\}", tex, re.S):
+        spec, body = block
+        rows = [ln for ln in body.strip().splitlines() if ln.endswith(r"\\")]
+        assert rows and all(len(re.findall(r"(?<!\\)&", r)) == len(spec) - 1 for r in rows)
+    assert "800 $\\pm$ 100 (n=3)" in tex and "cartpole\\_swingup" in tex
+
+
+def test_intervals(tmp_path, fixture_runs):
+    out = run_table(tmp_path, fixture_runs)
+    iv = pd.read_csv(out / "table_intervals.csv")
+    ccfdm = iv[(iv["method"] == "ccfdm") & (iv["statistic"] == "iqm") & (iv["env_steps"] == 100_000)].iloc[0]
+    assert ccfdm["n_tasks"] == 2 and ccfdm["n_runs"] == 5  # 3 cartpole + 2 walker
+    assert ccfdm["value"] == pytest.approx(pd.Series([0.7, 0.8, 0.9, 0.1, 0.15]).pipe(
+        lambda s: s.sort_values().iloc[1:4].mean()))
+    assert ccfdm["ci_low"] <= ccfdm["value"] <= ccfdm["ci_high"]
+    drq = iv[(iv["method"] == "DrQ-v2") & (iv["statistic"] == "iqm") & (iv["env_steps"] == 500_000)].iloc[0]
+    assert drq["n_tasks"] == 4 and drq["n_runs"] == 40 and drq["ci_low"] < drq["value"] < drq["ci_high"]
+    poi = iv[iv["statistic"] == "prob_improvement"]
+    vs_curl = poi[(poi["versus"] == "curl") & (poi["env_steps"] == 100_000)].iloc[0]
+    assert vs_curl["value"] == 1.0  # cartpole only (curl has no walker run): 700, 800, 900 all > 600
+    assert "CI n/a" in vs_curl["note"]
+    assert set(poi["versus"]) == {"curl", "DrQ-v2"}
+
+
+def test_no_runs_still_writes_everything(tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    out = run_table(tmp_path, empty)
+    for name in ("table.md", "table.tex", "table.csv", "table_intervals.csv"):
+        assert (out / name).is_file()
+    md = (out / "table.md").read_text()
+    assert "No finished runs found" in md and "Probability of improvement skipped" in md
+    assert md.count("make reproduce") == len(TASKS) * len(BUDGETS) * len(DEFAULT_METHODS)
+    csv = pd.read_csv(out / "table.csv")
+    assert (csv.loc[csv["source"] == "ours", "cell"] == "no run").all()
+    assert cell(csv, "finger_spin", "CCFDM (paper)", 500_000)["mean"] == 906
+    assert "no finished runs" in capsys.readouterr().out
+
+
+def test_bad_runs_are_footnoted(tmp_path, make_run):
+    root = tmp_path / "runs"
+    make_run(root, "reacher_easy", "ccfdm", 1, 100_000, {100_000: 500.0})
+    bad = make_run(root, "reacher_easy", "ccfdm", 2, 100_000, {100_000: 900.0})
+    (bad / "eval.csv").write_text((bad / "eval.csv").read_text()[:-8])  # truncated mid-row
+    out = run_table(tmp_path, root, "--no-external")
+    md = (out / "table.md").read_text()
+    assert "Skipped (bad input" in md and "seed_2" in md
+    assert cell(pd.read_csv(out / "table.csv"), "reacher_easy", "ccfdm", 100_000)["cell"] == "500 ± n/a (n=1)"
+
+
+def test_cli_errors_name_the_option(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["--runs", str(tmp_path / "nope")])
+    assert "--runs" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--external", str(tmp_path / "nope.csv")])
+    assert "--external" in capsys.readouterr().err
+
+
+def test_module_entry_point_and_no_torch(tmp_path, fixture_runs, repo):
+    """`make table` runs exactly `python -m analysis.table`; the package must not pull in torch."""
+    import subprocess
+    import sys
+
+    code = ("import runpy, sys; sys.argv = ['analysis.table', '--runs', sys.argv[1], '--out', sys.argv[2]]\n"
+            "rc = 0\n"
+            "try: runpy.run_module('analysis.table', run_name='__main__')\n"
+            "except SystemExit as e: rc = e.code\n"
+            "import analysis.curves\n"
+            "assert 'torch' not in sys.modules, 'analysis imported torch'; sys.exit(rc)")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", code, str(fixture_runs), str(out)], cwd=repo,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "Warning" not in proc.stderr
+    assert (out / "table.md").is_file() and "wrote" in proc.stdout

@@ -1,0 +1,135 @@
+"""The SAC core on fixed batches: the critic learns, the actor never moves the conv, EMA arithmetic."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from ccfdm.nets import soft_update
+from ccfdm.replay import Batch
+from ccfdm.sac import SACAgent
+
+OBS = (9, 56, 56)
+
+
+class FixedReplay:
+    def __init__(self, batch):
+        self.batch = batch
+
+    def sample(self, batch_size, device=None):
+        return self.batch
+
+
+def fixed_batch(b=16, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return Batch(
+        obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
+        action=torch.rand(b, 1, generator=g) * 2 - 1,
+        reward=torch.rand(b, 1, generator=g),
+        discount=torch.ones(b, 1),
+        next_obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
+    )
+
+
+def make_agent(**kw):
+    torch.manual_seed(0)
+    args = dict(crop_size=56, augmentation="none", hidden_dim=64, batch_size=16)
+    args.update(kw)
+    return SACAgent(OBS, (1,), "cpu", **args)
+
+
+def critic_loss_on(agent, batch):
+    ctx = agent.make_context(batch, env_step=0)
+    with torch.no_grad():
+        z = agent.critic_target.encoder(ctx.next_obs[0])
+        target = agent.td_target(batch.reward, batch.discount, ctx.next_obs[0], z)
+        loss, _ = agent.critic_loss(ctx, target)
+    return float(loss)
+
+
+def test_update_on_a_fixed_batch_lowers_the_critic_loss():
+    agent = make_agent()
+    replay = FixedReplay(fixed_batch())
+    before = critic_loss_on(agent, replay.batch)
+    for _ in range(30):
+        agent.update(replay, env_step=0)
+    assert critic_loss_on(agent, replay.batch) < 0.5 * before
+
+
+def test_actor_step_leaves_the_conv_untouched_and_trains_the_actor():
+    agent = make_agent(critic_lr=0.0)  # critic step moves nothing, so any conv change would be the actor's
+    conv_before = copy.deepcopy(agent.critic.encoder.trunk.state_dict())
+    actor_before = copy.deepcopy(agent.actor.state_dict())
+    metrics = agent.update(FixedReplay(fixed_batch()), env_step=0)
+    assert "actor_loss" in metrics, "the first update trains the actor"
+    for k, v in agent.critic.encoder.trunk.state_dict().items():
+        assert torch.equal(v, conv_before[k]), k
+    assert any(not torch.equal(v, actor_before[k]) for k, v in agent.actor.state_dict().items())
+    # the actor owns no conv parameter: it reads the critic's conv output (tied weights)
+    assert not any(p is q for p in agent.actor.parameters() for q in agent.critic.encoder.trunk.parameters())
+
+
+def test_actor_and_temperature_every_second_update():
+    agent = make_agent()
+    replay = FixedReplay(fixed_batch())
+    assert "actor_loss" in agent.update(replay, 0)
+    assert "actor_loss" not in agent.update(replay, 0)
+    assert "actor_loss" in agent.update(replay, 0)
+
+
+def test_soft_update_arithmetic():
+    net, target = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.fill_(1.0)
+        for p in target.parameters():
+            p.fill_(3.0)
+    soft_update(net, target, 0.05)
+    for p in target.parameters():
+        assert torch.allclose(p, torch.full_like(p, 0.05 * 1.0 + 0.95 * 3.0))
+
+
+def test_target_ema_uses_head_and_encoder_taus():
+    agent = make_agent(critic_tau=0.01, encoder_tau=0.05)
+    with torch.no_grad():
+        for p in agent.critic.parameters():
+            p.fill_(1.0)
+        for p in agent.critic_target.parameters():
+            p.fill_(0.0)
+    agent.update_target()
+    for p in agent.critic_target.Q1.parameters():
+        assert torch.allclose(p, torch.full_like(p, 0.01))
+    for p in agent.critic_target.encoder.parameters():
+        assert torch.allclose(p, torch.full_like(p, 0.05))
+
+
+def test_log_std_bounds_and_squashed_actions():
+    agent = make_agent()
+    conv = agent.critic.encoder.trunk(fixed_batch().obs) * 1e3  # extreme features
+    mu, pi, log_pi, log_std = agent.actor(conv.detach())
+    assert log_std.min() >= -10 - 1e-5 and log_std.max() <= 2 + 1e-5
+    assert pi.abs().max() <= 1 and mu.abs().max() <= 1 and torch.isfinite(log_pi).all()
+
+
+def test_checkpoint_round_trip_restores_identical_updates():
+    a = make_agent()
+    replay = FixedReplay(fixed_batch())
+    a.update(replay, 0)
+    state = copy.deepcopy(a.state_dict())
+    b = make_agent(init_temperature=0.5)
+    b.load_state_dict(state)
+    torch.manual_seed(7)
+    ma = a.update(replay, 0)
+    torch.manual_seed(7)
+    mb = b.update(replay, 0)
+    assert float(ma["critic_loss"]) == float(mb["critic_loss"])
+    with pytest.raises(ValueError, match="agent"):
+        make_agent(name="other").load_state_dict(state)
+
+
+def test_act_centre_crops_and_is_deterministic_in_eval():
+    agent = make_agent()
+    obs = np.random.default_rng(0).integers(0, 256, OBS, dtype=np.uint8)
+    a1, a2 = agent.act(obs, eval_mode=True), agent.act(obs, eval_mode=True)
+    assert a1.shape == (1,) and np.array_equal(a1, a2)

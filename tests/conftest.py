@@ -1,0 +1,40 @@
+import os
+
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("RERUN", "off")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _headless_gl():
+    """Pick the GL backend once (EGL, else OSMesa) so each test's env needs no probe."""
+    from ccfdm.envs import configure_gl
+
+    configure_gl()
+
+
+# ---- small real configurations for CPU tests (short budgets, small batches: fast, not meaningful scores)
+
+# 64x64 frames cropped to 56 and a 1024 shadow map render several times faster than the protocol's
+# 100x100; the code paths are the same.
+FAST_PIXELS = ["agent.render_size=64", "agent.crop_size=56", "env.shadow_size=1024"]
+
+
+def make_tiny_cfg(run_dir, *overrides, agent="sac_pixel", env_steps=1000, fast=True):
+    base = [
+        f"agent={agent}", "task=cartpole_swingup", "seed=3", f"env_steps={env_steps}",
+        f"run_dir={run_dir}", "agent.batch_size=8", "train.warmup_agent_steps=40",
+        "train.eval_every_env_steps=1000", "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000",
+        "train.log_every_updates=20", "train.replay_capacity=2000", "train.progress=false",
+    ]
+    if fast and agent != "sac_state":
+        base += FAST_PIXELS if agent != "sac_pixel" else ["agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024"]
+    from ccfdm.cfg import compose
+
+    return compose(base + list(overrides))
+
+
+@pytest.fixture
+def tiny_cfg():
+    return make_tiny_cfg
