@@ -152,4 +152,6 @@ class Actor(nn.Module):
 @torch.no_grad()
 def soft_update(net: nn.Module, target: nn.Module, tau: float) -> None:
     """theta_target <- tau * theta + (1 - tau) * theta_target (Polyak / EMA)."""
-    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), tau)
+    params = list(net.parameters())
+    if params:  # the identity encoder of state agents has none
+        torch._foreach_lerp_(list(target.parameters()), params, tau)

@@ -240,7 +240,7 @@ class Trainer:
                 action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
             else:
                 action = self.agent.act(obs, eval_mode=False)
-                self.last_metrics = self.agent.update(self.replay, self.env_step)
+                self.last_metrics.update(self.agent.update(self.replay, self.env_step))  # latest of each
                 if self.agent.num_updates % tc.log_every_updates == 0:
                     self._log_train((self.env_step - seg_step) / max(time.time() - seg_t, 1e-9))
             obs, reward, done, discount = self.env.step(action)

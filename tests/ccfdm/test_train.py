@@ -1,0 +1,193 @@
+"""The training loop on real dm_control: records, exact kill-and-resume, bad input, failures."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from ccfdm.cfg import compose, validate
+from ccfdm.train import RunFailed, run
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def read_eval(run_dir):
+    with open(Path(run_dir) / "eval.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_short_real_run_writes_all_records(tmp_path, tiny_cfg):
+    run_dir = tmp_path / "run"
+    record = run(tiny_cfg(run_dir, env_steps=2000))
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["end_time"]
+    for key in ("commit", "dirty", "versions", "device", "host", "seed", "start_time", "gl_renderer", "shadow_size"):
+        assert key in meta, key
+    assert set(meta["versions"]) >= {"torch", "mujoco", "dm_control", "python"}
+    assert meta["shadow_size"] == 1024 and meta["action_repeat"] == 8
+    rows = read_eval(run_dir)
+    assert [int(r["env_step"]) for r in rows] == [0, 1000, 2000]
+    assert [int(r["agent_step"]) for r in rows] == [0, 125, 250]
+    assert all(len(r["episode_returns"].split(";")) == 1 for r in rows)
+    train_rows = list(csv.DictReader(open(run_dir / "train.csv")))
+    assert train_rows and {"critic_loss", "actor_loss", "alpha", "entropy", "steps_per_s"} <= set(train_rows[0])
+    assert (run_dir / "config.yaml").exists() and record.checkpoint_path.exists()
+    # a finished run is never re-run or overwritten
+    before = (run_dir / "eval.csv").read_bytes()
+    run(tiny_cfg(run_dir, env_steps=2000))
+    assert (run_dir / "eval.csv").read_bytes() == before
+
+
+@pytest.mark.slow
+def test_state_agent_runs(tmp_path, tiny_cfg):
+    run(tiny_cfg(tmp_path / "state", agent="sac_state"))
+    assert json.loads((tmp_path / "state" / "meta.json").read_text())["status"] == "finished"
+
+
+RESUME_ARGS = [
+    "agent=sac_pixel", "task=cartpole_swingup", "seed=5", "env_steps=3000", "agent.batch_size=8",
+    "agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024", "train.warmup_agent_steps=40",
+    "train.eval_every_env_steps=1000", "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000",
+    "train.log_every_updates=25", "train.replay_capacity=2000", "train.progress=false",
+]
+
+
+def launch(run_dir):
+    return subprocess.Popen([sys.executable, "-m", "ccfdm.train", *RESUME_ARGS, f"run_dir={run_dir}"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+@pytest.mark.slow
+def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
+    reference, killed = tmp_path / "reference", tmp_path / "killed"
+    ref = launch(reference)
+    proc = launch(killed)
+    # SIGKILL once the run is past its first checkpoint after training started (mid-training).
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if (killed / "eval.csv").exists() and len(read_eval(killed)) >= 2:
+            break
+        time.sleep(0.2)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert json.loads((killed / "meta.json").read_text())["status"] == "running"
+    resumed = launch(killed)
+    assert resumed.wait(timeout=600) == 0, resumed.stderr.read().decode()[-2000:]
+    assert ref.wait(timeout=600) == 0, ref.stderr.read().decode()[-2000:]
+    meta = json.loads((killed / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["resumed_at_env_step"] is not None
+    a, b = read_eval(reference), read_eval(killed)
+    assert [int(r["env_step"]) for r in b] == [0, 1000, 2000, 3000], "each eval step exactly once"
+    assert [r["episode_returns"] for r in a] == [r["episode_returns"] for r in b]
+
+
+@pytest.mark.parametrize("override, field", [
+    ("agent.batch_size=0", "agent.batch_size"),
+    ("agent.batch_size=-4", "agent.batch_size"),
+    ("train.replay_capacity=4", "train.replay_capacity"),
+    ("action_repeat=0", "action_repeat"),
+    ("env_steps=-1000", "env_steps"),
+    ("train.eval_every_env_steps=3000", "train.eval_every_env_steps"),  # does not divide 1000
+    ("train.eval_every_env_steps=1004", "train.eval_every_env_steps"),  # not a multiple of AR 8
+    ("env_steps=1004", "env_steps"),
+    ("train.eval_episodes=0", "train.eval_episodes"),
+    ("agent.augmentation=flip", "agent.augmentation"),
+    ("agent.critic_tau=1.5", "agent.critic_tau"),
+    ("env.gl=vulkan", "env.gl"),
+    ("train.warmup_agent_steps=0", "train.warmup_agent_steps"),
+])
+def test_invalid_values_name_the_field_before_any_build(tmp_path, tiny_cfg, override, field, monkeypatch):
+    import ccfdm.envs
+
+    def no_env(*a, **k):
+        raise AssertionError("an environment was built before validation")
+
+    monkeypatch.setattr(ccfdm.envs, "DMCEnv", no_env)
+    cfg = tiny_cfg(tmp_path / "bad", override)
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        run(cfg)
+    assert not (tmp_path / "bad" / "meta.json").exists()
+
+
+def test_unknown_task_lists_valid_tasks(tmp_path, tiny_cfg):
+    with pytest.raises(ValueError, match=r"task: unknown dm_control task 'cartpole_spin'.*cartpole_swingup"):
+        validate(tiny_cfg(tmp_path, "task=cartpole_spin", "action_repeat=8"))
+
+
+def test_unknown_agent_lists_valid_agents():
+    with pytest.raises(ValueError, match=r"agent: unknown agent 'sac_magic'; valid agents: .*sac_pixel"):
+        compose(["agent=sac_magic"])
+
+
+def test_unknown_agent_on_the_command_line_lists_valid_agents():
+    out = subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_magic"], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode != 0 and "sac_pixel" in out.stderr and "sac_state" in out.stderr
+
+
+def test_task_without_protocol_action_repeat_asks_for_one(tmp_path, tiny_cfg):
+    with pytest.raises(Exception, match="action_repeat"):
+        validate(tiny_cfg(tmp_path, "task=hopper_hop"))
+
+
+@pytest.mark.slow
+def test_other_dm_control_task_by_name(tmp_path, tiny_cfg):
+    run(tiny_cfg(tmp_path / "hop", "task=hopper_stand", "action_repeat=4", agent="sac_state"))
+    meta = json.loads((tmp_path / "hop" / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["action_repeat"] == 4
+
+
+def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, tiny_cfg):
+    run_dir = tmp_path / "corrupt"
+    cfg = tiny_cfg(run_dir)
+    from ccfdm.records import RunRecord, config_fingerprint
+    from omegaconf import OmegaConf
+
+    rec = RunRecord(run_dir)
+    rec.write_meta(status="running", config_fingerprint=config_fingerprint(OmegaConf.to_container(cfg, resolve=True)))
+    rec.checkpoint_dir.mkdir(parents=True)
+    rec.checkpoint_path.write_bytes(b"not a checkpoint")
+    with pytest.raises(RuntimeError, match="corrupt"):
+        run(cfg)
+    assert rec.checkpoint_path.read_bytes() == b"not a checkpoint"
+
+
+def test_different_config_in_an_existing_run_dir_is_refused(tmp_path, tiny_cfg):
+    from ccfdm.records import RunRecord
+
+    rec = RunRecord(tmp_path / "taken")
+    rec.write_meta(status="running", config_fingerprint="0123456789abcdef")
+    with pytest.raises(ValueError, match="run_dir: .* different config"):
+        run(tiny_cfg(tmp_path / "taken"))
+
+
+@pytest.mark.slow
+def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, tiny_cfg, monkeypatch):
+    from ccfdm.sac import SACAgent
+
+    real_update = SACAgent.update
+
+    def poisoned(self, replay, env_step):
+        metrics = real_update(self, replay, env_step)
+        if env_step >= 1400:
+            metrics["critic_loss"] = torch.tensor(float("nan"))
+        return metrics
+
+    monkeypatch.setattr(SACAgent, "update", poisoned)
+    run_dir = tmp_path / "nan"
+    with pytest.raises(RunFailed, match="critic_loss"):
+        run(tiny_cfg(run_dir, env_steps=2000))
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "failed"
+    assert meta["failure"]["loss"] == "critic_loss" and meta["failure"]["env_step"] >= 1400
+    assert meta["failure"]["last_good_checkpoint_env_step"] == 1000
+    state = torch.load(run_dir / "checkpoints" / "latest.pt", weights_only=False)
+    assert state["counters"]["env_step"] == 1000
