@@ -66,8 +66,12 @@ def _positive_int(value, field: str, allow_zero: bool = False) -> int:
 def validate(cfg: DictConfig) -> None:
     """Check every field the run depends on; the first problem raises ValueError naming it."""
     from ccfdm.augment import AUGMENTATIONS
+    from ccfdm.envs import configure_gl
     from ccfdm.protocol import split_task
 
+    if cfg.env.gl not in ("auto", "egl", "osmesa"):
+        raise ValueError(f"env.gl: must be auto, egl or osmesa, got {cfg.env.gl!r}")
+    configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl)  # before dm_control is imported
     split_task(cfg.task)  # unknown task -> lists valid ones
     if cfg.agent.get("name") not in agent_names():
         raise ValueError(f"agent: unknown agent {cfg.agent.get('name')!r}; valid agents: {', '.join(agent_names())}")
@@ -93,12 +97,13 @@ def validate(cfg: DictConfig) -> None:
     _positive_int(e.frame_stack, "env.frame_stack")
     if e.shadow_size is not None:
         _positive_int(e.shadow_size, "env.shadow_size")
-    if e.gl not in ("auto", "egl", "osmesa"):
-        raise ValueError(f"env.gl: must be auto, egl or osmesa, got {e.gl!r}")
     if a.obs_type not in ("pixels", "state"):
         raise ValueError(f"agent.obs_type: must be pixels or state, got {a.obs_type!r}")
     if a.augmentation not in AUGMENTATIONS:
         raise ValueError(f"agent.augmentation: {a.augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
+    if a.obs_type == "pixels" and a.augmentation != "crop" and a.render_size != a.crop_size:
+        raise ValueError(f"agent.crop_size: {a.crop_size} must equal agent.render_size {a.render_size} "
+                         f"without random crops (augmentation {a.augmentation})")
     if a.obs_type == "pixels" and a.augmentation == "crop" and a.render_size < a.crop_size:
         raise ValueError(f"agent.render_size: {a.render_size} is smaller than agent.crop_size {a.crop_size}")
     for field in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature"):

@@ -55,6 +55,14 @@ def configure_gl(preferred: str | None = None) -> str:
     )
 
 
+def import_suite():
+    """dm_control.suite, imported only after a GL backend is chosen (dm_control fixes it at import)."""
+    configure_gl()
+    from dm_control import suite
+
+    return suite
+
+
 def gl_renderer_string(physics) -> str:
     """The GL_RENDERER string of the context that rendered (e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)')."""
     try:
@@ -95,10 +103,9 @@ class DMCEnv:
         camera_id: int = 0,
         shadow_size: int | None = None,
     ):
-        from dm_control import suite
-
         from ccfdm.protocol import split_task
 
+        suite = import_suite()
         domain, task_name = split_task(task)
         self.task = task
         self.action_repeat = action_repeat

@@ -34,8 +34,9 @@ def action_repeat_for(task: str) -> int:
 
 def split_task(task: str) -> tuple[str, str]:
     """'ball_in_cup_catch' -> ('ball_in_cup', 'catch'): the domain is the longest known prefix."""
-    from dm_control import suite
+    from ccfdm.envs import import_suite
 
+    suite = import_suite()
     for domain, task_name in suite.ALL_TASKS:
         if f"{domain}_{task_name}" == task:
             return domain, task_name
@@ -44,6 +45,7 @@ def split_task(task: str) -> tuple[str, str]:
 
 
 def known_tasks() -> list[str]:
-    from dm_control import suite
+    from ccfdm.envs import import_suite
 
+    suite = import_suite()
     return sorted(f"{d}_{t}" for d, t in suite.ALL_TASKS)

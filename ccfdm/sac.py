@@ -43,7 +43,10 @@ class UpdateContext:
     next_obs: list[torch.Tensor]  # K augmented views of next_obs (K = num_target_augs)
     env_step: int
     update: int  # 1-based count of updates
+    obs_conv: torch.Tensor | None = None  # critic trunk on obs[0] before the critic step (with grad)
     target_z_next: list[torch.Tensor] = field(default_factory=list)  # target encoder on next_obs views
+    target_updated: bool = False  # True once this update's EMA step ran (target_z_next is then stale)
+    extra: dict[str, torch.Tensor] = field(default_factory=dict)  # agent-specific views (e.g. CURL's positive)
     metrics: dict[str, torch.Tensor] = field(default_factory=dict)
 
 
@@ -100,6 +103,7 @@ class SACAgent:
         aux_lr: float = 1e-3,
         aux_merged: bool = False,
         double_encoder_step: bool = False,
+        actor_reuses_critic_conv: bool = False,
     ):
         if augmentation not in AUGMENTATIONS:
             raise ValueError(f"agent.augmentation: {augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
@@ -113,6 +117,7 @@ class SACAgent:
         self.actor_update_every, self.target_update_every = actor_update_every, target_update_every
         self.aux_update_every, self.aux_merged = aux_update_every, aux_merged
         self.double_encoder_step = double_encoder_step
+        self.actor_reuses_critic_conv = actor_reuses_critic_conv
         self.critic_tau, self.encoder_tau = critic_tau, encoder_tau
         self.num_target_augs, self.num_q_augs = num_target_augs, num_q_augs
         self.target_entropy = -float(np.prod(action_shape))
@@ -207,18 +212,14 @@ class SACAgent:
         target_v = torch.min(target_q1, target_q2) - self.alpha.detach() * log_pi
         return reward + discount * self.discount * target_v
 
-    def critic_loss(self, ctx: UpdateContext, target_q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Bellman error of both Q heads, summed over the M augmented views of obs (DrQ).
-
-        Returns (loss, conv of the first view, with grad) so an auxiliary loss can share it."""
-        loss, first_conv = 0.0, None
-        for view in ctx.obs:
-            conv = self.critic.encoder.trunk(view)
-            first_conv = conv if first_conv is None else first_conv
+    def critic_loss(self, ctx: UpdateContext, convs: list[torch.Tensor], target_q: torch.Tensor) -> torch.Tensor:
+        """Bellman error of both Q heads, summed over the M augmented views of obs (DrQ)."""
+        loss = 0.0
+        for conv in convs:
             q1, q2 = self.critic.q_from_conv(conv, ctx.batch.action)
             loss = loss + F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
         ctx.metrics.update(critic_loss=loss.detach(), q1=q1.detach().mean())
-        return loss, first_conv
+        return loss
 
     def actor_and_alpha_loss(self, ctx: UpdateContext, conv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Eq. 5: E[alpha log pi(a|o) - min_i Q_i(o, a)], conv detached (the actor never trains it);
@@ -264,24 +265,29 @@ class SACAgent:
     def update_from_context(self, ctx: UpdateContext) -> dict[str, torch.Tensor]:
         aux_due = self.uses_aux and self._due(self.aux_update_every)
 
-        # Critic (and, when merged, the auxiliary loss in the same backward).
+        # Critic (and, when merged, the auxiliary loss in the same backward). The conv of obs is
+        # computed first so the TD-target hooks (curiosity) can read it detached.
+        convs = [self.critic.encoder.trunk(v) for v in ctx.obs]
+        ctx.obs_conv = convs[0]
         with torch.no_grad():
             ctx.target_z_next = [self.critic_target.encoder(v) for v in ctx.next_obs]
             reward = self.td_reward(ctx)
             target_q = torch.stack([
                 self.td_target(reward, ctx.batch.discount, v, z) for v, z in zip(ctx.next_obs, ctx.target_z_next)
             ]).mean(0)
-        loss, conv = self.critic_loss(ctx, target_q)
+        loss = self.critic_loss(ctx, convs, target_q)
         optimizers = [self.critic_opt]
         if aux_due and self.aux_merged:
-            loss = loss + self.auxiliary_loss(ctx, conv)
+            loss = loss + self.auxiliary_loss(ctx, convs[0])
             optimizers += self.aux_opts
         self._step(loss, optimizers)
 
         # Actor and temperature; one conv pass of obs (post critic step) serves them and the aux query.
         actor_due = self._due(self.actor_update_every)
         aux_after = aux_due and not self.aux_merged
-        if actor_due or aux_after:
+        if self.actor_reuses_critic_conv and not aux_after:
+            conv = convs[0].detach()  # features from before the critic step (DrQ-v2 style; a preset choice)
+        elif actor_due or aux_after:
             with torch.set_grad_enabled(aux_after):
                 conv = self.critic.encoder.trunk(ctx.obs[0])
         if actor_due:
@@ -291,6 +297,7 @@ class SACAgent:
 
         if self._due(self.target_update_every):
             self.update_target()
+            ctx.target_updated = True
 
         if aux_after:
             self._step(self.auxiliary_loss(ctx, conv), self.aux_opts)

@@ -29,7 +29,8 @@ def make_tiny_cfg(run_dir, *overrides, agent="sac_pixel", env_steps=1000, fast=T
         "train.log_every_updates=20", "train.replay_capacity=2000", "train.progress=false",
     ]
     if fast and agent != "sac_state":
-        base += FAST_PIXELS if agent != "sac_pixel" else ["agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024"]
+        same_size = agent in ("sac_pixel", "drq")  # no random crop: the network sees the rendered size
+        base += ["agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024"] if same_size else FAST_PIXELS
     from ccfdm.cfg import compose
 
     return compose(base + list(overrides))

@@ -44,7 +44,7 @@ def critic_loss_on(agent, batch):
     with torch.no_grad():
         z = agent.critic_target.encoder(ctx.next_obs[0])
         target = agent.td_target(batch.reward, batch.discount, ctx.next_obs[0], z)
-        loss, _ = agent.critic_loss(ctx, target)
+        loss = agent.critic_loss(ctx, [agent.critic.encoder.trunk(v) for v in ctx.obs], target)
     return float(loss)
 
 

@@ -30,3 +30,4 @@ aux_update_every: 1
 aux_lr: 1e-3
 aux_merged: false
 double_encoder_step: false
+actor_reuses_critic_conv: false  # true: the actor reads the conv of obs from before the critic step (saves a pass; changes the math)

@@ -6,4 +6,5 @@ defaults:
 _target_: baselines.sac_pixel.SACPixelAgent
 name: sac_pixel
 render_size: 84
+crop_size: 84
 augmentation: none

@@ -1,0 +1,206 @@
+"""CCFDM: Curiosity Contrastive Forward Dynamics Model (Nguyen et al., IROS 2021), on the SAC core.
+
+The five modules of the paper (Section IV, Fig. 2, Algorithm 1):
+    query encoder  f_q  the critic's encoder (trained by the critic and the contrastive loss)
+    key encoder    f_k  its momentum (EMA) copy: the target critic's encoder
+    action embed.  h    MLP  a -> a_e
+    forward model  g    MLP  concat(q, a_e) -> q'  (the predicted next-observation feature)
+    curiosity           no parameters: the FDM prediction error as an intrinsic reward
+
+Relative to the SAC core: an auxiliary InfoNCE loss (Eq. 6) between q' = g(q, h(a)) and the keys
+k' = f_k(o'), and a curiosity reward (Eq. 9) added to the reward of the TD target only
+(evaluation and logged returns stay extrinsic). Two presets (README "CCFDM presets"):
+`ccfdm` follows the paper, `ccfdm_code` the official code (thanhkaist/CCFDM1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ccfdm.nets import mlp, weight_init
+from ccfdm.sac import SACAgent, UpdateContext
+
+SIMILARITIES = ("bilinear", "dot")
+CURIOSITY_ERRORS = ("l2", "cosine")
+
+
+def similarity_logits(queries: torch.Tensor, keys: torch.Tensor, W: torch.Tensor | None) -> torch.Tensor:
+    """sim(q_i, k_j) for all pairs, [B, B]: bilinear q^T W k (W given) or dot product q^T k."""
+    return queries @ (W @ keys.T) if W is not None else queries @ keys.T
+
+
+def info_nce(queries: torch.Tensor, keys: torch.Tensor, W: torch.Tensor | None = None) -> torch.Tensor:
+    """Eq. 6, InfoNCE: -log exp(sim(q'_i, k'_i)) / sum_j exp(sim(q'_i, k'_j)), mean over i.
+
+    Positives on the diagonal, the other samples of the batch as negatives. Logits minus their row
+    maximum (as CURL) for stability; the loss is unchanged by it."""
+    logits = similarity_logits(queries, keys, W)
+    logits = logits - logits.max(dim=1, keepdim=True).values
+    return F.cross_entropy(logits, torch.arange(logits.shape[0], device=logits.device))
+
+
+def fdm_prediction_error(predicted: torch.Tensor, key: torch.Tensor, measure: str = "l2") -> torch.Tensor:
+    """The FDM prediction error per sample, [B, 1]: ||q' - k'||_2 (official code) or 1 - cos(q', k')."""
+    if measure == "l2":
+        return torch.linalg.vector_norm(predicted - key, dim=1, keepdim=True)
+    return 1.0 - F.cosine_similarity(predicted, key, dim=1).unsqueeze(1)
+
+
+def curiosity_reward(error, max_error, max_extrinsic, env_step: int, weight: float, decay: float) -> torch.Tensor:
+    """Eq. 9, curiosity reward: r_i = C e^{-gamma t} x error x r_e^max / r_i^max.
+
+    `error` is the FDM prediction error (the paper writes sim(q, k) but rewards dis-similarity; the
+    official code uses the L2 error), t the env step, and the maxima running over training."""
+    return weight * math.exp(-decay * env_step) * error / max_error * max_extrinsic
+
+
+class ForwardDynamics(nn.Module):
+    """h (action embedding) and g (forward model): q' = g(concat(q, h(a)))."""
+
+    def __init__(self, feature_dim: int, action_dim: int, hidden_dim: int, hidden_layers: int):
+        super().__init__()
+        self.action_embedding = mlp(action_dim, hidden_dim, feature_dim, depth=hidden_layers)
+        self.forward_model = mlp(2 * feature_dim, hidden_dim, feature_dim, depth=hidden_layers)
+
+    def forward(self, q: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.forward_model(torch.cat([q, self.action_embedding(action)], dim=1))
+
+
+class CCFDMAgent(SACAgent):
+    uses_aux = True
+
+    def __init__(
+        self,
+        obs_shape,
+        action_shape,
+        device,
+        *,
+        similarity: str = "bilinear",
+        fdm: bool = True,
+        curiosity: bool = True,
+        intrinsic_weight: float = 0.2,
+        intrinsic_decay: float = 2e-5,
+        curiosity_error: str = "l2",
+        curiosity_query: str = "online",
+        curl_weight: float = 0.0,
+        fdm_hidden_dim: int = 50,
+        fdm_hidden_layers: int = 2,
+        **core,
+    ):
+        super().__init__(obs_shape, action_shape, device, **core)
+        self.similarity, self.fdm, self.curiosity = similarity, fdm, curiosity
+        self.intrinsic_weight, self.intrinsic_decay = intrinsic_weight, intrinsic_decay
+        self.curiosity_error, self.curiosity_query = curiosity_error, curiosity_query
+        self.curl_weight = curl_weight
+        z = self.critic.encoder.out_dim
+        action_dim = int(torch.tensor(action_shape).prod())
+        self.dynamics = ForwardDynamics(z, action_dim, fdm_hidden_dim, fdm_hidden_layers).to(self.device)
+        self.dynamics.apply(weight_init)
+        # CURL's init of W: U[0, 1); one W shared by the FDM and CURL terms (official code).
+        self.W = nn.Parameter(torch.rand(z, z, device=self.device)) if similarity == "bilinear" else None
+        self.build_aux_optimizer(list(self.dynamics.parameters()) + ([self.W] if self.W is not None else []))
+        # Running maxima of Eq. 9, on the device (no host sync): r_i^max init 1e-6, r_e^max init 1.
+        self.max_error = torch.tensor(1e-6, device=self.device)
+        self.max_extrinsic = torch.tensor(1.0, device=self.device)
+
+    @staticmethod
+    def validate_config(a) -> None:
+        if a.similarity not in SIMILARITIES:
+            raise ValueError(f"agent.similarity: {a.similarity!r} is not one of {SIMILARITIES}")
+        if a.curiosity_error not in CURIOSITY_ERRORS:
+            raise ValueError(f"agent.curiosity_error: {a.curiosity_error!r} is not one of {CURIOSITY_ERRORS}")
+        if a.curiosity_query not in ("online", "target"):
+            raise ValueError(f"agent.curiosity_query: must be online or target, got {a.curiosity_query!r}")
+        if not 0 <= a.curl_weight <= 1:
+            raise ValueError(f"agent.curl_weight: must be in [0, 1], got {a.curl_weight}")
+        if a.intrinsic_weight < 0 or a.intrinsic_decay < 0:
+            raise ValueError("agent.intrinsic_weight / agent.intrinsic_decay: must be >= 0")
+        if a.obs_type != "pixels":
+            raise ValueError("agent.obs_type: CCFDM learns a pixel encoder; use pixels")
+
+    # ---- views ---------------------------------------------------------------------------------
+    def make_context(self, batch, env_step):
+        ctx = super().make_context(batch, env_step)
+        if self.curl_weight > 0 or not self.fdm:
+            ctx.extra["obs_pos"] = self.augment(batch.obs)  # CURL's positive: an independent crop of obs
+        return ctx
+
+    def next_keys(self, ctx: UpdateContext) -> torch.Tensor:
+        """k' = f_k(o'): shared with the TD target unless the EMA step has moved f_k since."""
+        if ctx.target_updated:
+            with torch.no_grad():
+                return self.critic_target.encoder(ctx.next_obs[0])
+        return ctx.target_z_next[0]
+
+    # ---- Eq. 9: curiosity in the TD target -----------------------------------------------------
+    def intrinsic_reward(self, ctx: UpdateContext) -> torch.Tensor:
+        if self.curiosity_query == "target":  # official code: g(f_k(o), h(a)) vs f_k(o')
+            q = self.critic_target.encoder(ctx.obs[0])
+        else:  # paper: the query q = f_q(o) the critic uses (its conv pass, shared)
+            q = self.critic.encoder.head(ctx.obs_conv.detach())
+        error = fdm_prediction_error(self.dynamics(q, ctx.batch.action), ctx.target_z_next[0], self.curiosity_error)
+        self.max_error = torch.maximum(self.max_error, error.max())
+        self.max_extrinsic = torch.maximum(self.max_extrinsic, ctx.batch.reward.max())
+        r_i = curiosity_reward(error, self.max_error, self.max_extrinsic, ctx.env_step,
+                               self.intrinsic_weight, self.intrinsic_decay)
+        ctx.metrics.update(fdm_error=error.mean(), intrinsic_reward=r_i.mean())
+        return r_i
+
+    def td_reward(self, ctx: UpdateContext) -> torch.Tensor:
+        if not self.curiosity:
+            return ctx.batch.reward
+        return ctx.batch.reward + self.intrinsic_reward(ctx)
+
+    # ---- Eq. 6: the contrastive forward-dynamics loss ------------------------------------------
+    def auxiliary_loss(self, ctx: UpdateContext, conv: torch.Tensor) -> torch.Tensor:
+        q = self.critic.encoder.head(conv)  # query feature of obs, with grad into the encoder
+        if self.fdm:
+            loss = info_nce(self.dynamics(q, ctx.batch.action), self.next_keys(ctx), self.W)
+        else:  # ablation "no FDM": contrast q with the key of the same observation (CURL-like)
+            loss = info_nce(q, self._positive_keys(ctx), self.W)
+        if self.curl_weight > 0 and self.fdm:  # official code: 0.8 FDM-InfoNCE + 0.2 CURL-InfoNCE
+            curl = info_nce(q, self._positive_keys(ctx), self.W)
+            ctx.metrics.update(fdm_infonce=loss.detach(), curl_infonce=curl.detach())
+            loss = (1 - self.curl_weight) * loss + self.curl_weight * curl
+        ctx.metrics["aux_loss"] = loss.detach()
+        return loss
+
+    def _positive_keys(self, ctx: UpdateContext) -> torch.Tensor:
+        with torch.no_grad():
+            return self.critic_target.encoder(ctx.extra["obs_pos"])
+
+    # ---- diagnostics for one transition (Rerun viewer) -----------------------------------------
+    @torch.no_grad()
+    def transition_diagnostics(self, obs, action, next_obs, env_step: int) -> dict[str, float]:
+        """FDM error, the intrinsic reward it implies now, and sim(q', k'+) for one transition
+        (centre crops, no update of the running maxima)."""
+        x = self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
+        nx = self._net_input(torch.as_tensor(next_obs, device=self.device).unsqueeze(0))
+        a = torch.as_tensor(action, dtype=torch.float32, device=self.device).unsqueeze(0)
+        encoder = self.critic_target.encoder if self.curiosity_query == "target" else self.critic.encoder
+        predicted = self.dynamics(encoder(x), a)
+        key = self.critic_target.encoder(nx)
+        error = fdm_prediction_error(predicted, key, self.curiosity_error)
+        r_i = curiosity_reward(error, self.max_error, self.max_extrinsic, env_step, self.intrinsic_weight,
+                               self.intrinsic_decay)
+        sim = similarity_logits(predicted, key, self.W)
+        return {"fdm_error": float(error), "intrinsic_reward": float(r_i), "positive_similarity": float(sim)}
+
+    # ---- checkpoints ---------------------------------------------------------------------------
+    def modules(self):
+        return {**super().modules(), "dynamics": self.dynamics}
+
+    def extra_state(self) -> dict:
+        return {"W": None if self.W is None else self.W.detach().clone(),
+                "max_error": self.max_error.clone(), "max_extrinsic": self.max_extrinsic.clone()}
+
+    def load_extra_state(self, state: dict) -> None:
+        with torch.no_grad():
+            if self.W is not None:
+                self.W.copy_(state["W"])
+        self.max_error = state["max_error"].to(self.device)
+        self.max_extrinsic = state["max_extrinsic"].to(self.device)

@@ -1,0 +1,203 @@
+"""CCFDM: Eq. 6 and Eq. 9 by hand, what trains what, and the optimised update equal to the
+official code's update written out pass by pass."""
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ccfdm.agent import CCFDMAgent, curiosity_reward, fdm_prediction_error, info_nce
+from ccfdm.cfg import compose
+from ccfdm.reference_update import reference_update
+from ccfdm.replay import Batch
+from ccfdm.sac import UpdateContext
+
+OBS = (9, 64, 64)
+
+
+def test_info_nce_dot_product_by_hand():
+    q = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    k = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    # logits [[1, 0], [0, 1]]: each row -log(e / (e + 1)) = log(1 + e^-1)
+    assert info_nce(q, k).item() == pytest.approx(math.log(1 + math.exp(-1)), abs=1e-6)
+
+
+def test_info_nce_bilinear_by_hand():
+    q = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    k = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    W = torch.tensor([[2.0, 0.0], [0.0, 1.0]])
+    # logits q W k^T = [[2, 0], [0, 1]]
+    expected = (math.log(1 + math.exp(-2)) + math.log(1 + math.exp(-1))) / 2
+    assert info_nce(q, k, W).item() == pytest.approx(expected, abs=1e-6)
+    # negatives matter: a key equal to another row's query raises the loss
+    k_confusing = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
+    assert info_nce(q, k_confusing, W).item() > info_nce(q, k, W).item()
+
+
+def test_fdm_error_measures():
+    p = torch.tensor([[3.0, 4.0], [1.0, 0.0]])
+    k = torch.tensor([[0.0, 0.0], [0.0, 1.0]])
+    assert torch.allclose(fdm_prediction_error(p, k, "l2"), torch.tensor([[5.0], [math.sqrt(2)]]))
+    assert torch.allclose(fdm_prediction_error(p[1:], k[1:], "cosine"), torch.tensor([[1.0]]))
+
+
+def test_curiosity_reward_normalisation_and_decay():
+    error = torch.tensor([[1.0], [2.0]])
+    r = curiosity_reward(error, max_error=torch.tensor(2.0), max_extrinsic=torch.tensor(4.0),
+                         env_step=100_000, weight=0.2, decay=1e-5)
+    assert torch.allclose(r, 0.2 * math.exp(-1.0) * error / 2.0 * 4.0)
+    r0 = curiosity_reward(error, torch.tensor(2.0), torch.tensor(4.0), 0, 0.2, 2e-5)
+    r500k = curiosity_reward(error, torch.tensor(2.0), torch.tensor(4.0), 500_000, 0.2, 2e-5)
+    assert torch.allclose(r500k, r0 * math.exp(-10)), "the paper's gamma: weight ~0 at 500k"
+
+
+def batch(b=12, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return Batch(
+        obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
+        action=torch.rand(b, 1, generator=g) * 2 - 1,
+        reward=torch.rand(b, 1, generator=g) * 3,
+        discount=torch.ones(b, 1),
+        next_obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
+    )
+
+
+def make(preset, **over):
+    cfg = compose([f"agent={preset}", "task=cartpole_swingup", "agent.crop_size=56", "agent.hidden_dim=64",
+                   "agent.batch_size=12"] + [f"agent.{k}={v}" for k, v in over.items()])
+    torch.manual_seed(0)
+    from ccfdm.cfg import instantiate_agent
+
+    return instantiate_agent(cfg, OBS, (1,), "cpu")
+
+
+class FixedReplay:
+    def __init__(self, b):
+        self.b = b
+        self.rewards = b.reward.clone()
+
+    def sample(self, batch_size, device=None):
+        return self.b
+
+
+def test_running_maxima_update_and_persist():
+    agent = make("ccfdm_code")
+    agent.update(FixedReplay(batch()), env_step=0)
+    assert float(agent.max_extrinsic) == pytest.approx(float(batch().reward.max()))
+    assert float(agent.max_error) > 1e-6
+    before = float(agent.max_error)
+    small = batch(seed=1)._replace(reward=torch.zeros(12, 1))
+    agent.update(FixedReplay(small), env_step=0)
+    assert float(agent.max_error) >= before and float(agent.max_extrinsic) >= float(batch().reward.max())
+
+
+@pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
+def test_intrinsic_reward_reaches_the_td_target_and_nothing_else(preset, monkeypatch):
+    agent = make(preset)
+    seen = []
+    real = agent.td_target
+
+    def spy(reward, discount, next_obs, z):
+        seen.append(reward.clone())
+        return real(reward, discount, next_obs, z)
+
+    monkeypatch.setattr(agent, "td_target", spy)
+    replay = FixedReplay(batch())
+    metrics = agent.update(replay, env_step=1000)
+    r_i = seen[0] - replay.b.reward
+    assert torch.all(r_i > 0), "curiosity adds a positive bonus to the TD target's reward"
+    assert float(metrics["intrinsic_reward"]) == pytest.approx(float(r_i.mean()), rel=1e-5)
+    assert torch.equal(replay.b.reward, replay.rewards), "the stored (extrinsic) reward is unchanged"
+    off = make(preset, curiosity=False)
+    seen.clear()
+    monkeypatch.setattr(off, "td_target", spy)
+    off.update(FixedReplay(batch()), env_step=1000)
+    assert torch.equal(seen[0], batch().reward)
+
+
+@pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
+def test_key_encoder_gets_no_gradient_and_moves_only_by_ema(preset, monkeypatch):
+    agent = make(preset)
+    replay = FixedReplay(batch())
+    agent.num_updates = 1  # next update is #2: no EMA step
+    target_before = copy.deepcopy(agent.critic_target.state_dict())
+    agent.update(replay, env_step=0)
+    for k, v in agent.critic_target.state_dict().items():
+        assert torch.equal(v, target_before[k]), k
+    assert all(p.grad is None for p in agent.critic_target.parameters())
+
+    snapshot = {}
+    real = agent.update_target
+
+    def spy():
+        snapshot["online"] = copy.deepcopy(agent.critic.encoder.state_dict())
+        snapshot["target"] = copy.deepcopy(agent.critic_target.encoder.state_dict())
+        real()
+
+    monkeypatch.setattr(agent, "update_target", spy)
+    agent.update(replay, env_step=0)  # update #3: EMA step
+    tau = agent.encoder_tau
+    for k, v in agent.critic_target.encoder.state_dict().items():
+        if v.is_floating_point():
+            assert torch.allclose(v, (1 - tau) * snapshot["target"][k] + tau * snapshot["online"][k], atol=1e-6), k
+
+
+@pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
+def test_actor_never_changes_the_conv(preset):
+    agent = make(preset, critic_lr=0.0, aux_lr=0.0)
+    conv = copy.deepcopy(agent.critic.encoder.trunk.state_dict())
+    actor = copy.deepcopy(agent.actor.state_dict())
+    metrics = agent.update(FixedReplay(batch()), env_step=0)
+    assert "actor_loss" in metrics
+    for k, v in agent.critic.encoder.trunk.state_dict().items():
+        assert torch.equal(v, conv[k])
+    assert any(not torch.equal(v, actor[k]) for k, v in agent.actor.state_dict().items())
+
+
+def test_similarity_and_fdm_switches():
+    assert make("ccfdm", similarity="dot").W is None
+    agent = make("ccfdm", fdm=False)
+    metrics = agent.update(FixedReplay(batch()), env_step=0)
+    assert "aux_loss" in metrics
+    with pytest.raises(ValueError, match="agent.similarity"):
+        from ccfdm.cfg import validate
+
+        validate(compose(["agent=ccfdm", "agent.similarity=cosine"]))
+
+
+def contexts(agent, n, seed=0):
+    """n update contexts with fixed augmented views (same for both agents)."""
+    torch.manual_seed(seed)
+    out = []
+    for i in range(n):
+        b = batch(seed=10 + i)
+        ctx = agent.make_context(b, env_step=5000 * i)
+        out.append(ctx)
+    return out
+
+
+def fresh(ctx):
+    return UpdateContext(batch=ctx.batch, obs=list(ctx.obs), next_obs=list(ctx.next_obs), env_step=ctx.env_step,
+                         update=ctx.update, extra=dict(ctx.extra))
+
+
+def test_optimised_ccfdm_code_update_equals_the_official_order_reference():
+    agent = make("ccfdm_code")
+    ref = copy.deepcopy(agent)
+    for i, ctx in enumerate(contexts(agent, 4)):
+        torch.manual_seed(100 + i)
+        agent.num_updates += 1
+        agent.update_from_context(fresh(ctx))
+        torch.manual_seed(100 + i)
+        reference_update(ref, fresh(ctx))
+    for name, module in agent.modules().items():
+        other = ref.modules()[name].state_dict()
+        for k, v in module.state_dict().items():
+            assert torch.allclose(v, other[k], atol=1e-5, rtol=0), f"{name}.{k}"
+    assert torch.allclose(agent.W, ref.W, atol=1e-5)
+    assert torch.allclose(agent.log_alpha, ref.log_alpha, atol=1e-6)
+    assert float(agent.max_error) == pytest.approx(float(ref.max_error), rel=1e-6)
+    # and the comparison is not vacuous: the parameters did move
+    assert not torch.allclose(agent.W, make("ccfdm_code").W)

@@ -1,0 +1,130 @@
+"""Launching sweeps: real tiny runs (sac_state, 1000 env steps, small nets), re-launch runs nothing,
+interrupted runs resume, locked runs are left alone, bad input fails before any run."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from sweeps.common import run_lock
+from sweeps.grid import expand, load_spec, make_plan
+from sweeps.launch import main
+
+TINY = ["--set", "agent.batch_size=8", "--set", "agent.hidden_dim=64", "--set", "train.warmup_agent_steps=40",
+        "--set", "train.eval_every_env_steps=1000", "--set", "train.eval_episodes=1", "--set", "train.replay_capacity=2000",
+        "--set", "train.checkpoint_every_env_steps=1000", "--set", "train.log_every_updates=20",
+        "--set", "train.progress=false"]
+
+
+def tiny_args(tmp_path, *extra, seeds="1,2", budget="1000"):
+    return ["paper_grid", "--methods", "sac_state", "--tasks", "cartpole_swingup", "--seeds", seeds,
+            "--budget", budget, "--runs-root", str(tmp_path / "runs"), "--estimate", "records", *TINY,
+            f"hydra.sweep.dir={tmp_path / 'sweep'}", *extra]
+
+
+def snapshot(root: Path) -> dict:
+    return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+
+
+@pytest.mark.slow
+def test_relaunch_of_a_finished_sweep_trains_nothing(tmp_path, capsys):
+    # first launch: two runs, two at a time (joblib launcher)
+    assert main(tiny_args(tmp_path, "--jobs", "2")) == 0
+    runs = tmp_path / "runs" / "cartpole_swingup" / "sac_state" / "1k"
+    metas = {s: json.loads((runs / f"seed{s}" / "meta.json").read_text()) for s in (1, 2)}
+    assert all(m["status"] == "finished" and m["method"] == "sac_state" for m in metas.values())
+    before = snapshot(tmp_path / "runs")
+    capsys.readouterr()
+    # second launch: the plan says done, nothing is launched, no file changes
+    assert main(tiny_args(tmp_path)) == 0
+    out = capsys.readouterr().out
+    assert "done 2" in out and "nothing to do" in out and "launching" not in out
+    assert snapshot(tmp_path / "runs") == before
+    assert {s: json.loads((runs / f"seed{s}" / "meta.json").read_text())["end_time"] for s in (1, 2)} == \
+        {s: m["end_time"] for s, m in metas.items()}
+    # the recorded runs give the time estimate now
+    capsys.readouterr()
+    assert main(tiny_args(tmp_path, "--dry-run", seeds="1-3")) == 0
+    out = capsys.readouterr().out
+    assert "new 1" in out and "recorded" in out
+
+
+@pytest.mark.slow
+def test_interrupted_run_resumes_and_completes(tmp_path, capsys):
+    from ccfdm.train import run
+    from sweeps.common import compose_run
+
+    cell = expand(load_spec("paper_grid", methods=["sac_state"], tasks=["cartpole_swingup"], seeds=[1], budget=2000,
+                            runs_root=str(tmp_path / "runs"), extra_overrides=TINY[1::2]))[0]
+
+    def stop(env_step, _):
+        if env_step == 1000:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(compose_run(list(cell.overrides)), on_eval=stop)
+    assert json.loads((Path(cell.run_dir) / "meta.json").read_text())["status"] == "interrupted"
+    plan = make_plan([cell], tmp_path / "runs")
+    assert plan.states[0].state == "resume"
+    assert main(tiny_args(tmp_path, seeds="1", budget="2000")) == 0
+    out = capsys.readouterr().out
+    assert "to resume 1" in out and "1 of 1 launched run(s) finished" in out
+    meta = json.loads((Path(cell.run_dir) / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["resumed_at_env_step"] is not None
+    steps = [line.split(",")[0] for line in (Path(cell.run_dir) / "eval.csv").read_text().splitlines()[1:]]
+    assert steps == ["0", "1000", "2000"]  # each evaluation exactly once
+
+
+def test_a_locked_run_is_left_alone(tmp_path, capsys):
+    cells = expand(load_spec("paper_grid", methods=["sac_state"], tasks=["cartpole_swingup"], seeds=[1], budget=1000,
+                             runs_root=str(tmp_path / "runs"), extra_overrides=TINY[1::2]))
+    with run_lock(cells[0].run_dir) as got:
+        assert got
+        assert make_plan(cells, tmp_path / "runs").states[0].state == "running"
+        assert main(tiny_args(tmp_path, seeds="1")) == 0
+        out = capsys.readouterr().out
+        assert "running elsewhere 1" in out and "nothing to do" in out
+        with run_lock(cells[0].run_dir) as again:  # a second holder is refused
+            assert not again
+    assert make_plan(cells, tmp_path / "runs").states[0].state == "new"  # the lock died with its holder
+
+
+def test_a_longer_finished_run_covers_a_shorter_budget(tmp_path):
+    """`make reproduce ... BUDGET=100000` after a 500k run: the 100k cell is read from it."""
+    run_dir = tmp_path / "runs" / "cartpole_swingup" / "sac_state" / "500k" / "seed1"
+    run_dir.mkdir(parents=True)
+    (run_dir / "meta.json").write_text(json.dumps({"task": "cartpole_swingup", "method": "sac_state", "seed": 1,
+                                                   "env_steps": 500000, "status": "finished"}))
+    (run_dir / "eval.csv").write_text("env_step,agent_step,mean_return,std_return,episode_returns,wall_time_s\n"
+                                      "100000,12500,1.0,0.0,1.0,1.0\n500000,62500,2.0,0.0,2.0,2.0\n")
+    cells = expand(load_spec("paper_grid", methods=["sac_state"], tasks=["cartpole_swingup"], seeds=[1, 2],
+                             budget=100_000, runs_root=str(tmp_path / "runs")))
+    assert [s.state for s in make_plan(cells, tmp_path / "runs").states] == ["covered", "new"]
+
+
+def test_make_table_hint_arguments_work(tmp_path, capsys):
+    # what `make table` prints for an empty cell: make reproduce TASKS=<t> METHODS=<m> BUDGET=<b>
+    argv = ["paper_grid", "--tasks", "walker_walk", "--methods", "ccfdm+no_curiosity", "--budget", "100000",
+            "--runs-root", str(tmp_path), "--dry-run", "--estimate", "none"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "new 5" in out and "walker_walk/ccfdm+no_curiosity/100k/seed1" in out
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["no_such_sweep"], "sweep: unknown sweep"),
+    (["paper_grid", "--methods", "ccfdm+no_such_ablation"], "unknown ablation"),
+    (["paper_grid", "--methods", "no_such_agent"], "unknown agent"),
+    (["paper_grid", "--tasks", "no_such_task", "--methods", "sac_state"], "task"),
+    (["paper_grid", "--seeds", "x"], "seeds"),
+    (["paper_grid", "--budget", "-5"], "budget"),
+    (["paper_grid", "--methods", "sac_state", "--set", "seed=3"], "sweep.overrides"),
+    (["paper_grid", "--methods", "sac_state", "--set", "agent.no_such_key=1"], "no_such_key"),
+    (["paper_grid", "--methods", "sac_state", "hydra/launcher=no_such_launcher"], "no_such_launcher"),
+    (["paper_grid", "--methods", "sac_state", "--jobs", "0"], "--jobs"),
+])
+def test_bad_input_fails_before_any_run(tmp_path, capsys, argv, field):
+    assert main(argv + ["--runs-root", str(tmp_path / "runs")]) == 2
+    assert field in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
