@@ -1,0 +1,86 @@
+"""Baselines on the SAC core: DrQ's K/M averaging by hand, CURL's loss, and every agent end to end."""
+
+import json
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from ccfdm.cfg import compose, instantiate_agent
+from ccfdm.replay import Batch
+
+OBS = (9, 56, 56)
+
+
+def make(name, *over):
+    cfg = compose([f"agent={name}", "task=cartpole_swingup", "agent.render_size=56", "agent.crop_size=56",
+                   "agent.hidden_dim=64", *over])
+    torch.manual_seed(0)
+    return instantiate_agent(cfg, OBS, (1,), "cpu")
+
+
+def batch(b=10):
+    g = torch.Generator().manual_seed(0)
+    return Batch(torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g), torch.rand(b, 1, generator=g),
+                 torch.rand(b, 1, generator=g), torch.ones(b, 1),
+                 torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g))
+
+
+def test_drq_target_is_the_mean_over_K_and_the_loss_the_sum_over_M():
+    agent = make("drq")
+    assert agent.num_target_augs == 2 and agent.num_q_augs == 2
+    torch.manual_seed(1)
+    ctx = agent.make_context(batch(), env_step=0)
+    assert not torch.equal(ctx.obs[0], ctx.obs[1]), "two different shifts"
+    torch.manual_seed(2)
+    with torch.no_grad():
+        targets = [agent.td_target(ctx.batch.reward, ctx.batch.discount, v, agent.critic_target.encoder(v))
+                   for v in ctx.next_obs]
+        target = (targets[0] + targets[1]) / 2
+        expected = 0.0
+        for view in ctx.obs:
+            q1, q2 = agent.critic(view, ctx.batch.action)
+            expected += F.mse_loss(q1, target) + F.mse_loss(q2, target)
+    torch.manual_seed(2)
+    agent.num_updates += 1
+    metrics = agent.update_from_context(ctx)
+    assert float(metrics["critic_loss"]) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_drq_k1_m1_is_allowed_and_drq_uses_tanh():
+    agent = make("drq", "agent.num_target_augs=1", "agent.num_q_augs=1")
+    assert agent.num_target_augs == 1 and agent.critic.encoder.head.tanh
+
+
+def test_curl_loss_uses_an_independent_crop_and_trains_W():
+    agent = make("curl", "agent.render_size=64")
+    b = batch()._replace(obs=torch.randint(0, 256, (10, 9, 64, 64), dtype=torch.uint8),
+                         next_obs=torch.randint(0, 256, (10, 9, 64, 64), dtype=torch.uint8))
+    W = agent.W.detach().clone()
+
+    class R:
+        def sample(self, n, device=None):
+            return b
+
+    metrics = agent.update(R(), 0)
+    assert "curl_loss" in metrics and not torch.equal(W, agent.W)
+    assert len(agent.aux_opts) == 2, "faithful double encoder step"
+    assert len(make("curl", "agent.render_size=64", "agent.double_encoder_step=false").aux_opts) == 1
+
+
+def test_cheetah_learning_rate_exception():
+    assert compose(["agent=curl", "task=cheetah_run"]).agent.critic_lr == pytest.approx(2e-4)
+    assert compose(["agent=curl", "task=walker_walk"]).agent.critic_lr == pytest.approx(1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["rad", "curl", "drq", "ccfdm", "ccfdm_code"])
+def test_each_agent_trains_end_to_end_on_real_dm_control(tmp_path, tiny_cfg, agent):
+    from ccfdm.train import run
+
+    run(tiny_cfg(tmp_path / agent, "train.eval_at_start=false", "train.warmup_agent_steps=100", agent=agent, env_steps=1000))
+    meta = json.loads((tmp_path / agent / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["agent"] == agent
+    header = (tmp_path / agent / "train.csv").read_text().splitlines()[0]
+    extra = {"curl": "curl_loss", "ccfdm": "intrinsic_reward", "ccfdm_code": "curl_infonce"}.get(agent, "critic_loss")
+    assert extra in header
