@@ -64,3 +64,40 @@ wheelhouse: $(STAMP)
 
 clean-venv:
 	rm -rf $(VENV)
+
+# ---- sweeps (issue 5) ----
+# make reproduce [TASKS=a,b] [METHODS=ccfdm,curl] [SEEDS=1-5] [BUDGET=500000] [JOBS=2] [LAUNCH_ARGS=...]
+#   runs the cells of sweeps/paper_grid.yaml with no finished run (resuming partial ones), then `make table`.
+# make sweep SWEEP=no_curiosity|no_fdm|similarity|batch_size|ablations|paper_grid [same options]
+# make tune [TASK=cartpole_swingup] [TRIALS=20] [SEEDS=1] [BUDGET=100000] [STUDY_DIR=...] [STORAGE=url]
+#   [WORKERS=1] [TUNE_ARGS=...]; TRIALS=2 SMOKE=1 is a few-minute CPU smoke study.
+.PHONY: reproduce sweep tune
+SWEEP ?= paper_grid
+SWEEP_OPTS = $(if $(TASKS),--tasks $(TASKS)) $(if $(METHODS),--methods $(METHODS)) $(if $(SEEDS),--seeds $(SEEDS)) \
+	$(if $(BUDGET),--budget $(BUDGET)) $(if $(JOBS),--jobs $(JOBS)) $(LAUNCH_ARGS)
+
+reproduce: $(STAMP)
+	@$(PY) -m sweeps.launch paper_grid $(SWEEP_OPTS); rc=$$?; \
+	if [ $$rc -ne 2 ]; then $(MAKE) --no-print-directory table; fi; exit $$rc  # 2: bad input, nothing ran
+
+sweep: $(STAMP)
+	$(PY) -m sweeps.launch $(SWEEP) $(SWEEP_OPTS)
+
+TASK ?= cartpole_swingup
+TRIALS ?= 20
+tune: $(STAMP)
+	$(PY) -m sweeps.tune --task $(TASK) --trials $(TRIALS) $(if $(SEEDS),--seeds $(SEEDS)) \
+		$(if $(BUDGET),--budget $(BUDGET)) $(if $(STUDY_DIR),--study-dir $(STUDY_DIR)) \
+		$(if $(STORAGE),--storage '$(STORAGE)') $(if $(WORKERS),--workers $(WORKERS)) $(if $(SMOKE),--smoke) $(TUNE_ARGS)
+# ---- end sweeps ----
+
+# ---- view (issue 6) ----
+# make view RUN=<run_dir> [CHECKPOINT=path] [EPISODES=n] [MAX_STEPS=n] [NAME=name] [VIEW_ARGS="--spawn"|"--serve"]
+#   plays deterministic evaluation episodes of a run's checkpoint into <run_dir>/rerun/<name>.rrd
+#   (python -m ccfdm.view); open the file with `$(VENV)/bin/rerun <file>.rrd`.
+.PHONY: view
+view: $(STAMP)
+	@test -n "$(RUN)" || { echo "usage: make view RUN=<run_dir> [CHECKPOINT=path] [EPISODES=n] [MAX_STEPS=n] [NAME=name] [VIEW_ARGS=--spawn|--serve]" >&2; exit 2; }
+	$(PY) -m ccfdm.view '$(RUN)' $(if $(CHECKPOINT),--checkpoint '$(CHECKPOINT)') $(if $(EPISODES),--episodes $(EPISODES)) \
+		$(if $(MAX_STEPS),--max-steps $(MAX_STEPS)) $(if $(NAME),--name '$(NAME)') $(VIEW_ARGS)
+# ---- end view ----

@@ -27,7 +27,7 @@ BUDGETS = (500_000, 100_000)
 
 # Method labels of our harness that always get a column (a column with no run says "no run",
 # which is the point: it shows what is left to reproduce). Labels found in runs are added after.
-DEFAULT_METHODS = ("ccfdm", "curl", "rad", "drq", "sac_pixel", "sac_state")
+DEFAULT_METHODS = ("ccfdm", "ccfdm_code", "curl", "rad", "drq", "sac_pixel", "sac_state")
 # The method whose probability of improvement over the others is reported.
 FOCUS_METHOD = "ccfdm"
 

@@ -1,0 +1,8 @@
+"""Sweeps, reproduction and tuning (issue 5).
+
+    python -m sweeps.launch <sweep> ...   a Hydra multirun of ccfdm.train runs (sweeps/*.yaml), resumable
+    python -m sweeps.tune ...             Optuna study over CCFDM's C and gamma, with pruning
+
+Modules: common (locks, parsing, run scan), grid (sweep specs -> cells -> plan), launch (CLI),
+job (the Hydra task run per cell), tune (Optuna).
+"""

@@ -1,0 +1,218 @@
+"""Sweep specs (the yaml files in sweeps/), their cells (one ccfdm.train run each), and the plan
+(which cells are done, which resume, which are new).
+
+    spec = load_spec("paper_grid", tasks=["cartpole_swingup"])
+    cells = expand(spec)            # every cell composed and validated, nothing trained
+    plan = make_plan(cells, spec)   # status of each cell's run dir
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from sweeps.common import (
+    SWEEPS_DIR, ExistingRun, budget_label, compose_run, is_locked, read_run, scan_runs, split_method,
+)
+
+
+def sweep_names() -> list[str]:
+    return sorted(p.stem for p in SWEEPS_DIR.glob("*.yaml") if not p.stem.startswith("_"))
+
+
+def load_sweep_config(name: str, hydra_overrides: list[str] | None = None) -> DictConfig:
+    """The sweep's Hydra config (as `python -m sweeps.job --config-name <name>` composes it), with
+    the hydra node, so launcher overrides are checked too."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if name not in sweep_names():
+        raise ValueError(f"sweep: unknown sweep {name!r}; valid sweeps: {', '.join(sweep_names())}")
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(SWEEPS_DIR), version_base="1.3"):
+            cfg = compose(config_name=name, overrides=list(hydra_overrides or []), return_hydra_config=True)
+    except (HydraException, OmegaConfBaseException) as err:
+        raise ValueError(f"sweep overrides {' '.join(hydra_overrides or [])}: {str(err).splitlines()[0]}") from None
+    return cfg
+
+
+def load_spec(name: str, hydra_overrides: list[str] | None = None, *, tasks=None, methods=None, seeds=None,
+              budget=None, extra_overrides=None, runs_root=None) -> DictConfig:
+    """The sweep config with the command line's selections applied (they replace the yaml's lists)."""
+    cfg = load_sweep_config(name, hydra_overrides)
+    sweep = cfg.sweep
+    if tasks is not None:
+        sweep.tasks = list(tasks)
+    if methods is not None:
+        sweep.methods = list(methods)
+    if seeds is not None:
+        sweep.seeds = list(seeds)
+    if budget is not None:
+        sweep.budget = int(budget)
+    if extra_overrides:
+        sweep.overrides = list(sweep.overrides) + list(extra_overrides)
+    if runs_root is not None:
+        sweep.runs_root = str(runs_root)
+    return cfg
+
+
+@dataclass(frozen=True)
+class Cell:
+    task: str
+    method: str            # meta.json's method: agent or agent+ablation
+    agent: str
+    ablation: str | None
+    seed: int
+    budget: int
+    run_dir: str
+    overrides: tuple[str, ...]  # the full ccfdm.train command line (run_dir included)
+    note: str = ""         # e.g. "similarity_bilinear is ccfdm's default: shared with ccfdm"
+
+    @property
+    def key(self) -> tuple:
+        return (self.task, self.method, self.seed, self.budget)
+
+    def command(self) -> str:
+        return "python -m ccfdm.train " + " ".join(self.overrides)
+
+
+def run_dir_for(runs_root: str, task: str, method: str, budget: int, seed: int) -> str:
+    return str(Path(runs_root) / task / method / budget_label(budget) / f"seed{seed}")
+
+
+def _agent_section(cfg: DictConfig) -> dict:
+    return OmegaConf.to_container(cfg.agent, resolve=True)
+
+
+def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
+    """Every (task, method, seed) of the sweep as a Cell; each (task, method) config is composed
+    through Hydra and validated (ccfdm.cfg.validate) -- bad input fails here, before any run."""
+    from ccfdm import cfg as config_lib
+
+    s = spec.sweep
+    ablations = spec.get("ablations") or {}
+    for fld in ("tasks", "methods", "seeds"):
+        if not s[fld]:
+            raise ValueError(f"sweep.{fld}: empty")
+    budget = int(s.budget)
+    if budget <= 0:
+        raise ValueError(f"sweep.budget: must be > 0, got {budget}")
+    seeds = [int(x) for x in s.seeds]
+    if any(x < 0 for x in seeds):
+        raise ValueError(f"sweep.seeds: must be >= 0, got {list(seeds)}")
+    agents = config_lib.agent_names()
+    extra = [str(o) for o in s.overrides]
+    for o in extra:
+        key = o.lstrip("+~").split("=", 1)[0]
+        if key in ("agent", "task", "seed", "env_steps", "run_dir", "ablation"):
+            raise ValueError(f"sweep.overrides: {o!r} sets {key}, which the sweep sets per run "
+                             f"(use --tasks/--methods/--seeds/--budget)")
+    cells: list[Cell] = []
+    seen: dict[tuple, Cell] = {}
+    for method in dict.fromkeys(str(m) for m in s.methods):
+        agent, ablation = split_method(method)
+        if agent not in agents:
+            raise ValueError(f"sweep.methods: {method!r}: unknown agent {agent!r}; valid agents: {', '.join(agents)}")
+        if ablation is not None and ablation not in ablations:
+            raise ValueError(f"sweep.methods: {method!r}: unknown ablation {ablation!r}; "
+                             f"valid ablations: {', '.join(sorted(ablations))}")
+        abl_overrides = [str(o) for o in ablations[ablation]] if ablation else []
+        for task in dict.fromkeys(str(t) for t in s.tasks):
+            base = [f"agent={agent}", f"task={task}", f"env_steps={budget}", *extra]
+            label, note, ablated = method, "", base
+            if ablation:
+                plain_cfg = compose_run(base + [f"seed={seeds[0]}", "run_dir=_"])
+                abl_cfg = compose_run(base + abl_overrides + [f"seed={seeds[0]}", "run_dir=_"])
+                if _agent_section(plain_cfg) == _agent_section(abl_cfg):
+                    label, note = agent, f"{ablation} is {agent}'s default: shared with the {agent} runs"
+                else:
+                    ablated = base + abl_overrides + [f"ablation={ablation}"]
+            if validate:
+                cfg = compose_run(ablated + [f"seed={seeds[0]}", "run_dir=_"])
+                try:
+                    config_lib.validate(cfg)
+                except ValueError as err:
+                    raise ValueError(f"sweep: {task} / {method}: {err}") from None
+            for seed in seeds:
+                run_dir = run_dir_for(str(s.runs_root), task, label, budget, seed)
+                cell = Cell(task, label, agent, ablation if label != agent else None, seed, budget, run_dir,
+                            tuple(ablated + [f"seed={seed}", f"run_dir={run_dir}"]), note)
+                if cell.key in seen:  # e.g. ccfdm and ccfdm+similarity_bilinear: one run
+                    continue
+                seen[cell.key] = cell
+                cells.append(cell)
+    return cells
+
+
+# ---- plan ---------------------------------------------------------------------------------------
+@dataclass
+class CellState:
+    cell: Cell
+    state: str           # done | covered | resume | running | failed | new
+    detail: str = ""
+    done_env_steps: int = 0
+
+
+@dataclass
+class Plan:
+    states: list[CellState]
+    runs_root: Path
+    existing: list[ExistingRun] = field(default_factory=list)
+
+    def by_state(self, *names) -> list[CellState]:
+        return [c for c in self.states if c.state in names]
+
+    @property
+    def pending(self) -> list[CellState]:
+        return self.by_state("resume", "new")
+
+
+def make_plan(cells: list[Cell], runs_root: str | Path, retry_failed: bool = False) -> Plan:
+    """Classify each cell from the files on disk (nothing is changed):
+
+    done     its run dir holds a finished run
+    covered  another finished run with this task/method/seed has an eval at this budget
+             (e.g. a 500k run covers the 100k cell: `make table` reads it from there)
+    running  its run dir is locked by a live process (another launch); left alone
+    resume   its run dir holds an interrupted run (or a killed one): resumes from its checkpoint
+    failed   its run dir holds a failed run (non-finite loss); rerun only with --retry-failed
+    new      nothing there yet
+    """
+    existing = scan_runs(Path(runs_root))
+    finished_at: dict[tuple, ExistingRun] = {}
+    for run in existing:
+        m = run.meta
+        if run.status != "finished":
+            continue
+        for step in run.eval_steps:
+            finished_at.setdefault((m.get("task"), m.get("method"), m.get("seed"), step), run)
+    states = []
+    for cell in cells:
+        run = read_run(Path(cell.run_dir))
+        if run is not None and run.status == "finished":
+            states.append(CellState(cell, "done", str(cell.run_dir), cell.budget))
+            continue
+        other = finished_at.get((cell.task, cell.method, cell.seed, cell.budget))
+        if other is not None and run is None:
+            states.append(CellState(cell, "covered", f"by {other.path} ({other.meta.get('env_steps')} env steps)",
+                                    cell.budget))
+            continue
+        if is_locked(cell.run_dir):
+            states.append(CellState(cell, "running", "locked by a live process"))
+            continue
+        if run is None:
+            states.append(CellState(cell, "new"))
+            continue
+        last = max(run.eval_steps) if run.eval_steps else 0
+        if run.status == "failed" and not retry_failed:
+            failure = run.meta.get("failure") or {}
+            states.append(CellState(cell, "failed", f"{failure.get('loss') or failure.get('error') or ''} "
+                                                    f"at env step {failure.get('env_step')}".strip(), last))
+            continue
+        states.append(CellState(cell, "resume", f"{run.status} at ~{last} env steps", last))
+    return Plan(states, Path(runs_root), existing)

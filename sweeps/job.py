@@ -1,0 +1,47 @@
+"""One sweep job (a Hydra multirun task): run cell `cell` of the plan file written by
+`python -m sweeps.launch`. Not meant to be called by hand; the launcher builds the command:
+
+    python -m sweeps.job --config-name <sweep> -m plan_file=<plan.json> 'cell=range(0,<n>)' \
+        hydra.sweep.dir=results/sweeps/<sweep>/<time> [hydra/launcher=joblib|slurm ...]
+
+Each job takes an exclusive lock on its run dir (a second launch skips a run that is running),
+then calls ccfdm.train.run: a finished run is left as it is, an interrupted one resumes exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+
+def run_cell(plan_file: str, index: int) -> str:
+    from ccfdm.train import RunFailed, run
+    from sweeps.common import compose_run, run_lock
+
+    with open(plan_file) as f:
+        cell = json.load(f)["cells"][index]
+    print(f"[sweep] {cell['method']} {cell['task']} seed {cell['seed']}: {cell['run_dir']}", flush=True)
+    with run_lock(cell["run_dir"]) as got:
+        if not got:
+            print(f"[sweep] skipped, another process is running {cell['run_dir']}", flush=True)
+            return "locked"
+        try:
+            record = run(compose_run(cell["overrides"]))
+        except (ValueError, RunFailed) as err:  # recorded in meta.json; the other jobs go on
+            print(f"[sweep] {cell['run_dir']}: error: {err}", file=sys.stderr, flush=True)
+            return "failed"
+        return str(record.meta.get("status"))
+
+
+@hydra.main(config_path=".", config_name="paper_grid", version_base="1.3")
+def main(cfg: DictConfig) -> str:
+    if cfg.plan_file is None or cfg.cell is None:
+        raise SystemExit("sweeps.job runs cells of a plan: use `python -m sweeps.launch <sweep>`")
+    return run_cell(str(cfg.plan_file), int(cfg.cell))
+
+
+if __name__ == "__main__":
+    main()

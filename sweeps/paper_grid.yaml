@@ -1,0 +1,8 @@
+# Table 1: six tasks x seven methods x five seeds at 500k env steps (evaluations at 100k and 500k
+# included): 210 runs.  python -m sweeps.launch paper_grid   (or: make reproduce)
+defaults:
+  - _common
+  - _self_
+sweep:
+  name: paper_grid
+  methods: [ccfdm, ccfdm_code, curl, rad, drq, sac_pixel, sac_state]

@@ -1,0 +1,524 @@
+"""Optuna tuning of CCFDM's curiosity weight C and its decay gamma: `python -m sweeps.tune` (`make tune`).
+
+    python -m sweeps.tune --task cartpole_swingup --trials 20 --budget 100k --seeds 1,2
+    python -m sweeps.tune --smoke --trials 2                      # a few minutes on a CPU
+    python -m sweeps.tune --storage postgresql://user:pw@host/db --workers 4   # shared study
+
+Search space: C = agent.intrinsic_weight and gamma = agent.intrinsic_decay, both log-uniform
+(defaults 0.01-1 and 1e-6-1e-4). Objective (maximised): the mean evaluation return at the budget,
+averaged over the seeds (--objective final; Table 1's metric), or the normalised area under the
+evaluation curve (--objective auc: mean return over the eval grid, trapezoid rule).
+
+Each trial runs its seeds one after another under <study_dir>/trials/<trial>/seed<k>, with the
+normal harness (records, checkpoints, exact resume). Every evaluation is reported to the trial
+(step = seed index x (budget + 1) + env step, so trials compare like with like), and the pruner
+(median by default, or hyperband) stops hopeless trials: their run's meta.json says "pruned".
+
+--trials N is the study's total: a call runs trials until the study holds N finished trials
+(complete, pruned, or failed with a non-finite loss), counting trials other workers are running.
+Re-running the same command continues the study; a trial that was interrupted (Ctrl-C, a killed
+worker) is run again with the same parameters in the same run dirs, so it resumes from its last
+checkpoint. The summary (best.json, trials.csv, history/importance/intermediate PNGs) is written
+to the study dir at the end of every call (--summary-only just writes it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import fcntl
+import json
+import math
+import os
+import subprocess
+import sys
+import warnings
+import zlib
+from pathlib import Path
+
+from sweeps.common import budget_label, compose_run, eval_rows, parse_budget, parse_list, parse_seeds, run_lock
+
+# The search space: name -> (config key, default low, default high); both log-uniform.
+PARAMS = {
+    "C": ("agent.intrinsic_weight", 0.01, 1.0),
+    "gamma": ("agent.intrinsic_decay", 1e-6, 1e-4),
+}
+# What --smoke adds: a real but tiny run (the test configuration; not a meaningful score).
+SMOKE_OVERRIDES = [
+    "agent.batch_size=8", "agent.hidden_dim=64", "train.warmup_agent_steps=40", "train.eval_every_env_steps=1000",
+    "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20",
+    "train.replay_capacity=2000", "agent.render_size=64", "agent.crop_size=56", "env.shadow_size=1024",
+]
+SMOKE_BUDGET = 1000
+# Trials that count towards --trials: complete, pruned, and failed with a non-finite loss (a result
+# about those parameters). Interrupted trials are retried instead; other errors stop the call.
+COUNTED = ("COMPLETE", "PRUNED")
+
+
+class TrialPrunedRun(Exception):
+    """Raised from the training loop's on_eval; run() marks the run "pruned" and re-raises."""
+
+    run_status = "pruned"
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="python -m sweeps.tune", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("--task", default="cartpole_swingup")
+    p.add_argument("--agent", default="ccfdm")
+    p.add_argument("--trials", type=int, default=20, help="total finished trials the study should hold (default 20)")
+    p.add_argument("--budget", default=None, help="env steps per run (default 100k; --smoke: 1000)")
+    p.add_argument("--seeds", default="1", help="seeds averaged per trial, e.g. 1,2,3 or 1-3 (default 1)")
+    p.add_argument("--objective", choices=["final", "auc"], default="final")
+    p.add_argument("--c-range", default=None, help=f"LOW,HIGH for C (default {PARAMS['C'][1]},{PARAMS['C'][2]})")
+    p.add_argument("--gamma-range", default=None,
+                   help=f"LOW,HIGH for gamma (default {PARAMS['gamma'][1]},{PARAMS['gamma'][2]})")
+    p.add_argument("--pruner", default="median", help="median | hyperband | none | threshold:<lower>")
+    p.add_argument("--study-name", default=None, help="default: <agent>-<task>-<budget>")
+    p.add_argument("--study-dir", default=None, help="storage, trial runs and summary (default results/optuna/<study>)")
+    p.add_argument("--storage", default=None,
+                   help="an RDB URL (postgresql://..., sqlite:///...) or a journal file path; default "
+                        "<study_dir>/journal.log (no server)")
+    p.add_argument("--sampler-seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes on this machine")
+    p.add_argument("--worker-id", type=int, default=0, help="this worker's index (its sampler seed derives from it)")
+    p.add_argument("--no-setup", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--create-only", action="store_true", help="create (or check) the study and stop")
+    p.add_argument("--summary-only", action="store_true", help="write the summary and stop")
+    p.add_argument("--smoke", action="store_true", help=f"tiny runs ({SMOKE_BUDGET} env steps, small nets)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra ccfdm.train override")
+    return p.parse_args(argv)
+
+
+def parse_range(text: str | None, name: str) -> tuple[float, float]:
+    field = f"{name.lower()}_range"
+    if text is None:
+        return PARAMS[name][1], PARAMS[name][2]
+    parts = parse_list(text, field) or []
+    try:
+        low, high = (float(x) for x in parts)
+    except ValueError:
+        raise ValueError(f"{field}: expected LOW,HIGH (two numbers), got {text!r}") from None
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise ValueError(f"{field}: bounds must be finite, got {text!r}")
+    if low <= 0:
+        raise ValueError(f"{field}: low must be > 0 for a log-scale search, got {low}")
+    if low >= high:
+        raise ValueError(f"{field}: low {low} >= high {high}")
+    return low, high
+
+
+def make_pruner(text: str, budget: int, n_seeds: int):
+    import optuna
+
+    if text == "median":
+        # Five trials before pruning starts; no pruning in the first quarter of the first seed's run.
+        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=budget // 4)
+    if text == "hyperband":
+        return optuna.pruners.HyperbandPruner(min_resource=max(1, budget // 10), max_resource=n_seeds * (budget + 1),
+                                              reduction_factor=3)
+    if text == "none":
+        return optuna.pruners.NopPruner()
+    if text.startswith("threshold:"):
+        try:
+            lower = float(text.split(":", 1)[1])
+        except ValueError:
+            raise ValueError(f"pruner: threshold needs a number, got {text!r}") from None
+        return optuna.pruners.ThresholdPruner(lower=lower)
+    raise ValueError(f"pruner: must be median, hyperband, none or threshold:<lower>, got {text!r}")
+
+
+def open_storage(spec: str | None, study_dir: Path):
+    """The Optuna storage; any problem is a ValueError naming `storage` (before any run)."""
+    import optuna
+    from optuna.storages import JournalStorage, RDBStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    try:
+        if spec and "://" in spec:
+            # Heartbeats: a trial whose worker died is failed after the grace period and retried
+            # (same parameters, same run dirs: it resumes from its checkpoint).
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                storage = RDBStorage(spec, heartbeat_interval=60, grace_period=300,
+                                     heartbeat_stale_trial_callback=_retry_callback()(max_retry=3))
+            storage.get_all_studies()  # connects now
+            return storage
+        path = Path(spec) if spec else study_dir / "journal.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return JournalStorage(JournalFileBackend(str(path)))
+    except Exception as err:  # noqa: BLE001 - every failure to open is the same bad input
+        raise ValueError(f"storage: cannot open {spec or str(study_dir / 'journal.log')!r}: "
+                         f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}") from None
+
+
+class Tuner:
+    def __init__(self, args):
+        self.args = args
+        self.budget = parse_budget(args.budget) if args.budget else (SMOKE_BUDGET if args.smoke else 100_000)
+        self.seeds = parse_seeds(args.seeds) or [1]
+        if args.trials < 1:
+            raise ValueError(f"trials: must be >= 1, got {args.trials}")
+        if args.workers < 1:
+            raise ValueError(f"workers: must be >= 1, got {args.workers}")
+        self.ranges = {"C": parse_range(args.c_range, "C"), "gamma": parse_range(args.gamma_range, "gamma")}
+        self.pruner_text = args.pruner
+        make_pruner(args.pruner, self.budget, len(self.seeds))  # checks the text
+        own = {o.split("=", 1)[0] for o in args.set}  # --set wins over --smoke's value of the same key
+        self.extra = [o for o in (SMOKE_OVERRIDES if args.smoke else []) if o.split("=", 1)[0] not in own] + list(args.set)
+        self.study_name = args.study_name or f"{args.agent}-{args.task}-{budget_label(self.budget)}" + (
+            "-smoke" if args.smoke else "")
+        self.study_dir = Path(args.study_dir or Path("results/optuna") / self.study_name)
+        self.base = [f"agent={args.agent}", f"task={args.task}", f"env_steps={self.budget}",
+                     "train.progress=false", *self.extra]
+        self.check_config()
+        self.storage = open_storage(args.storage, self.study_dir)
+
+    # -- configs ---------------------------------------------------------------------------------
+    def run_overrides(self, params: dict, seed: int, run_dir: Path, trial_root: int) -> list[str]:
+        return self.base + [f"{PARAMS[k][0]}={params[k]!r}" for k in PARAMS] + [
+            f"seed={seed}", f"run_dir={run_dir}", f"+optuna.study={self.study_name}", f"+optuna.trial={trial_root}"]
+
+    def check_config(self) -> None:
+        """Compose and validate a run at both corners of the space: bad input stops here."""
+        from ccfdm import cfg as config_lib
+
+        if self.args.agent not in config_lib.agent_names():
+            raise ValueError(f"agent: unknown agent {self.args.agent!r}; valid agents: {', '.join(config_lib.agent_names())}")
+        for corner in (0, 1):
+            params = {k: self.ranges[k][corner] for k in PARAMS}
+            config_lib.validate(compose_run(self.run_overrides(params, self.seeds[0], Path("_"), 0)))
+
+    def study_config(self) -> dict:
+        return {"agent": self.args.agent, "task": self.args.task, "budget": self.budget, "seeds": self.seeds,
+                "objective": self.args.objective, "ranges": {k: list(v) for k, v in self.ranges.items()},
+                "overrides": self.extra}
+
+    # -- the study -------------------------------------------------------------------------------
+    def create_study(self):
+        """Create (or load and check) the study; done once, before any worker starts."""
+        import optuna
+
+        self.claim_study_dir()
+        study = optuna.create_study(study_name=self.study_name, storage=self.storage, direction="maximize",
+                                    load_if_exists=True)
+        want = self.study_config()
+        have = study.user_attrs.get("tune_config")
+        if have is None:
+            study.set_user_attr("tune_config", want)
+        elif have != want:
+            diff = {k: (have.get(k), want[k]) for k in want if have.get(k) != want[k]}
+            raise ValueError(f"study: {self.study_name!r} was created with another setting: " +
+                             "; ".join(f"{k}: study {a!r}, this call {b!r}" for k, (a, b) in diff.items()) +
+                             ". Use another --study-name / STUDY_DIR, or the study's settings.")
+        return study
+
+    def claim_study_dir(self) -> None:
+        """A study dir holds one study (its trial dirs are numbered by trial): refuse another."""
+        marker = self.study_dir / "study.json"
+        if marker.exists():
+            owner = json.loads(marker.read_text()).get("study")
+            if owner != self.study_name:
+                raise ValueError(f"study_dir: {self.study_dir} holds study {owner!r}, not {self.study_name!r}; "
+                                 f"choose another STUDY_DIR (or pass --study-name {owner})")
+        else:
+            self.study_dir.mkdir(parents=True, exist_ok=True)
+            marker.write_text(json.dumps({"study": self.study_name, "storage": self.args.storage or "journal.log"}) + "\n")
+
+    def load_study(self, worker_id: int):
+        import optuna
+
+        self.claim_study_dir()
+
+        n_before = len(optuna.load_study(study_name=self.study_name, storage=self.storage).trials)
+        seed = zlib.crc32(f"{self.args.sampler_seed}/{worker_id}/{n_before}".encode())
+        sampler = optuna.samplers.TPESampler(seed=seed)
+        study = optuna.load_study(study_name=self.study_name, storage=self.storage, sampler=sampler,
+                                  pruner=make_pruner(self.pruner_text, self.budget, len(self.seeds)))
+        return study, seed
+
+    def trial_dir(self, root: int) -> Path:
+        return self.study_dir / "trials" / f"{root:04d}"
+
+    @staticmethod
+    def root_of(trial) -> int:
+        RetryFailedTrialCallback = _retry_callback()
+
+        if "retry_of" in trial.user_attrs:
+            return int(trial.user_attrs["retry_of"])
+        frozen = trial if hasattr(trial, "system_attrs") else trial.study._storage.get_trial(trial._trial_id)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            history = RetryFailedTrialCallback.retry_history(frozen)
+        return history[0] if history else trial.number
+
+    def recover(self, study) -> list[int]:
+        """Fail RUNNING trials whose worker is dead (their trial lock is free) and queue a retry of
+        every interrupted trial; returns the trial roots queued."""
+        from optuna.trial import TrialState
+
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            lock = self.trial_dir(self.root_of(t)) / ".trial.lock"
+            if lock.exists() and not _lock_held(lock):
+                study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
+                study.tell(t.number, state=TrialState.FAIL)
+        latest: dict[int, object] = {}
+        for t in study.get_trials(deepcopy=False):
+            latest[self.root_of(t)] = t  # trials come in number order: the last one wins
+        queued = []
+        for root, t in sorted(latest.items()):
+            if t.state == TrialState.FAIL and t.user_attrs.get("interrupted"):
+                study.enqueue_trial(t.params, user_attrs={"retry_of": root}, skip_if_exists=False)
+                queued.append(root)
+        return queued
+
+    def counts(self, study) -> tuple[int, int]:
+        from optuna.trial import TrialState
+
+        done = running = 0
+        for t in study.get_trials(deepcopy=False):
+            if t.state.name in COUNTED or (t.state == TrialState.FAIL and t.user_attrs.get("run_failed")):
+                done += 1
+            elif t.state == TrialState.RUNNING:
+                running += 1
+        return done, running
+
+    # -- one trial -------------------------------------------------------------------------------
+    def objective(self, trial) -> float:
+        import optuna
+
+        from ccfdm.records import RunRecord
+        from ccfdm.train import RunFailed, run
+
+        params = {k: trial.suggest_float(k, *self.ranges[k], log=True) for k in PARAMS}
+        root = self.root_of(trial)
+        tdir = self.trial_dir(root)
+        tdir.mkdir(parents=True, exist_ok=True)
+        trial.set_user_attr("run_dir", str(tdir))
+        reported: set[int] = set()
+
+        def report(step: int, value: float) -> None:
+            if step not in reported:
+                reported.add(step)
+                trial.report(value, step)
+
+        scores = []
+        with _flock(tdir / ".trial.lock") as got:
+            if not got:
+                raise RuntimeError(f"trial dir {tdir} is in use by another worker")
+            try:
+                for i, seed in enumerate(self.seeds):
+                    run_dir = tdir / f"seed{seed}"
+                    offset = i * (self.budget + 1)
+                    for step, value in sorted(eval_rows(run_dir).items()):  # an earlier attempt's evals
+                        report(offset + step, value)
+                    if trial.should_prune():
+                        if RunRecord(run_dir).exists() and RunRecord(run_dir).meta.get("status") != "finished":
+                            RunRecord(run_dir).write_meta(status="pruned")
+                        raise optuna.TrialPruned(f"pruned at seed {seed} (from its earlier evaluations)")
+
+                    def on_eval(env_step: int, mean_return: float, offset=offset, seed=seed) -> None:
+                        report(offset + env_step, mean_return)
+                        if trial.should_prune():
+                            raise TrialPrunedRun(f"pruned by {type(trial.study.pruner).__name__} at seed {seed}, "
+                                                 f"env step {env_step} (return {mean_return:.1f})")
+
+                    cfg = compose_run(self.run_overrides(params, seed, run_dir, root))
+                    with run_lock(run_dir) as free:
+                        if not free:
+                            raise RuntimeError(f"{run_dir} is in use by another process")
+                        run(cfg, on_eval=on_eval)
+                    scores.append(self.score(run_dir))
+                    trial.set_user_attr(f"score_seed{seed}", scores[-1])
+            except TrialPrunedRun as err:
+                raise optuna.TrialPruned(str(err)) from None
+            except KeyboardInterrupt:
+                trial.set_user_attr("interrupted", True)
+                raise
+            except RunFailed:
+                trial.set_user_attr("run_failed", True)  # non-finite loss: a (bad) result, counted
+                raise
+        return float(sum(scores) / len(scores))
+
+    def score(self, run_dir: Path) -> float:
+        rows = eval_rows(run_dir)
+        if self.budget not in rows:
+            raise RuntimeError(f"{run_dir}/eval.csv has no evaluation at the budget {self.budget}")
+        if self.args.objective == "final":
+            return rows[self.budget]
+        steps = sorted(s for s in rows if s <= self.budget)
+        area = sum((b - a) * (rows[a] + rows[b]) / 2 for a, b in zip(steps, steps[1:]))
+        return area / (steps[-1] - steps[0]) if len(steps) > 1 else rows[steps[0]]
+
+    # -- the loop --------------------------------------------------------------------------------
+    def work(self, worker_id: int) -> int:
+        import optuna
+
+        from ccfdm.train import RunFailed
+
+        study, seed = self.load_study(worker_id)
+        print(f"[tune] worker {worker_id}: study {self.study_name!r}, sampler seed {seed}", flush=True)
+        ran = 0
+        while True:
+            done, running = self.counts(study)
+            if done + running >= self.args.trials:
+                break
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                study.optimize(self.objective, n_trials=1, catch=(RunFailed,))
+            ran += 1
+            t = study.trials[-1] if study.trials else None
+            if t is not None:
+                print(f"[tune] trial {t.number}: {t.state.name} value={t.value} params={t.params}", flush=True)
+        return ran
+
+
+def _retry_callback():
+    import optuna.storages as st
+
+    return getattr(st, "RetryHeartbeatStaleTrialCallback", None) or st.RetryFailedTrialCallback
+
+
+def _lock_held(path: Path) -> bool:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _flock(path: Path):
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        yield True
+    finally:
+        os.close(fd)
+
+
+# ---- summary -----------------------------------------------------------------------------------
+def write_summary(study, study_dir: Path) -> dict:
+    """best.json, trials.csv and the history / importance / intermediate-value plots (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+    from optuna.trial import TrialState
+
+    study_dir.mkdir(parents=True, exist_ok=True)
+    df = study.trials_dataframe(attrs=("number", "value", "params", "state", "datetime_start",
+                                       "datetime_complete", "duration", "user_attrs"))
+    df.to_csv(study_dir / "trials.csv", index=False)
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    states = {}
+    for t in study.get_trials(deepcopy=False):
+        states[t.state.name] = states.get(t.state.name, 0) + 1
+    summary: dict = {"study": study.study_name, "n_trials": len(study.trials), "states": states,
+                     "tune_config": study.user_attrs.get("tune_config"), "plots": {}}
+    if complete:
+        best = study.best_trial
+        summary["best"] = {"number": best.number, "value": best.value, "params": best.params,
+                           "config_overrides": [f"{PARAMS[k][0]}={v!r}" for k, v in best.params.items() if k in PARAMS],
+                           "run_dir": best.user_attrs.get("run_dir")}
+    plots = {
+        "history.png": optuna.visualization.matplotlib.plot_optimization_history,
+        "importance.png": optuna.visualization.matplotlib.plot_param_importances,
+        "intermediate.png": optuna.visualization.matplotlib.plot_intermediate_values,
+    }
+    for name, plot in plots.items():
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ax = plot(study)
+            fig = ax.figure if hasattr(ax, "figure") else ax.flat[0].figure
+            fig.tight_layout()
+            fig.savefig(study_dir / name, dpi=120)
+            plt.close(fig)
+            summary["plots"][name] = "written"
+        except Exception as err:  # noqa: BLE001 - e.g. importance needs 2+ complete trials
+            summary["plots"][name] = f"not drawn: {type(err).__name__}: {err}"
+            plt.close("all")
+    (study_dir / "best.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        tuner = Tuner(args)
+        study = tuner.create_study() if not args.no_setup else None
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"[tune] study {tuner.study_name!r} in {tuner.study_dir} (storage: {args.storage or 'journal.log'}); "
+          f"{args.agent} on {args.task}, {tuner.budget} env steps, seeds {tuner.seeds}, objective {args.objective}, "
+          f"C in {tuner.ranges['C']}, gamma in {tuner.ranges['gamma']}, pruner {args.pruner}", flush=True)
+    if args.create_only:
+        return 0
+    rc = 0
+    try:
+        if not args.no_setup and not args.summary_only:
+            queued = tuner.recover(study)
+            if queued:
+                print(f"[tune] resuming interrupted trial(s) {queued} (same parameters, same run dirs)", flush=True)
+            done, running = tuner.counts(study)
+            print(f"[tune] {done} of {args.trials} trials finished, {running} running elsewhere", flush=True)
+        if args.summary_only:
+            pass
+        elif args.workers == 1 or args.no_setup:
+            tuner.work(args.worker_id)
+        else:
+            argv_w = [a for a in (argv if argv is not None else sys.argv[1:])]
+            procs = []
+            for i in range(args.workers):
+                cmd = [sys.executable, "-m", "sweeps.tune", *_without(argv_w, "--workers", "--worker-id"),
+                       "--no-setup", "--worker-id", str(args.worker_id + i)]
+                procs.append(subprocess.Popen(cmd))
+            rc = max(p.wait() for p in procs)
+    except KeyboardInterrupt:
+        print("[tune] interrupted; re-run the same command to resume the study", file=sys.stderr)
+        rc = 130
+    except Exception as err:  # noqa: BLE001 - recorded as a FAIL trial by Optuna; the summary still gets written
+        print(f"[tune] error: {type(err).__name__}: {err}", file=sys.stderr)
+        rc = 1
+    if not args.no_setup:
+        import optuna
+
+        summary = write_summary(optuna.load_study(study_name=tuner.study_name, storage=tuner.storage), tuner.study_dir)
+        best = summary.get("best")
+        print(f"[tune] trials: {summary['states']}")
+        if best:
+            print(f"[tune] best trial {best['number']}: value {best['value']:.2f}, "
+                  f"{' '.join(best['config_overrides'])}")
+        else:
+            print("[tune] no completed trial yet")
+        print(f"[tune] summary: {tuner.study_dir}/best.json, trials.csv, history.png, importance.png, intermediate.png")
+    return rc
+
+
+def _without(argv: list[str], *flags: str) -> list[str]:
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a in flags:
+            skip = True
+            continue
+        if any(a.startswith(f + "=") for f in flags):
+            continue
+        out.append(a)
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())

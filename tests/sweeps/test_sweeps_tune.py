@@ -1,0 +1,133 @@
+"""Optuna tuning: a tiny study with pruning runs end to end, resumes, retries an interrupted trial,
+and rejects bad input before any run. The machinery tests tune sac_state's init_temperature and
+alpha_lr in place of C and gamma (fast, no rendering); test_tune_ccfdm_smoke is the real thing."""
+
+import json
+
+import optuna
+import pytest
+
+import sweeps.tune as tune
+
+SAC_STATE_PARAMS = {"C": ("agent.init_temperature", 0.01, 1.0), "gamma": ("agent.alpha_lr", 1e-6, 1e-4)}
+
+
+def load(study_dir, name):
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    return optuna.load_study(study_name=name, storage=JournalStorage(JournalFileBackend(str(study_dir / "journal.log"))))
+
+
+@pytest.mark.slow
+def test_tiny_study_prunes_resumes_and_retries(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
+    sd = tmp_path / "study"
+    base = ["--agent", "sac_state", "--smoke", "--study-dir", str(sd)]
+    name = "sac_state-cartpole_swingup-1k-smoke"
+    assert tune.main(base + ["--trials", "2", "--pruner", "none"]) == 0
+    assert [t.state.name for t in load(sd, name).trials] == ["COMPLETE", "COMPLETE"]
+    for f in ("best.json", "trials.csv", "history.png", "importance.png", "intermediate.png"):
+        assert (sd / f).is_file(), f
+    assert "best trial" in capsys.readouterr().out
+
+    # continue the same study to 3 trials with a pruner that stops everything: trial 2 is pruned
+    assert tune.main(base + ["--trials", "3", "--pruner", "threshold:1e9"]) == 0
+    trials = load(sd, name).trials
+    assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE", "PRUNED"]
+    assert json.loads((sd / "trials" / "0002" / "seed1" / "meta.json").read_text())["status"] == "pruned"
+    assert json.loads((sd / "trials" / "0000" / "seed1" / "meta.json").read_text())["status"] == "finished"
+
+    # the study holds 3 finished trials: the same command runs nothing more
+    assert tune.main(base + ["--trials", "3"]) == 0
+    assert len(load(sd, name).trials) == 3
+
+    # an interrupted trial (Ctrl-C) is retried with the same parameters in the same run dirs
+    real = tune.compose_run
+    calls = {"n": 0}
+
+    def interrupt_once(overrides):  # the trial's run config, not the up-front check (run_dir=_)
+        if "run_dir=_" not in overrides:
+            calls["n"] += 1
+            if calls["n"] == 1:
+                raise KeyboardInterrupt
+        return real(overrides)
+
+    monkeypatch.setattr(tune, "compose_run", interrupt_once)
+    assert tune.main(base + ["--trials", "4", "--pruner", "none"]) == 130
+    assert load(sd, name).trials[3].state.name == "FAIL"
+    assert tune.main(base + ["--trials", "4", "--pruner", "none"]) == 0
+    trials = load(sd, name).trials
+    assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE", "PRUNED", "FAIL", "COMPLETE"]
+    assert trials[4].params == trials[3].params and trials[4].user_attrs["retry_of"] == 3
+    assert (sd / "trials" / "0003" / "seed1" / "meta.json").is_file() and not (sd / "trials" / "0004").exists()
+    best = json.loads((sd / "best.json").read_text())
+    assert best["best"]["number"] in (0, 1, 4) and best["states"]["COMPLETE"] == 3
+
+
+@pytest.mark.slow
+def test_two_workers_never_share_a_trial(tmp_path, monkeypatch):
+    monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
+    sd = tmp_path / "study"
+    # --workers N starts N `python -m sweeps.tune --no-setup --worker-id i` processes after creating the study;
+    # the patched params exist only in this process, so the two workers run here, one after the other.
+    base = ["--agent", "sac_state", "--smoke", "--study-dir", str(sd), "--pruner", "none", "--trials", "2"]
+    assert tune.main(base + ["--create-only"]) == 0
+    assert tune.main(base + ["--no-setup", "--worker-id", "0"]) == 0
+    assert tune.main(base + ["--no-setup", "--worker-id", "1"]) == 0  # finds the study full: runs nothing
+    trials = load(sd, "sac_state-cartpole_swingup-1k-smoke").trials
+    assert [t.number for t in trials] == [0, 1]
+    assert len({t.user_attrs["run_dir"] for t in trials}) == 2
+
+
+@pytest.mark.parametrize("extra, field", [
+    (["--c-range", "1,0.1"], "c_range: low 1.0 >= high 0.1"),
+    (["--gamma-range", "1e-4,1e-4"], "gamma_range"),
+    (["--gamma-range", "0,1e-4"], "gamma_range"),
+    (["--storage", "sqlite:////no/such/dir/x.db"], "storage: cannot open"),
+    (["--storage", "nosuchdb://x"], "storage: cannot open"),
+    (["--pruner", "bogus"], "pruner"),
+    (["--agent", "no_such_agent"], "agent"),
+    (["--task", "no_such_task"], "task"),
+    (["--trials", "0"], "trials"),
+])
+def test_bad_input_fails_before_any_run(tmp_path, capsys, monkeypatch, extra, field):
+    monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
+    sd = tmp_path / "study"
+    assert tune.main(["--agent", "sac_state", "--smoke", "--study-dir", str(sd), *extra]) == 2
+    assert field in capsys.readouterr().err
+    assert not (sd / "trials").exists()
+
+
+def test_study_dir_and_settings_belong_to_one_study(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
+    sd = tmp_path / "study"
+    base = ["--agent", "sac_state", "--smoke", "--study-dir", str(sd), "--create-only"]
+    assert tune.main(base) == 0
+    assert tune.main(base + ["--budget", "2000"]) == 2  # another study name in the same dir
+    assert "study_dir" in capsys.readouterr().err
+    assert tune.main(base + ["--objective", "auc"]) == 2  # same study, other settings
+    assert "objective" in capsys.readouterr().err
+
+
+def test_ccfdm_search_space_composes():
+    """C and gamma are CCFDM config keys: both corners of the default space validate."""
+    args = tune.parse_args(["--task", "walker_walk", "--budget", "100000", "--study-dir", "/nonexistent/x",
+                            "--storage", "sqlite://"])
+    t = tune.Tuner(args)
+    assert t.study_name == "ccfdm-walker_walk-100k"
+    assert tune.PARAMS["C"][0] == "agent.intrinsic_weight" and tune.PARAMS["gamma"][0] == "agent.intrinsic_decay"
+
+
+@pytest.mark.slow
+def test_tune_ccfdm_smoke(tmp_path, capsys):
+    """`make tune TRIALS=2 SMOKE=1` (here shortened to 400 env steps): two tiny CCFDM trials, pruning on."""
+    sd = tmp_path / "study"
+    short = ["--budget", "400", "--set", "train.eval_every_env_steps=400", "--set", "train.warmup_agent_steps=25",
+             "--set", "train.checkpoint_every_env_steps=400", "--set", "agent.render_size=56"]
+    assert tune.main(["--smoke", "--trials", "2", "--study-dir", str(sd), *short]) == 0
+    trials = load(sd, "ccfdm-cartpole_swingup-400-smoke").trials
+    assert len(trials) == 2 and all(t.state.name in ("COMPLETE", "PRUNED") for t in trials)
+    assert (sd / "best.json").is_file() and (sd / "trials.csv").is_file()
+    cfg = (sd / "trials" / "0000" / "seed1" / "config.yaml").read_text()
+    assert "intrinsic_weight: " in cfg and "name: ccfdm" in cfg
