@@ -1,0 +1,233 @@
+"""`make bench`: speed and memory of the harness on the present device (a script, not a test).
+
+Prints and writes `results/bench/bench-<device>-<time>.json` (with provenance) holding:
+replay bytes per transition, render frames/s, each agent's update time at batch 128 and 512 with
+its conv-encoder forward/backward passes per update, the optimised CCFDM updates against the
+official-order reference update (same state and batch), and end-to-end env steps/s.
+Speeds are compared only as ratios measured in this one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ccfdm.cfg import compose, instantiate_agent
+from ccfdm.nets import ConvTrunk
+from ccfdm.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
+from ccfdm.replay import Batch, FrameReplay
+
+AGENTS = ["sac_pixel", "rad", "curl", "drq", "ccfdm", "ccfdm_code"]
+
+
+def sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+class PassCounter:
+    """Counts conv-trunk forwards and the backwards through them (one per graph that reaches it)."""
+
+    def __init__(self, agent):
+        self.forwards = self.backwards = 0
+        self.handles = []
+        for module in (agent.critic.encoder.trunk, agent.critic_target.encoder.trunk):
+            if isinstance(module, ConvTrunk):
+                self.handles.append(module.register_forward_hook(self._hook))
+
+    def _hook(self, module, inputs, output):
+        self.forwards += 1
+        if output.requires_grad:
+            output.register_hook(self._backward)
+
+    def _backward(self, grad):
+        self.backwards += 1
+
+    def close(self):
+        for h in self.handles:
+            h.remove()
+
+
+def random_batch(b, obs_shape, action_dim, device):
+    g = torch.Generator(device="cpu").manual_seed(0)
+    obs = torch.randint(0, 256, (b, *obs_shape), dtype=torch.uint8, generator=g).to(device)
+    nxt = torch.randint(0, 256, (b, *obs_shape), dtype=torch.uint8, generator=g).to(device)
+    return Batch(obs, (torch.rand(b, action_dim, generator=g) * 2 - 1).to(device),
+                 torch.rand(b, 1, generator=g).to(device), torch.ones(b, 1, device=device), nxt)
+
+
+class FixedReplay:
+    def __init__(self, batch):
+        self.batch = batch
+
+    def sample(self, batch_size, device=None):
+        return self.batch
+
+
+def make_agent(name, batch_size, device, action_dim=1):
+    cfg = compose([f"agent={name}", "task=cartpole_swingup", f"agent.batch_size={batch_size}"])
+    a = cfg.agent
+    obs_shape = (9, a.render_size, a.render_size)
+    torch.manual_seed(0)
+    return instantiate_agent(cfg, obs_shape, (action_dim,), device), obs_shape
+
+
+def time_updates(step, n, device) -> float:
+    """Median seconds per call of `step` over n calls (after one warm-up call)."""
+    step()
+    times = []
+    for _ in range(n):
+        sync(device)
+        t = time.perf_counter()
+        step()
+        sync(device)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def bench_agent(name, batch_size, device, n):
+    agent, obs_shape = make_agent(name, batch_size, device)
+    replay = FixedReplay(random_batch(batch_size, obs_shape, 1, device))
+    counter = PassCounter(agent)
+    agent.update(replay, 0)
+    agent.update(replay, 0)  # two updates: the actor / target / aux cadence is every 2nd
+    passes = (counter.forwards / 2, counter.backwards / 2)
+    counter.close()
+    seconds = time_updates(lambda: agent.update(replay, 0), n, device)
+    return {"agent": name, "batch_size": batch_size, "update_s": round(seconds, 4),
+            "conv_forwards_per_update": passes[0], "conv_backwards_per_update": passes[1]}
+
+
+def bench_reference(batch_size, device, n):
+    """ccfdm_code optimised vs the official-order reference, and the paper preset, same batch."""
+    from ccfdm.reference_update import reference_update
+
+    agent, obs_shape = make_agent("ccfdm_code", batch_size, device)
+    replay = FixedReplay(random_batch(batch_size, obs_shape, 1, device))
+    reference = copy.deepcopy(agent)
+
+    def ref_step():
+        ctx = reference.make_context(replay.batch, 0)
+        reference_update(reference, ctx)
+
+    counter = PassCounter(reference)
+    ref_step()
+    ref_step()
+    ref_passes = (counter.forwards / 2, counter.backwards / 2)
+    counter.close()
+    # Interleave the timings so machine noise hits both alike.
+    ref_t, opt_t = [], []
+    paper, _ = make_agent("ccfdm", batch_size, device)
+    paper_t = []
+    for _ in range(n):
+        ref_t.append(time_updates(ref_step, 1, device))
+        opt_t.append(time_updates(lambda: agent.update(replay, 0), 1, device))
+        paper_t.append(time_updates(lambda: paper.update(replay, 0), 1, device))
+    ref_s, opt_s, paper_s = (float(np.median(t)) for t in (ref_t, opt_t, paper_t))
+    return {
+        "batch_size": batch_size, "reference_update_s": round(ref_s, 4),
+        "reference_conv_forwards_per_update": ref_passes[0], "reference_conv_backwards_per_update": ref_passes[1],
+        "ccfdm_code_update_s": round(opt_s, 4), "ccfdm_code_speedup": round(ref_s / opt_s, 3),
+        "ccfdm_paper_update_s": round(paper_s, 4), "ccfdm_paper_speedup": round(ref_s / paper_s, 3),
+    }
+
+
+def bench_render(frames: int):
+    from ccfdm.envs import DMCEnv, configure_gl, gl_renderer_string
+
+    configure_gl()
+    out, frames_by_shadow = {}, {}
+    for shadow in (None, 1024):
+        env = DMCEnv("cartpole_swingup", action_repeat=8, seed=0, image_size=100, shadow_size=shadow)
+        env.reset()
+        frames_by_shadow[shadow] = env.render().astype(np.float64)  # same seed: same state
+        t = time.perf_counter()
+        for _ in range(frames):
+            env.render()
+        out[f"render_fps_shadow_{env.shadow_size}"] = round(frames / (time.perf_counter() - t), 1)
+        out["gl_renderer"] = gl_renderer_string(env.physics)
+    out["mean_abs_pixel_diff_shadow_1024_vs_model"] = round(float(np.abs(frames_by_shadow[None] - frames_by_shadow[1024]).mean()), 4)
+    return out
+
+
+def bench_replay():
+    replay = FrameReplay(10_000, (3, 100, 100), np.uint8, (6,), frame_stack=3)
+    per_slot = replay.bytes_per_slot
+    per_task = {task: round(per_slot * (1 + ar / EPISODE_ENV_STEPS), 1)  # + the episode-start frame's share
+                for task, ar in PAPER_ACTION_REPEAT.items()}
+    return {"replay_bytes_per_slot_9x100x100": round(per_slot, 1),
+            "replay_bytes_per_transition_by_task": per_task,
+            "curl_style_bytes_per_transition": 2 * 9 * 100 * 100,
+            "replay_gb_at_100k": round(per_slot * 100_000 / 1e9, 2)}
+
+
+def bench_end_to_end(agent: str, agent_steps: int, batch_size: int, device) -> dict:
+    import tempfile
+
+    from ccfdm.train import run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        warmup = 100
+        cfg = compose([f"agent={agent}", "task=cartpole_swingup", f"env_steps={8 * agent_steps}",
+                       f"agent.batch_size={batch_size}", f"train.warmup_agent_steps={warmup}",
+                       f"train.eval_every_env_steps={8 * agent_steps}", "train.eval_episodes=1",
+                       "train.eval_at_start=false", "train.progress=false", f"run_dir={tmp}/run",
+                       f"train.log_every_updates={agent_steps}", "train.replay_capacity=5000",
+                       f"device={device}"])
+        t = time.perf_counter()
+        run(cfg)
+        total = time.perf_counter() - t
+    return {"agent": agent, "batch_size": batch_size, "agent_steps": agent_steps, "warmup_agent_steps": warmup,
+            "env_steps_per_s_incl_eval_and_setup": round(8 * agent_steps / total, 2)}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="auto")
+    p.add_argument("--repeats", type=int, default=3, help="timed updates per measurement (median)")
+    p.add_argument("--batch-sizes", default="128,512")
+    p.add_argument("--agents", default=",".join(AGENTS))
+    p.add_argument("--render-frames", type=int, default=60)
+    p.add_argument("--e2e-agent-steps", type=int, default=300, help="0 skips the end-to-end run")
+    p.add_argument("--out", default="results/bench")
+    args = p.parse_args(argv)
+    from ccfdm.envs import configure_gl
+    from ccfdm.records import base_meta, now_iso
+    from ccfdm.train import resolve_device
+
+    configure_gl()
+    device = resolve_device(args.device)
+    batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
+    result = {"started": now_iso(), **base_meta({}, device), "args": vars(args)}
+    result.update(bench_replay())
+    print(json.dumps(bench_replay(), indent=1))
+    result.update(bench_render(args.render_frames))
+    print({k: v for k, v in result.items() if k.startswith("render") or k == "gl_renderer"})
+    result["updates"] = []
+    for b in batch_sizes:
+        for name in args.agents.split(","):
+            row = bench_agent(name, b, device, args.repeats)
+            print(row, flush=True)
+            result["updates"].append(row)
+    result["reference"] = bench_reference(128, device, args.repeats)
+    print(result["reference"], flush=True)
+    if args.e2e_agent_steps:
+        result["end_to_end"] = bench_end_to_end("sac_pixel", args.e2e_agent_steps, 128, str(device))
+        print(result["end_to_end"])
+    result["finished"] = now_iso()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tag = "cuda" if device.type == "cuda" else "cpu"
+    path = out / f"bench-{tag}-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    path.write_text(json.dumps(result, indent=2, default=str) + "\n")
+    print(path)
+
+
+if __name__ == "__main__":
+    main()
