@@ -133,7 +133,12 @@ class Trainer:
         return returns
 
     def _record_eval(self) -> None:
+        rerun_rng = self.eval_env._env.task.random.get_state() if self.cfg.train.get("rerun_eval", False) else None
         returns = self.evaluate()
+        if rerun_rng is not None:  # train.rerun_eval: the first episode again, into <run_dir>/rerun/ (ccfdm.view)
+            from ccfdm.view import record_training_eval
+
+            record_training_eval(self, rerun_rng)
         self.last_eval = float(np.mean(returns))
         self.record.eval.write({
             "env_step": self.env_step, "agent_step": self.agent_step,
@@ -282,7 +287,7 @@ def _progress(cfg, initial: int):
     from tqdm import tqdm
 
     return tqdm(total=cfg.env_steps, initial=initial, unit="env step", unit_scale=True, dynamic_ncols=True,
-                disable=not cfg.train.progress, desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
+                disable=not cfg.train.progress, mininterval=0.5 if sys.stderr.isatty() else 30.0, desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
 
 
 def run(cfg: DictConfig, on_eval=None) -> RunRecord:

@@ -61,8 +61,11 @@ RESUME_ARGS = [
 
 
 def launch(run_dir):
+    # One thread each: the reference and the killed run train side by side on 2 cores (oversubscribed
+    # OpenMP threads slow both many times over); the thread count is the same for every launch.
+    env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.Popen([sys.executable, "-m", "ccfdm.train", *RESUME_ARGS, f"run_dir={run_dir}"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
 
 
 @pytest.mark.slow

@@ -1,0 +1,75 @@
+"""A short learning check on CPU, honest about its budget: no scores (a CPU cannot afford the
+100k-step runs), but each learning signal must move the right way on real dm_control frames, so a
+sign error in the actor loss, the critic target or a contrastive loss fails here."""
+
+import numpy as np
+import pytest
+import torch
+
+from ccfdm.cfg import compose, instantiate_agent
+from ccfdm.envs import DMCEnv
+from ccfdm.replay import FrameReplay
+
+
+@pytest.fixture(scope="module")
+def real_batch():
+    env = DMCEnv("cartpole_swingup", action_repeat=8, seed=0, image_size=64, shadow_size=1024)
+    replay = FrameReplay(200, env.spec.frame_shape, np.uint8, env.spec.action_shape, 3, seed=0)
+    rng = np.random.default_rng(0)
+    env.reset()
+    replay.add_first(env.last_frame)
+    for _ in range(60):
+        a = rng.uniform(-1, 1, 1).astype(np.float32)
+        _, r, done, d = env.step(a)
+        replay.add(a, r, d, env.last_frame)
+    return replay.sample(32)
+
+
+class Fixed:
+    def __init__(self, b):
+        self.b = b
+
+    def sample(self, n, device=None):
+        return self.b
+
+
+def make(name, *over):
+    cfg = compose([f"agent={name}", "task=cartpole_swingup", "agent.crop_size=56", "agent.hidden_dim=128",
+                   "agent.batch_size=32", *over])
+    torch.manual_seed(0)
+    return instantiate_agent(cfg, (9, 64, 64), (1,), "cpu")
+
+
+@pytest.mark.parametrize("name, loss_key", [("ccfdm", "aux_loss"), ("ccfdm_code", "fdm_infonce"), ("curl", "curl_loss")])
+def test_contrastive_loss_falls_on_real_frames(real_batch, name, loss_key):
+    agent = make(name)
+    replay = Fixed(real_batch)
+    losses = [float(agent.update(replay, 0).get(loss_key, np.nan)) for _ in range(24)]
+    losses = [x for x in losses if np.isfinite(x)]
+    start, end = np.mean(losses[:2]), np.mean(losses[-2:])
+    assert end < start - 0.1, f"{name} {loss_key}: {start:.3f} -> {end:.3f}"
+
+
+def test_actor_step_raises_the_value_of_its_actions(real_batch):
+    agent = make("rad", "agent.critic_lr=1e-9", "agent.actor_update_every=1")
+    replay = Fixed(real_batch)
+
+    def policy_value():
+        with torch.no_grad():
+            conv = agent.critic.encoder.trunk(agent._net_input(real_batch.obs))
+            mu, _, _, _ = agent.actor(conv, sample=False)
+            return float(torch.min(*agent.critic.q_from_conv(conv, mu)).mean())
+
+    before = policy_value()
+    for _ in range(15):
+        agent.update(replay, 0)
+    assert policy_value() > before
+
+
+def test_critic_fits_rewards_on_real_frames(real_batch):
+    agent = make("sac_pixel", "agent.render_size=64", "agent.crop_size=64", "agent.discount=0.0")
+    replay = Fixed(real_batch)
+    first = float(agent.update(replay, 0)["critic_loss"])
+    for _ in range(30):
+        last = float(agent.update(replay, 0)["critic_loss"])
+    assert last < 0.5 * first, "with discount 0 the critic regresses the reward; its loss must fall"
