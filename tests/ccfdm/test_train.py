@@ -84,8 +84,9 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     proc.wait()
     assert json.loads((killed / "meta.json").read_text())["status"] == "running"
     resumed = launch(killed)
-    assert resumed.wait(timeout=600) == 0, resumed.stderr.read().decode()[-2000:]
-    assert ref.wait(timeout=600) == 0, ref.stderr.read().decode()[-2000:]
+    for proc in (resumed, ref):
+        _, err = proc.communicate(timeout=600)  # drains the pipes while waiting
+        assert proc.returncode == 0, err.decode()[-2000:]
     meta = json.loads((killed / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["resumed_at_env_step"] is not None
     a, b = read_eval(reference), read_eval(killed)
