@@ -49,3 +49,37 @@ def reference_dir() -> Path:
 def budget_label(env_steps: int) -> str:
     """500000 -> '500k' (0 -> '0')."""
     return f"{env_steps // 1000}k" if env_steps and env_steps % 1000 == 0 else str(env_steps)
+
+
+def add_input_options(parser, out_help: str) -> None:
+    """The options `analysis.table` and `analysis.curves` share: where runs, the paper and curves are."""
+    from pathlib import Path
+
+    parser.add_argument("--runs", nargs="+", type=Path, default=None, metavar="ROOT",
+                        help="run roots, searched recursively for meta.json (default: results/runs)")
+    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help=out_help)
+    parser.add_argument("--paper", type=Path, default=None, metavar="FILE",
+                        help="the paper's Table 1 (default: results/reference/paper_table1.csv)")
+    parser.add_argument("--external", nargs="+", type=Path, default=[], metavar="FILE",
+                        help="extra published curves in the DrQ-v2 CSV format")
+    parser.add_argument("--no-external", action="store_true",
+                        help="leave out the shipped DrQ-v2 curves (results/reference/drqv2_curves)")
+
+
+def check_input_options(parser, args) -> None:
+    """Defaults and checks of the shared options; errors name the option at fault."""
+    from pathlib import Path
+
+    if args.runs is None:
+        args.runs = [Path("results/runs")]
+    else:
+        for root in args.runs:
+            if not root.is_dir():
+                parser.error(f"--runs: no such directory: {root}")
+    for path in args.external:
+        if not path.is_file():
+            parser.error(f"--external: no such file: {path}")
+    if args.paper is None:
+        args.paper = reference_dir() / "paper_table1.csv"
+    if not args.paper.is_file():
+        parser.error(f"--paper: no such file: {args.paper}")

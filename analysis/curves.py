@@ -23,7 +23,8 @@ import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from analysis import BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, budget_label, reference_dir  # noqa: E402
+from analysis import (BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_options, budget_label,  # noqa: E402
+                      check_input_options, reference_dir)
 from analysis import stats  # noqa: E402
 from analysis.runs import curve_points  # noqa: E402
 from analysis.table import collect  # noqa: E402
@@ -33,33 +34,13 @@ PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m analysis.curves", description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", nargs="+", type=Path, default=None, metavar="ROOT",
-                        help="run roots, searched recursively for meta.json (default: results/runs)")
-    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
-                        help="output directory; figures go to DIR/figures (default: results/)")
-    parser.add_argument("--paper", type=Path, default=None, metavar="FILE",
-                        help="the paper's Table 1 (default: results/reference/paper_table1.csv)")
-    parser.add_argument("--external", nargs="+", type=Path, default=[], metavar="FILE",
-                        help="extra published curves in the DrQ-v2 CSV format")
-    parser.add_argument("--no-external", action="store_true", help="leave out the shipped DrQ-v2 curves")
+    add_input_options(parser, "output directory; figures go to DIR/figures (default: results/)")
     parser.add_argument("--max-env-step", type=int, default=max(BUDGETS), metavar="N",
                         help="right end of the x axis (default: 500000, the paper's longest budget)")
     parser.add_argument("--format", nargs="+", default=["png", "pdf"], choices=["png", "pdf", "svg"],
                         help="file formats (default: png pdf)")
     args = parser.parse_args(argv)
-    if args.runs is None:
-        args.runs = [Path("results/runs")]
-    else:
-        for root in args.runs:
-            if not root.is_dir():
-                parser.error(f"--runs: no such directory: {root}")
-    for path in args.external:
-        if not path.is_file():
-            parser.error(f"--external: no such file: {path}")
-    if args.paper is None:
-        args.paper = reference_dir() / "paper_table1.csv"
-    if not args.paper.is_file():
-        parser.error(f"--paper: no such file: {args.paper}")
+    check_input_options(parser, args)
     if args.max_env_step <= 0:
         parser.error(f"--max-env-step must be positive: {args.max_env_step}")
     args.methods = None  # collect() shares the table's options

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_METHOD, MAX_RETURN, PAPER_METHODS, TASKS,
-                      budget_label, reference_dir)
+                      add_input_options, budget_label, check_input_options, reference_dir)
 from analysis import stats
 from analysis.external import default_files, external_scores_at_budget, load_external
 from analysis.runs import RunSet, load_runs, scores_at_budget
@@ -44,33 +44,11 @@ class Column:
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m analysis.table", description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", nargs="+", type=Path, default=None, metavar="ROOT",
-                        help="run roots, searched recursively for meta.json (default: results/runs)")
-    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
-                        help="output directory (default: results/)")
-    parser.add_argument("--paper", type=Path, default=None, metavar="FILE",
-                        help="the paper's Table 1 (default: results/reference/paper_table1.csv)")
-    parser.add_argument("--external", nargs="+", type=Path, default=[], metavar="FILE",
-                        help="extra published curves in the DrQ-v2 CSV format")
-    parser.add_argument("--no-external", action="store_true",
-                        help="leave out the shipped DrQ-v2 curves (results/reference/drqv2_curves)")
+    add_input_options(parser, "output directory (default: results/)")
     parser.add_argument("--methods", nargs="+", default=None, metavar="LABEL",
                         help=f"our method columns (default: {' '.join(DEFAULT_METHODS)} plus labels found)")
     args = parser.parse_args(argv)
-    # Errors name the option at fault.
-    if args.runs is None:
-        args.runs = [Path("results/runs")]
-    else:
-        for root in args.runs:
-            if not root.is_dir():
-                parser.error(f"--runs: no such directory: {root}")
-    for path in args.external:
-        if not path.is_file():
-            parser.error(f"--external: no such file: {path}")
-    if args.paper is None:
-        args.paper = reference_dir() / "paper_table1.csv"
-    if not args.paper.is_file():
-        parser.error(f"--paper: no such file: {args.paper}")
+    check_input_options(parser, args)
     return args
 
 

@@ -106,11 +106,9 @@ def split_method(method: str) -> tuple[str, str | None]:
 
 # ---- locks: one process per run dir ------------------------------------------------------------
 @contextlib.contextmanager
-def run_lock(run_dir: str | os.PathLike):
-    """Hold an exclusive flock on <run_dir>/checkpoints/.sweep.lock; yields False if another live
-    process holds it (the lock dies with its process, so a crashed run never stays locked)."""
-    path = Path(run_dir) / LOCK_NAME
-    path.parent.mkdir(parents=True, exist_ok=True)
+def flock(path: str | os.PathLike, owner_note: bool = False):
+    """Hold an exclusive, non-blocking flock on `path`; yields False if another live process holds
+    it (the lock dies with its process, so a crashed holder never keeps it)."""
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
@@ -118,14 +116,21 @@ def run_lock(run_dir: str | os.PathLike):
         except BlockingIOError:
             yield False
             return
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{socket.gethostname()} {os.getpid()}\n".encode())
-        try:
-            yield True
-        finally:
-            fcntl.flock(fd, fcntl.LOCK_UN)
+        if owner_note:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{socket.gethostname()} {os.getpid()}\n".encode())
+        yield True
     finally:
         os.close(fd)
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: str | os.PathLike):
+    """One process per run dir: the lock file <run_dir>/checkpoints/.sweep.lock names its holder."""
+    path = Path(run_dir) / LOCK_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with flock(path, owner_note=True) as got:
+        yield got
 
 
 def is_locked(run_dir: str | os.PathLike) -> bool:

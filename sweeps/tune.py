@@ -25,7 +25,6 @@ to the study dir at the end of every call (--summary-only just writes it).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import fcntl
 import json
 import math
@@ -36,7 +35,8 @@ import warnings
 import zlib
 from pathlib import Path
 
-from sweeps.common import budget_label, compose_run, eval_rows, parse_budget, parse_list, parse_seeds, run_lock
+from sweeps.common import (budget_label, compose_run, eval_rows, flock, parse_budget, parse_list, parse_seeds,
+                           run_lock)
 
 # The search space: name -> (config key, default low, default high); both log-uniform.
 PARAMS = {
@@ -303,7 +303,7 @@ class Tuner:
                 trial.report(value, step)
 
         scores = []
-        with _flock(tdir / ".trial.lock") as got:
+        with flock(tdir / ".trial.lock") as got:
             if not got:
                 raise RuntimeError(f"trial dir {tdir} is in use by another worker")
             try:
@@ -390,18 +390,6 @@ def _lock_held(path: Path) -> bool:
         os.close(fd)
 
 
-@contextlib.contextmanager
-def _flock(path: Path):
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            yield False
-            return
-        yield True
-    finally:
-        os.close(fd)
 
 
 # ---- summary -----------------------------------------------------------------------------------
