@@ -49,18 +49,10 @@ curves: $(STAMP)
 	$(PY) -m analysis.curves $(CURVES_ARGS)
 
 # Wheels for an offline node (e.g. a cluster GPU node without network) of Python $(WHEEL_PYTHON).
-# torch is left out: GPU nodes bring their own; add it with WHEEL_EXTRA=torch==$(TORCH_VERSION).
+# torch is left out (GPU nodes bring their own); add it with WHEEL_EXTRA=torch==$(TORCH_VERSION).
 WHEEL_PYTHON ?= 3.12
-WHEEL_PLATFORM ?= manylinux2014_x86_64
 wheelhouse: $(STAMP)
-	mkdir -p wheelhouse/py$(WHEEL_PYTHON)
-	$(PY) -m pip wheel -q --no-deps -w wheelhouse/py$(WHEEL_PYTHON) .
-	grep -v -E '^(torch|ccfdm-suite)==' <($(PY) -m pip freeze --exclude-editable) > wheelhouse/py$(WHEEL_PYTHON)/requirements.txt
-	$(PY) -m pip download -q -d wheelhouse/py$(WHEEL_PYTHON) --only-binary=:all: \
-		--python-version $(WHEEL_PYTHON) --platform $(WHEEL_PLATFORM) --platform manylinux_2_17_x86_64 \
-		--platform manylinux_2_28_x86_64 --platform any \
-		-r wheelhouse/py$(WHEEL_PYTHON)/requirements.txt $(WHEEL_EXTRA)
-	@echo "offline install: pip install --no-index --find-links wheelhouse/py$(WHEEL_PYTHON) -r wheelhouse/py$(WHEEL_PYTHON)/requirements.txt && pip install --no-index --no-deps wheelhouse/py$(WHEEL_PYTHON)/ccfdm_suite-*.whl"
+	$(PY) -m sweeps.wheelhouse --python $(WHEEL_PYTHON) --out wheelhouse/py$(WHEEL_PYTHON) $(if $(WHEEL_EXTRA),--with $(WHEEL_EXTRA))
 
 clean-venv:
 	rm -rf $(VENV)

@@ -30,6 +30,7 @@ train:
   checkpoint_every_env_steps: 10000   # checkpoints land on the first episode end past each interval
   log_every_updates: 250
   progress: true
+  rerun_eval: false          # record the first episode of each evaluation to <run_dir>/rerun/ (ccfdm.view)
 
 hydra:
   run:

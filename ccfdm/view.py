@@ -1,0 +1,438 @@
+"""Rerun recordings of evaluation rollouts: what the agent saw and what it (and CCFDM) made of it.
+
+    python -m ccfdm.view <run_dir> [--checkpoint PATH] [--episodes N] [--max-steps N] [--name NAME]
+                         [--spawn | --serve] [--device auto|cpu|cuda]
+    make view RUN=<run_dir> [CHECKPOINT=...] [EPISODES=n]
+
+Loads `<run_dir>/config.yaml` (the resolved config) and a checkpoint (default
+`<run_dir>/checkpoints/latest.pt`), rebuilds the agent and an environment with a seed of its own
+(not the training or evaluation seed), plays deterministic evaluation episodes and writes
+`<run_dir>/rerun/<name>.rrd` (default name `eval-<checkpoint env_step>`; an existing file is never
+overwritten: a suffix -1, -2, ... is added). Open it later with the viewer of the same version:
+`.venv/bin/rerun <file>.rrd`. `--spawn` then opens the native viewer on it (needs a display),
+`--serve` hosts the web viewer on 127.0.0.1 until Ctrl-C. `RERUN=off` disables all logging: the
+command says so and exits 0 without writing anything.
+
+Timelines: `env_step` (env steps = agent steps x action repeat, counted from 0 within this viewing
+session, continuing across episodes) and `episode`. Each row at env_step t describes the
+transition that starts there: the frames of o_t, the action a_t, Q1/Q2(o_t, a_t), the policy's
+entropy at o_t, the reward r_t of a_t, the return after it, and for CCFDM agents the FDM error of
+(o_t, a_t, o_{t+1}), the intrinsic reward it implies at the checkpoint's training env_step, and
+sim(q', k'+). The episode's last frame is logged alone at its final env_step.
+
+Entity paths:
+    frames/render           the newest rendered frame, render_size x render_size (HWC RGB)
+    frames/crop             the newest frame of the centre-cropped stack the networks see (pixels only)
+    policy/action/<i>       each action dimension
+    policy/entropy          0.5 |A| (1 + log 2 pi) + sum log_std (the pre-tanh Gaussian, as sac.py)
+    critic/q1, critic/q2    Q of the chosen action
+    reward/extrinsic        the env reward summed over the action repeat
+    reward/return           the extrinsic return so far in the episode
+    ccfdm/fdm_error, ccfdm/intrinsic_reward, ccfdm/positive_similarity   (agents with transition_diagnostics)
+    episodes                a text log line per finished episode
+    run                     a static text document describing the run and checkpoint
+
+The checkpoint's facts (training env_step, agent, task, fingerprint, C, decay) are also recording
+properties (`__properties/checkpoint`).
+
+Bad input (no run directory / config / checkpoint, a checkpoint of another agent or config,
+rerun-sdk missing) prints one line saying what is wrong and how to fix it and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+RERUN_PIN = "rerun-sdk==0.41.*"
+APPLICATION_ID = "ccfdm"
+VIEW_SEED_OFFSET = 2_000_000  # training env: seed, evaluation env: seed + 1_000_000
+TRAIN_EVAL_SUBDIR = "rerun"
+
+
+class ViewError(Exception):
+    """Bad input: reported as one message, exit code 2."""
+
+
+# ---- rerun ---------------------------------------------------------------------------------------
+def rerun_disabled() -> bool:
+    """RERUN=off (or 0/false), the SDK's own switch."""
+    return os.environ.get("RERUN", "").strip().lower() in ("off", "0", "false")
+
+
+def import_rerun():
+    try:
+        import rerun as rr
+        import rerun.blueprint  # noqa: F401
+    except ImportError as exc:
+        raise ViewError(
+            f"rerun-sdk is not installed ({exc}); install it with `make install` or "
+            f"`.venv/bin/pip install '{RERUN_PIN}'`"
+        ) from None
+    return rr
+
+
+def blueprint(rr, ccfdm: bool, crop: bool, action_dim: int):
+    """Images on top (rendered frame, network crop, run info), scalar series below."""
+    rrb = rr.blueprint
+    images = [rrb.Spatial2DView(origin="frames/render", name="rendered frame")]
+    if crop:
+        images.append(rrb.Spatial2DView(origin="frames/crop", name="network input (centre crop)"))
+    images.append(rrb.TextDocumentView(origin="run", name="run"))
+    series = [
+        rrb.TimeSeriesView(origin="policy/action", name=f"action ({action_dim} dims)"),
+        rrb.TimeSeriesView(origin="reward/extrinsic", name="extrinsic reward"),
+        rrb.TimeSeriesView(origin="reward/return", name="return so far"),
+        rrb.TimeSeriesView(origin="critic", name="Q1 / Q2 of the action"),
+        rrb.TimeSeriesView(origin="policy/entropy", name="policy entropy"),
+    ]
+    if ccfdm:
+        series += [
+            rrb.TimeSeriesView(origin="ccfdm/fdm_error", name="FDM prediction error"),
+            rrb.TimeSeriesView(origin="ccfdm/intrinsic_reward", name="intrinsic reward"),
+            rrb.TimeSeriesView(origin="ccfdm/positive_similarity", name="sim(q', k'+)"),
+        ]
+    series.append(rrb.TextLogView(origin="episodes", name="episodes"))
+    layout = rrb.Vertical(
+        rrb.Horizontal(*images, column_shares=[2] * (len(images) - 1) + [1]),
+        rrb.Grid(*series, grid_columns=3 if len(series) <= 6 else 4),
+        row_shares=[2, 3],
+    )
+    return rrb.Blueprint(layout, rrb.TimePanel(timeline="env_step"), collapse_panels=True)
+
+
+def unique_path(directory: Path, name: str) -> Path:
+    """<directory>/<name>.rrd, or <name>-1.rrd, <name>-2.rrd, ... if taken (never overwrites)."""
+    path = directory / f"{name}.rrd"
+    i = 0
+    while path.exists() or path.with_name(path.name + ".part").exists():
+        i += 1
+        path = directory / f"{name}-{i}.rrd"
+    return path
+
+
+class Recording:
+    """A RecordingStream whose only sink is a file: written to <path>.part, renamed on close."""
+
+    def __init__(self, rr, path: Path, name: str, default_blueprint):
+        self.rr, self.path = rr, path
+        self.part = path.with_name(path.name + ".part")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # Larger chunks than the default 200 ms tick: a step takes ~50-200 ms on a CPU, so the default
+        # would write one chunk per entity per step (a few KiB of overhead each).
+        batcher = rr.ChunkBatcherConfig(flush_tick=2.0, flush_num_bytes=8 << 20)
+        self.stream = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()), batcher_config=batcher)
+        self.stream.save(self.part, default_blueprint=default_blueprint)  # the sink, before anything is logged
+        self.stream.send_recording_name(name)
+
+    def close(self, keep: bool = True) -> Path | None:
+        self.stream.flush()
+        self.stream.disconnect()  # closes the file sink (writes the footer)
+        if keep:
+            os.replace(self.part, self.path)
+            return self.path
+        self.part.unlink(missing_ok=True)
+        return None
+
+
+# ---- rollouts --------------------------------------------------------------------------------------
+def policy_entropy(log_std) -> float:
+    """0.5 |A| (1 + log 2 pi) + sum log_std, as the SAC core logs it."""
+    return float(0.5 * log_std.shape[-1] * (1.0 + math.log(2 * math.pi)) + log_std.sum(dim=-1))
+
+
+class RolloutRecorder:
+    """Plays deterministic episodes of `agent` in `env` and logs them to a RecordingStream."""
+
+    def __init__(self, rr, stream, agent, env, train_env_step: int):
+        self.rr, self.stream, self.agent, self.env = rr, stream, agent, env
+        self.train_env_step = int(train_env_step)
+        self.pixels = env.obs_type == "pixels"
+        self.crop = self.pixels and getattr(agent, "crops", False)
+        self.ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+        self.env_step = 0  # within this viewing session
+        self.returns: list[float] = []
+
+    def _scalar(self, path: str, value: float) -> None:
+        self.stream.log(path, self.rr.Scalars(float(value)))
+
+    def _frames(self, obs) -> None:
+        rr = self.rr
+        frame = self.env.last_frame if self.pixels else self.env.render()
+        if self.pixels:
+            frame = frame.transpose(1, 2, 0)
+        self.stream.log("frames/render", rr.Image(np.ascontiguousarray(frame)))
+        if self.crop:
+            import torch
+
+            x = self.agent._net_input(torch.as_tensor(obs).unsqueeze(0))[0, -3:]
+            self.stream.log("frames/crop", rr.Image(np.ascontiguousarray(x.permute(1, 2, 0).cpu().numpy())))
+
+    def _act(self, obs):
+        """The deterministic action (as agent.act(obs, eval_mode=True)), Q1/Q2 of it, the entropy."""
+        import torch
+
+        agent = self.agent
+        with torch.no_grad():
+            x = agent._net_input(torch.as_tensor(obs, device=agent.device).unsqueeze(0))
+            conv = agent.critic.encoder.trunk(x)
+            mu, _, _, log_std = agent.actor(conv, sample=False)
+            q1, q2 = agent.critic.q_from_conv(conv, mu)
+        return mu[0].cpu().numpy(), float(q1), float(q2), policy_entropy(log_std[0])
+
+    def _set_time(self, episode: int) -> None:
+        self.stream.set_time("env_step", sequence=self.env_step)
+        self.stream.set_time("episode", sequence=episode)
+
+    def play(self, episode: int, max_steps: int | None = None) -> float:
+        """One episode (or its first `max_steps` agent steps); returns its extrinsic return."""
+        env, total, steps, done = self.env, 0.0, 0, False
+        obs = env.reset()
+        while not done and (max_steps is None or steps < max_steps):
+            self._set_time(episode)
+            self._frames(obs)
+            action, q1, q2, entropy = self._act(obs)
+            next_obs, reward, done, _ = env.step(action)
+            total += reward
+            for i, a in enumerate(np.atleast_1d(action)):
+                self._scalar(f"policy/action/{i}", a)
+            self._scalar("policy/entropy", entropy)
+            self._scalar("critic/q1", q1)
+            self._scalar("critic/q2", q2)
+            self._scalar("reward/extrinsic", reward)
+            self._scalar("reward/return", total)
+            if self.ccfdm:
+                d = self.agent.transition_diagnostics(obs, action, next_obs, self.train_env_step)
+                for key in ("fdm_error", "intrinsic_reward", "positive_similarity"):
+                    self._scalar(f"ccfdm/{key}", d[key])
+            obs = next_obs
+            steps += 1
+            self.env_step += env.action_repeat
+        self._set_time(episode)
+        self._frames(obs)  # the last observation
+        status = "ended" if done else f"stopped after {steps} agent steps"
+        self.stream.log("episodes", self.rr.TextLog(f"episode {episode}: return {total:.2f} ({status})"))
+        self.returns.append(total)
+        return total
+
+
+def describe(rr, stream, *, cfg, train_env_step: int, checkpoint: str, fingerprint: str | None, agent,
+             view_seed: int) -> None:
+    """The run facts: a static text document and the recording's properties."""
+    ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+    facts = {
+        "agent": str(cfg.agent.name), "task": str(cfg.task), "train_seed": int(cfg.seed), "view_seed": int(view_seed),
+        "train_env_step": int(train_env_step), "action_repeat": int(cfg.action_repeat),
+        "render_size": int(cfg.agent.get("render_size", 0) or 0), "crop_size": int(cfg.agent.get("crop_size", 0) or 0),
+        "checkpoint": str(checkpoint), "fingerprint": str(fingerprint),
+    }
+    lines = [f"# {facts['agent']} on {facts['task']} (seed {facts['train_seed']})", "",
+             f"- checkpoint: `{checkpoint}` at training env step **{train_env_step}**",
+             f"- viewing env seed {view_seed}, action repeat {facts['action_repeat']}, deterministic policy "
+             f"(centre crop {facts['crop_size']} of {facts['render_size']})",
+             "- timelines: `env_step` (this session), `episode`"]
+    if ccfdm:
+        C, gamma = float(agent.intrinsic_weight), float(agent.intrinsic_decay)
+        facts.update(intrinsic_weight=C, intrinsic_decay=gamma,
+                     intrinsic_scale=C * math.exp(-gamma * train_env_step))
+        lines.append(f"- curiosity: C = {C:g}, decay = {gamma:g}, C e^(-decay t) = "
+                     f"{facts['intrinsic_scale']:.4g} at t = {train_env_step}")
+    stream.log("run", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
+    stream.send_property("checkpoint", rr.AnyValues(**facts))
+
+
+# ---- loading a run ---------------------------------------------------------------------------------
+def load_run(run_dir: Path, checkpoint: Path | None):
+    """The run's resolved config and checkpoint, checked against each other (ViewError otherwise)."""
+    import torch
+    from omegaconf import OmegaConf
+
+    from ccfdm import cfg as config_lib  # registers the resolvers
+    from ccfdm.records import config_fingerprint
+
+    if not run_dir.is_dir():
+        raise ViewError(f"run directory {run_dir} does not exist")
+    config_path = run_dir / "config.yaml"
+    if not config_path.exists():
+        raise ViewError(f"{config_path} is missing: not a run directory of `python -m ccfdm.train`")
+    ckpt = checkpoint or run_dir / "checkpoints" / "latest.pt"
+    if not ckpt.exists():
+        raise ViewError(f"no checkpoint at {ckpt}: the run has not saved one yet (train it, or pass --checkpoint PATH)")
+    cfg = OmegaConf.load(config_path)
+    if cfg.get("agent", {}).get("name") not in config_lib.agent_names():
+        raise ViewError(f"{config_path}: unknown agent {cfg.get('agent', {}).get('name')!r}")
+    try:
+        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        agent_state, counters = state["agent"], state["counters"]
+    except Exception as exc:
+        raise ViewError(f"checkpoint {ckpt} is unreadable or not a ccfdm.train checkpoint ({type(exc).__name__}: {exc})")
+    if agent_state.get("name") != cfg.agent.name:
+        raise ViewError(f"checkpoint {ckpt} is of agent {agent_state.get('name')!r}, but {config_path} says "
+                        f"{cfg.agent.name!r}: pass the checkpoint of this run (--checkpoint) or the run directory it belongs to")
+    fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
+    if state.get("fingerprint") != fingerprint:
+        raise ViewError(f"checkpoint {ckpt} belongs to another config (fingerprint {state.get('fingerprint')}, "
+                        f"{config_path} has {fingerprint}: a different task or settings); pass the matching run directory")
+    return cfg, state, ckpt, int(counters["env_step"])
+
+
+def env_kwargs(cfg) -> dict:
+    a = cfg.agent
+    return dict(action_repeat=int(cfg.action_repeat), obs_type=a.obs_type, frame_stack=cfg.env.frame_stack,
+                image_size=a.render_size, camera_id=cfg.env.camera_id, shadow_size=cfg.env.shadow_size)
+
+
+# ---- the command -------------------------------------------------------------------------------------
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def rerun_cli() -> list[str]:
+    exe = Path(sys.executable).with_name("rerun")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "rerun"]
+
+
+def serve_command(path: Path, web_port: int, grpc_port: int) -> list[str]:
+    return rerun_cli() + ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port),
+                          "--port", str(grpc_port), str(path)]
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m ccfdm.view", description=__doc__.split("\n\n")[0])
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--checkpoint", type=Path, default=None, help="default: <run_dir>/checkpoints/latest.pt")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--max-steps", type=int, default=None, help="agent steps per episode at most (default: the whole episode)")
+    p.add_argument("--name", default=None, help="recording name: <run_dir>/rerun/<name>.rrd (default eval-<env_step>)")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda[:n]")
+    p.add_argument("--seed", type=int, default=None, help=f"viewing env seed (default: training seed + {VIEW_SEED_OFFSET})")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--spawn", action="store_true", help="open the native viewer on the file (needs a display)")
+    mode.add_argument("--serve", action="store_true", help="host the web viewer on 127.0.0.1 until Ctrl-C")
+    p.add_argument("--web-port", type=int, default=9090)
+    p.add_argument("--grpc-port", type=int, default=9876)
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error("--episodes must be >= 1")
+    if args.max_steps is not None and args.max_steps < 1:
+        p.error("--max-steps must be >= 1")
+    if args.name is not None and (not args.name or "/" in args.name or os.sep in args.name or args.name.startswith(".")):
+        p.error(f"--name {args.name!r}: a plain file name without directories")
+    return args
+
+
+def view(args) -> Path | None:
+    if args.spawn and not has_display():
+        raise ViewError("--spawn needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); without --spawn the "
+                        "recording is saved to a file: open it where a display exists with `rerun <file>.rrd`, or use --serve")
+    cfg, state, ckpt, train_env_step = load_run(args.run_dir, args.checkpoint)
+    if rerun_disabled():
+        print("RERUN=off: Rerun logging is disabled, nothing recorded (unset RERUN to record)", file=sys.stderr)
+        return None
+    rr = import_rerun()
+
+    from ccfdm import cfg as config_lib
+    from ccfdm.envs import DMCEnv, configure_gl
+    from ccfdm.train import resolve_device
+
+    try:
+        configure_gl(None if cfg.env.get("gl", "auto") == "auto" else cfg.env.gl)  # frames for every agent
+    except RuntimeError as exc:  # no headless GL: the message says what to install
+        raise ViewError(str(exc)) from None
+    device = resolve_device(args.device)
+    seed = int(cfg.seed) + VIEW_SEED_OFFSET if args.seed is None else args.seed
+    env = DMCEnv(cfg.task, seed=seed, **env_kwargs(cfg))
+    agent = config_lib.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape, device)
+    agent.load_state_dict(state["agent"])
+
+    name = args.name or f"eval-{train_env_step}"
+    path = unique_path(args.run_dir / "rerun", name)
+    ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+    bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
+    rec = Recording(rr, path, path.stem, bp)
+    recorder = RolloutRecorder(rr, rec.stream, agent, env, train_env_step)
+    interrupted = False
+    try:
+        describe(rr, rec.stream, cfg=cfg, train_env_step=train_env_step, checkpoint=ckpt,
+                 fingerprint=state.get("fingerprint"), agent=agent, view_seed=seed)
+        for ep in range(args.episodes):
+            ret = recorder.play(ep, args.max_steps)
+            print(f"episode {ep}: return {ret:.2f}", file=sys.stderr)
+    except KeyboardInterrupt:
+        interrupted = True  # keep what was recorded: it is a valid recording
+    except BaseException:
+        rec.close(keep=False)
+        raise
+    rec.close()
+    print(f"{'interrupted; ' if interrupted else ''}recorded {len(recorder.returns)} episode(s), "
+          f"{recorder.env_step} env steps: {path}", file=sys.stderr)
+    print(f"view it with: {' '.join(rerun_cli())} {path}", file=sys.stderr)
+    if interrupted:
+        return path
+    if args.spawn:
+        subprocess.Popen(rerun_cli() + [str(path)], start_new_session=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    elif args.serve:
+        cmd = serve_command(path, args.web_port, args.grpc_port)
+        print(f"serving on http://127.0.0.1:{args.web_port} (Ctrl-C stops it)", file=sys.stderr)
+        try:
+            subprocess.run(cmd, check=False)
+        except KeyboardInterrupt:
+            pass
+    return path
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        path = view(args)
+    except ViewError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if path is not None:
+        print(path)
+    return 0
+
+
+# ---- during training (train.rerun_eval) --------------------------------------------------------------
+def record_training_eval(trainer, rng_state) -> Path | None:
+    """Replays the first episode of the evaluation that just ran (the eval env's RNG state from before
+    it, `rng_state`) into <run_dir>/rerun/train-eval-<env_step>.rrd. The eval env's RNG is restored
+    afterwards, so the run computes exactly what it computes with the setting off. Deterministic policy:
+    the replayed episode is the evaluated one. Never fails the run: a problem is printed and skipped."""
+    if rerun_disabled():
+        return None
+    try:
+        rr = import_rerun()
+    except ViewError as err:
+        print(f"train.rerun_eval: {err}; skipped", file=sys.stderr)
+        return None
+    env, agent = trainer.eval_env, trainer.agent
+    after = env._env.task.random.get_state()
+    path = unique_path(Path(trainer.cfg.run_dir) / TRAIN_EVAL_SUBDIR, f"train-eval-{trainer.env_step}")
+    ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+    bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
+    rec = Recording(rr, path, path.stem, bp)
+    try:
+        env._env.task.random.set_state(rng_state)
+        describe(rr, rec.stream, cfg=trainer.cfg, train_env_step=trainer.env_step, checkpoint="(training, live)",
+                 fingerprint=trainer.fingerprint, agent=agent, view_seed=int(trainer.cfg.seed) + 1_000_000)
+        RolloutRecorder(rr, rec.stream, agent, env, trainer.env_step).play(0)
+    except Exception as exc:
+        rec.close(keep=False)
+        print(f"train.rerun_eval: recording failed ({type(exc).__name__}: {exc}); skipped", file=sys.stderr)
+        return None
+    finally:
+        env._env.task.random.set_state(after)
+    return rec.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
