@@ -103,7 +103,7 @@ class FrameReplay:
     def sample_indices(self, batch_size: int) -> np.ndarray:
         """Absolute slot indices of `batch_size` transitions, uniform over valid transitions."""
         lo = max(0, self.total - self.capacity)
-        if len(self) == 0:
+        if self.num_transitions == 0:  # not len(): that scans the ring, this runs every update
             raise RuntimeError("replay: no transition to sample")
         a = self.rng.integers(lo, self.total, size=batch_size)
         bad = ~self._valid(a)
