@@ -34,9 +34,9 @@ test: $(STAMP)
 # A real short run (sac_pixel, cartpole_swingup, small batch): about 5 minutes on 2 CPU cores.
 RUN_DIR ?= results/runs/smoke/sac_pixel-cartpole_swingup-$(shell date +%Y%m%d-%H%M%S)
 smoke: $(STAMP)
-	$(PY) -m ccfdm.train agent=sac_pixel task=cartpole_swingup seed=1 env_steps=4000 \
-		agent.batch_size=32 train.warmup_agent_steps=250 train.eval_every_env_steps=2000 \
-		train.eval_episodes=2 train.checkpoint_every_env_steps=2000 train.log_every_updates=50 \
+	$(PY) -m ccfdm.train agent=sac_pixel task=cartpole_swingup seed=1 env_steps=12000 \
+		agent.batch_size=32 train.warmup_agent_steps=250 train.eval_every_env_steps=4000 \
+		train.eval_episodes=3 train.checkpoint_every_env_steps=4000 train.log_every_updates=100 \
 		run_dir=$(RUN_DIR)
 
 bench: $(STAMP)
