@@ -73,3 +73,21 @@ def test_critic_fits_rewards_on_real_frames(real_batch):
     for _ in range(30):
         last = float(agent.update(replay, 0)["critic_loss"])
     assert last < 0.5 * first, "with discount 0 the critic regresses the reward; its loss must fall"
+
+
+@pytest.mark.slow
+def test_sac_state_learns_cartpole_swingup_within_10k_env_steps(tmp_path):
+    """The whole loop learns: SAC-state on cartpole_swingup, 1000 warm-up + 250 update steps (10k env
+    steps at action repeat 8). The untrained deterministic policy scores ~0 here; seed 1 reached 146 at
+    10k in a full run on this machine (results/runs/cartpole_swingup/sac_state/100k/seed1), a sign error
+    in the actor, critic or temperature loss stays near 0."""
+    import csv
+
+    from ccfdm.train import run
+
+    cfg = compose(["agent=sac_state", "task=cartpole_swingup", "seed=1", "env_steps=10000",
+                   "train.eval_every_env_steps=10000", "train.eval_episodes=3", "train.eval_at_start=false",
+                   "train.progress=false", f"run_dir={tmp_path / 'learn'}"])
+    run(cfg)
+    rows = list(csv.DictReader(open(tmp_path / "learn" / "eval.csv")))
+    assert float(rows[-1]["mean_return"]) > 50.0
