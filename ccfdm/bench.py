@@ -203,6 +203,7 @@ def main(argv=None):
 
     configure_gl()
     device = resolve_device(args.device)
+    torch.set_flush_denormal(True)  # as the training loop does
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
     result = {"started": now_iso(), **base_meta({}, device), "args": vars(args)}
     result.update(bench_replay())

@@ -80,6 +80,9 @@ class Trainer:
         else:
             self.gl_backend = None
         self.device = resolve_device(cfg.device)
+        # Adam moments of units with no gradient decay into denormal floats, which make CPU kernels
+        # many times slower as a run goes on (GPUs flush them already); flushing them to zero is harmless.
+        self.flush_denormal = torch.set_flush_denormal(True)
         seed_everything(cfg.seed)
         env_kwargs = dict(
             action_repeat=cfg.action_repeat, obs_type=a.obs_type, frame_stack=cfg.env.frame_stack,
@@ -226,6 +229,7 @@ class Trainer:
         self.record.write_meta(
             **base_meta(self.resolved, self.device), status="running",
             gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
+            flush_denormal=self.flush_denormal,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
         )
         self.t_start = time.time()
