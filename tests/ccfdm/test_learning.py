@@ -78,9 +78,9 @@ def test_critic_fits_rewards_on_real_frames(real_batch):
 @pytest.mark.slow
 def test_sac_state_learns_cartpole_swingup_within_10k_env_steps(tmp_path):
     """The whole loop learns: SAC-state on cartpole_swingup, 1000 warm-up + 250 update steps (10k env
-    steps at action repeat 8). The untrained deterministic policy scores ~0 here; seed 1 reached 146 at
-    10k in a full run on this machine (results/runs/cartpole_swingup/sac_state/100k/seed1), a sign error
-    in the actor, critic or temperature loss stays near 0."""
+    steps at action repeat 8). On this machine the untrained deterministic policy scores ~0, seed 1
+    reaches 146 at 10k (results/runs/cartpole_swingup/sac_state/100k/seed1; 143 over the 3 episodes
+    used here), and the same run with the actor loss's sign flipped reaches 75."""
     import csv
 
     from ccfdm.train import run
@@ -90,4 +90,4 @@ def test_sac_state_learns_cartpole_swingup_within_10k_env_steps(tmp_path):
                    "train.progress=false", f"run_dir={tmp_path / 'learn'}"])
     run(cfg)
     rows = list(csv.DictReader(open(tmp_path / "learn" / "eval.csv")))
-    assert float(rows[-1]["mean_return"]) > 50.0
+    assert float(rows[-1]["mean_return"]) > 110.0
