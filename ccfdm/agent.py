@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -97,7 +98,7 @@ class CCFDMAgent(SACAgent):
         self.curiosity_error, self.curiosity_query = curiosity_error, curiosity_query
         self.curl_weight = curl_weight
         z = self.critic.encoder.out_dim
-        action_dim = int(torch.tensor(action_shape).prod())
+        action_dim = int(np.prod(action_shape))
         self.dynamics = ForwardDynamics(z, action_dim, fdm_hidden_dim, fdm_hidden_layers).to(self.device)
         self.dynamics.apply(weight_init)
         # CURL's init of W: U[0, 1); one W shared by the FDM and CURL terms (official code).

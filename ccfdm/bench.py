@@ -205,7 +205,7 @@ def main(argv=None):
     device = resolve_device(args.device)
     torch.set_flush_denormal(True)  # as the training loop does
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
-    result = {"started": now_iso(), **base_meta({}, device), "args": vars(args)}
+    result = {"started": now_iso(), **base_meta(device), "args": vars(args)}
     result.update(bench_replay())
     print(json.dumps(bench_replay(), indent=1))
     result.update(bench_render(args.render_frames))

@@ -186,7 +186,8 @@ class RunRecord:
             ) from exc
 
 
-def base_meta(cfg: dict, device: torch.device) -> dict:
+def base_meta(device: torch.device) -> dict:
+    """Provenance of this process: code version, library versions, device, host, command line."""
     return {
         **git_state(),
         "versions": library_versions(),

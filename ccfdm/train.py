@@ -227,7 +227,7 @@ class Trainer:
                 status="running", start_time=now_iso(), end_time=None, failure=None,
             )
         self.record.write_meta(
-            **base_meta(self.resolved, self.device), status="running",
+            **base_meta(self.device), status="running",
             gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
             flush_denormal=self.flush_denormal,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
