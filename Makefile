@@ -31,8 +31,9 @@ system-deps:
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-# A real short run (sac_pixel, cartpole_swingup, small batch): about 5 minutes on 2 CPU cores.
-RUN_DIR ?= results/runs/smoke/sac_pixel-cartpole_swingup-$(shell date +%Y%m%d-%H%M%S)
+# A real short run (sac_pixel, cartpole_swingup, small batch): about 4.5 minutes on 2 CPU cores. It lands
+# outside results/runs/ so that it never enters the table or the curves.
+RUN_DIR ?= results/smoke/sac_pixel-cartpole_swingup-$(shell date +%Y%m%d-%H%M%S)
 smoke: $(STAMP)
 	$(PY) -m ccfdm.train agent=sac_pixel task=cartpole_swingup seed=1 env_steps=12000 \
 		agent.batch_size=32 train.warmup_agent_steps=250 train.eval_every_env_steps=4000 \
