@@ -27,7 +27,7 @@ from analysis import (BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_optio
                       check_input_options, reference_dir)
 from analysis import stats  # noqa: E402
 from analysis.runs import curve_points  # noqa: E402
-from analysis.table import collect  # noqa: E402
+from analysis.table import collect_and_report  # noqa: E402
 
 PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
 
@@ -132,13 +132,9 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    try:
-        data = collect(args)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
+    data = collect_and_report(args)
+    if data is None:
         return 2
-    for s in data["runset"].skipped:
-        print(f"skipped {s.path}: {s.reason}", file=sys.stderr)
     label_of = {(c.kind, c.method): c.label for c in data["columns"]}
     ours = curve_points(data["runset"])
     ours["label"] = [label_of.get(("ours", m), m) for m in ours["method"]]

@@ -358,16 +358,23 @@ def collect(args) -> dict:
                 columns=columns, paper=paper, run_scores=run_scores)
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
+def collect_and_report(args) -> dict | None:
+    """collect(), with bad input and skipped run directories reported on stderr; None on bad input."""
     try:
         data = collect(args)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
+        return None
+    for s in data["runset"].skipped:
+        print(f"skipped {s.path}: {s.reason}", file=sys.stderr)
+    return data
+
+
+def main(argv=None) -> int:
+    data = collect_and_report(parse_args(argv))
+    if data is None:
         return 2
     runset, columns, ours = data["runset"], data["columns"], data["ours"]
-    for s in runset.skipped:
-        print(f"skipped {s.path}: {s.reason}", file=sys.stderr)
 
     cells = build_cells(columns, ours, data["ext"], data["paper"])
     focus = FOCUS_METHOD if (ours["method"] == FOCUS_METHOD).any() else None
