@@ -371,7 +371,8 @@ def collect_and_report(args) -> dict | None:
 
 
 def main(argv=None) -> int:
-    data = collect_and_report(parse_args(argv))
+    args = parse_args(argv)
+    data = collect_and_report(args)
     if data is None:
         return 2
     runset, columns, ours = data["runset"], data["columns"], data["ours"]
