@@ -139,6 +139,13 @@ class DMCEnv:
     def physics(self):
         return self._env.physics
 
+    # The task's RNG draws each episode's initial state: with it, an env resumes exactly at an episode end.
+    def rng_state(self):
+        return self._env.task.random.get_state()
+
+    def set_rng_state(self, state) -> None:
+        self._env.task.random.set_state(state)
+
     def render(self, size: int | None = None) -> np.ndarray:
         """RGB frame from the configured camera, HWC uint8."""
         size = size or self.image_size

@@ -46,14 +46,14 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def rng_state() -> dict:
+def global_rng_state() -> dict:
     state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
-def set_rng_state(state: dict) -> None:
+def set_global_rng_state(state: dict) -> None:
     random.setstate(state["python"])
     np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
@@ -136,7 +136,7 @@ class Trainer:
         return returns
 
     def _record_eval(self) -> None:
-        rerun_rng = self.eval_env._env.task.random.get_state() if self.cfg.train.get("rerun_eval", False) else None
+        rerun_rng = self.eval_env.rng_state() if self.cfg.train.get("rerun_eval", False) else None
         returns = self.evaluate()
         if rerun_rng is not None:  # train.rerun_eval: the first episode again, into <run_dir>/rerun/ (ccfdm.view)
             from ccfdm.view import record_training_eval
@@ -168,9 +168,9 @@ class Trainer:
                 "last_eval": self.last_eval, "last_train_return": self.last_train_return,
                 "wall_time": self.wall_time(),
             },
-            "rng": rng_state(),
+            "rng": global_rng_state(),
             "action_rng": self.action_rng.bit_generator.state,
-            "env_rng": [e._env.task.random.get_state() for e in (self.env, self.eval_env)],
+            "env_rng": [e.rng_state() for e in (self.env, self.eval_env)],
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
         self.last_checkpoint_step = self.env_step
@@ -186,10 +186,10 @@ class Trainer:
         c = state["counters"]
         self.env_step, self.agent_step, self.episode = c["env_step"], c["agent_step"], c["episode"]
         self.last_eval, self.last_train_return, self.wall_offset = c["last_eval"], c["last_train_return"], c["wall_time"]
-        set_rng_state(state["rng"])
+        set_global_rng_state(state["rng"])
         self.action_rng.bit_generator.state = state["action_rng"]
         for env, s in zip((self.env, self.eval_env), state["env_rng"]):
-            env._env.task.random.set_state(s)
+            env.set_rng_state(s)
         self.record.eval.truncate_after(self.env_step)  # rows past the checkpoint are recomputed
         self.record.train.truncate_after(self.env_step)
         self.last_checkpoint_step = self.env_step

@@ -415,13 +415,13 @@ def record_training_eval(trainer, rng_state) -> Path | None:
         print(f"train.rerun_eval: {err}; skipped", file=sys.stderr)
         return None
     env, agent = trainer.eval_env, trainer.agent
-    after = env._env.task.random.get_state()
+    after = env.rng_state()
     path = unique_path(Path(trainer.cfg.run_dir) / TRAIN_EVAL_SUBDIR, f"train-eval-{trainer.env_step}")
     ccfdm = callable(getattr(agent, "transition_diagnostics", None))
     bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
     rec = Recording(rr, path, path.stem, bp)
     try:
-        env._env.task.random.set_state(rng_state)
+        env.set_rng_state(rng_state)
         describe(rr, rec.stream, cfg=trainer.cfg, train_env_step=trainer.env_step, checkpoint="(training, live)",
                  fingerprint=trainer.fingerprint, agent=agent, view_seed=int(trainer.cfg.seed) + 1_000_000)
         RolloutRecorder(rr, rec.stream, agent, env, trainer.env_step).play(0)
@@ -430,7 +430,7 @@ def record_training_eval(trainer, rng_state) -> Path | None:
         print(f"train.rerun_eval: recording failed ({type(exc).__name__}: {exc}); skipped", file=sys.stderr)
         return None
     finally:
-        env._env.task.random.set_state(after)
+        env.set_rng_state(after)
     return rec.close()
 
 
