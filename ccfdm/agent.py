@@ -179,12 +179,9 @@ class CCFDMAgent(SACAgent):
     def transition_diagnostics(self, obs, action, next_obs, env_step: int) -> dict[str, float]:
         """FDM error, the intrinsic reward it implies now, and sim(q', k'+) for one transition
         (centre crops, no update of the running maxima)."""
-        x = self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
-        nx = self._net_input(torch.as_tensor(next_obs, device=self.device).unsqueeze(0))
-        a = torch.as_tensor(action, dtype=torch.float32, device=self.device).unsqueeze(0)
         encoder = self.critic_target.encoder if self.curiosity_query == "target" else self.critic.encoder
-        predicted = self.dynamics(encoder(x), a)
-        key = self.critic_target.encoder(nx)
+        predicted = self.dynamics(encoder(self.one_obs(obs)), self.one_action(action))
+        key = self.critic_target.encoder(self.one_obs(next_obs))
         error = fdm_prediction_error(predicted, key, self.curiosity_error)
         r_i = curiosity_reward(error, self.max_error, self.max_extrinsic, env_step, self.intrinsic_weight,
                                self.intrinsic_decay)

@@ -21,7 +21,7 @@ import torch
 from ccfdm.cfg import compose, instantiate_agent
 from ccfdm.nets import ConvTrunk
 from ccfdm.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
-from ccfdm.replay import Batch, FrameReplay
+from ccfdm.replay import Batch, FixedBatchReplay, FrameReplay
 
 AGENTS = ["sac_pixel", "rad", "curl", "drq", "ccfdm", "ccfdm_code"]
 
@@ -62,14 +62,6 @@ def random_batch(b, obs_shape, action_dim, device):
                  torch.rand(b, 1, generator=g).to(device), torch.ones(b, 1, device=device), nxt)
 
 
-class FixedReplay:
-    def __init__(self, batch):
-        self.batch = batch
-
-    def sample(self, batch_size, device=None):
-        return self.batch
-
-
 def make_agent(name, batch_size, device, action_dim=1):
     cfg = compose([f"agent={name}", "task=cartpole_swingup", f"agent.batch_size={batch_size}"])
     a = cfg.agent
@@ -93,7 +85,7 @@ def time_updates(step, n, device) -> float:
 
 def bench_agent(name, batch_size, device, n):
     agent, obs_shape = make_agent(name, batch_size, device)
-    replay = FixedReplay(random_batch(batch_size, obs_shape, 1, device))
+    replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
     counter = PassCounter(agent)
     agent.update(replay, 0)
     agent.update(replay, 0)  # two updates: the actor / target / aux cadence is every 2nd
@@ -109,7 +101,7 @@ def bench_reference(batch_size, device, n):
     from ccfdm.reference_update import reference_update
 
     agent, obs_shape = make_agent("ccfdm_code", batch_size, device)
-    replay = FixedReplay(random_batch(batch_size, obs_shape, 1, device))
+    replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
     reference = copy.deepcopy(agent)
 
     def ref_step():

@@ -173,14 +173,17 @@ class FrameReplay:
         sl = torch.from_numpy(slots).to(self.device)
         path = directory / f"chunk_{start:012d}_{self.total:012d}.npz"
         tmp = path.with_suffix(".tmp.npz")
-        np.savez(
-            tmp,
-            frames=self.frames[sl].cpu().numpy(),
-            actions=self.actions[sl].cpu().numpy(),
-            rewards=self.rewards[sl].cpu().numpy(),
-            discounts=self.discounts[sl].cpu().numpy(),
-            step_in_episode=self.step_in_episode[slots],
-        )
+        with open(tmp, "wb") as f:  # on disk before the checkpoint that needs it is renamed in
+            np.savez(
+                f,
+                frames=self.frames[sl].cpu().numpy(),
+                actions=self.actions[sl].cpu().numpy(),
+                rewards=self.rewards[sl].cpu().numpy(),
+                discounts=self.discounts[sl].cpu().numpy(),
+                step_in_episode=self.step_in_episode[slots],
+            )
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
         self.saved_upto = self.total
         return path
@@ -223,6 +226,16 @@ class FrameReplay:
         self.saved_upto = target
         self.num_transitions = int(state["num_transitions"])
         self.rng.bit_generator.state = state["rng"]
+
+
+class FixedBatchReplay:
+    """Hands out the same batch on every sample: the update on a fixed batch (benchmarks, tests)."""
+
+    def __init__(self, batch: Batch):
+        self.batch = batch
+
+    def sample(self, batch_size: int, device=None) -> Batch:
+        return self.batch
 
 
 def _chunks(directory) -> list[tuple[Path, int, int]]:

@@ -182,18 +182,22 @@ class SACAgent:
     def _net_input(self, obs: torch.Tensor) -> torch.Tensor:
         return center_crop(obs, self.crop_size) if self.crops else obs
 
+    def one_obs(self, obs: np.ndarray) -> torch.Tensor:
+        """One environment observation as the network's input: a batch of 1, centre-cropped."""
+        return self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
+
+    def one_action(self, action: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(action, dtype=torch.float32, device=self.device).unsqueeze(0)
+
     @torch.no_grad()
     def act(self, obs: np.ndarray, eval_mode: bool) -> np.ndarray:
         """The mean action (tanh(mu)) in evaluation, a policy sample in training; centre crop."""
-        x = self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
-        mu, pi, _, _ = self.actor(self.critic.encoder.trunk(x), sample=not eval_mode)
+        mu, pi, _, _ = self.actor(self.critic.encoder.trunk(self.one_obs(obs)), sample=not eval_mode)
         return (mu if eval_mode else pi)[0].cpu().numpy()
 
     @torch.no_grad()
     def q_values(self, obs: np.ndarray, action: np.ndarray) -> tuple[float, float]:
-        x = self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
-        a = torch.as_tensor(action, dtype=torch.float32, device=self.device).unsqueeze(0)
-        q1, q2 = self.critic(x, a)
+        q1, q2 = self.critic(self.one_obs(obs), self.one_action(action))
         return float(q1), float(q2)
 
     @property

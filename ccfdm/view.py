@@ -181,8 +181,7 @@ class RolloutRecorder:
 
         agent = self.agent
         with torch.no_grad():
-            x = agent._net_input(torch.as_tensor(obs, device=agent.device).unsqueeze(0))
-            conv = agent.critic.encoder.trunk(x)
+            conv = agent.critic.encoder.trunk(agent.one_obs(obs))
             mu, _, _, log_std = agent.actor(conv, sample=False)
             q1, q2 = agent.critic.q_from_conv(conv, mu)
         return mu[0].cpu().numpy(), float(q1), float(q2), policy_entropy(log_std[0])

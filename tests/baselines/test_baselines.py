@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 
 from ccfdm.cfg import compose, instantiate_agent
-from ccfdm.replay import Batch
+from ccfdm.replay import Batch, FixedBatchReplay
 
 OBS = (9, 56, 56)
 
@@ -58,11 +58,7 @@ def test_curl_loss_uses_an_independent_crop_and_trains_W():
                          next_obs=torch.randint(0, 256, (10, 9, 64, 64), dtype=torch.uint8))
     W = agent.W.detach().clone()
 
-    class R:
-        def sample(self, n, device=None):
-            return b
-
-    metrics = agent.update(R(), 0)
+    metrics = agent.update(FixedBatchReplay(b), 0)
     assert "curl_loss" in metrics and not torch.equal(W, agent.W)
     assert len(agent.aux_opts) == 2, "faithful double encoder step"
     assert len(make("curl", "agent.render_size=64", "agent.double_encoder_step=false").aux_opts) == 1

@@ -11,7 +11,7 @@ import torch
 from ccfdm.agent import CCFDMAgent, curiosity_reward, fdm_prediction_error, info_nce
 from ccfdm.cfg import compose
 from ccfdm.reference_update import reference_update
-from ccfdm.replay import Batch
+from ccfdm.replay import Batch, FixedBatchReplay
 from ccfdm.sac import UpdateContext
 
 OBS = (9, 64, 64)
@@ -73,23 +73,14 @@ def make(preset, **over):
     return instantiate_agent(cfg, OBS, (1,), "cpu")
 
 
-class FixedReplay:
-    def __init__(self, b):
-        self.b = b
-        self.rewards = b.reward.clone()
-
-    def sample(self, batch_size, device=None):
-        return self.b
-
-
 def test_running_maxima_update_and_persist():
     agent = make("ccfdm_code")
-    agent.update(FixedReplay(batch()), env_step=0)
+    agent.update(FixedBatchReplay(batch()), env_step=0)
     assert float(agent.max_extrinsic) == pytest.approx(float(batch().reward.max()))
     assert float(agent.max_error) > 1e-6
     before = float(agent.max_error)
     small = batch(seed=1)._replace(reward=torch.zeros(12, 1))
-    agent.update(FixedReplay(small), env_step=0)
+    agent.update(FixedBatchReplay(small), env_step=0)
     assert float(agent.max_error) >= before and float(agent.max_extrinsic) >= float(batch().reward.max())
 
 
@@ -104,23 +95,24 @@ def test_intrinsic_reward_reaches_the_td_target_and_nothing_else(preset, monkeyp
         return real(reward, discount, next_obs, z)
 
     monkeypatch.setattr(agent, "td_target", spy)
-    replay = FixedReplay(batch())
+    replay = FixedBatchReplay(batch())
+    stored_reward = replay.batch.reward.clone()
     metrics = agent.update(replay, env_step=1000)
-    r_i = seen[0] - replay.b.reward
+    r_i = seen[0] - replay.batch.reward
     assert torch.all(r_i > 0), "curiosity adds a positive bonus to the TD target's reward"
     assert float(metrics["intrinsic_reward"]) == pytest.approx(float(r_i.mean()), rel=1e-5)
-    assert torch.equal(replay.b.reward, replay.rewards), "the stored (extrinsic) reward is unchanged"
+    assert torch.equal(replay.batch.reward, stored_reward), "the stored (extrinsic) reward is unchanged"
     off = make(preset, curiosity=False)
     seen.clear()
     monkeypatch.setattr(off, "td_target", spy)
-    off.update(FixedReplay(batch()), env_step=1000)
+    off.update(FixedBatchReplay(batch()), env_step=1000)
     assert torch.equal(seen[0], batch().reward)
 
 
 @pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
 def test_key_encoder_gets_no_gradient_and_moves_only_by_ema(preset, monkeypatch):
     agent = make(preset)
-    replay = FixedReplay(batch())
+    replay = FixedBatchReplay(batch())
     agent.num_updates = 1  # next update is #2: no EMA step
     target_before = copy.deepcopy(agent.critic_target.state_dict())
     agent.update(replay, env_step=0)
@@ -149,7 +141,7 @@ def test_actor_never_changes_the_conv(preset):
     agent = make(preset, critic_lr=0.0, aux_lr=0.0)
     conv = copy.deepcopy(agent.critic.encoder.trunk.state_dict())
     actor = copy.deepcopy(agent.actor.state_dict())
-    metrics = agent.update(FixedReplay(batch()), env_step=0)
+    metrics = agent.update(FixedBatchReplay(batch()), env_step=0)
     assert "actor_loss" in metrics
     for k, v in agent.critic.encoder.trunk.state_dict().items():
         assert torch.equal(v, conv[k])
@@ -159,7 +151,7 @@ def test_actor_never_changes_the_conv(preset):
 def test_similarity_and_fdm_switches():
     assert make("ccfdm", similarity="dot").W is None
     agent = make("ccfdm", fdm=False)
-    metrics = agent.update(FixedReplay(batch()), env_step=0)
+    metrics = agent.update(FixedBatchReplay(batch()), env_step=0)
     assert "aux_loss" in metrics
     with pytest.raises(ValueError, match="agent.similarity"):
         from ccfdm.cfg import validate

@@ -8,7 +8,7 @@ import torch
 
 from ccfdm.cfg import compose, instantiate_agent
 from ccfdm.envs import DMCEnv
-from ccfdm.replay import FrameReplay
+from ccfdm.replay import FixedBatchReplay, FrameReplay
 
 
 @pytest.fixture(scope="module")
@@ -25,14 +25,6 @@ def real_batch():
     return replay.sample(32)
 
 
-class Fixed:
-    def __init__(self, b):
-        self.b = b
-
-    def sample(self, n, device=None):
-        return self.b
-
-
 def make(name, *over):
     cfg = compose([f"agent={name}", "task=cartpole_swingup", "agent.crop_size=56", "agent.hidden_dim=128",
                    "agent.batch_size=32", *over])
@@ -43,7 +35,7 @@ def make(name, *over):
 @pytest.mark.parametrize("name, loss_key", [("ccfdm", "aux_loss"), ("ccfdm_code", "fdm_infonce"), ("curl", "curl_loss")])
 def test_contrastive_loss_falls_on_real_frames(real_batch, name, loss_key):
     agent = make(name)
-    replay = Fixed(real_batch)
+    replay = FixedBatchReplay(real_batch)
     losses = [float(agent.update(replay, 0).get(loss_key, np.nan)) for _ in range(24)]
     losses = [x for x in losses if np.isfinite(x)]
     start, end = np.mean(losses[:2]), np.mean(losses[-2:])
@@ -52,7 +44,7 @@ def test_contrastive_loss_falls_on_real_frames(real_batch, name, loss_key):
 
 def test_actor_step_raises_the_value_of_its_actions(real_batch):
     agent = make("rad", "agent.critic_lr=1e-9", "agent.actor_update_every=1")
-    replay = Fixed(real_batch)
+    replay = FixedBatchReplay(real_batch)
 
     def policy_value():
         with torch.no_grad():
@@ -68,7 +60,7 @@ def test_actor_step_raises_the_value_of_its_actions(real_batch):
 
 def test_critic_fits_rewards_on_real_frames(real_batch):
     agent = make("sac_pixel", "agent.render_size=64", "agent.crop_size=64", "agent.discount=0.0")
-    replay = Fixed(real_batch)
+    replay = FixedBatchReplay(real_batch)
     first = float(agent.update(replay, 0)["critic_loss"])
     for _ in range(30):
         last = float(agent.update(replay, 0)["critic_loss"])

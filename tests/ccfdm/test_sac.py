@@ -7,18 +7,10 @@ import pytest
 import torch
 
 from ccfdm.nets import soft_update
-from ccfdm.replay import Batch
+from ccfdm.replay import Batch, FixedBatchReplay
 from ccfdm.sac import SACAgent
 
 OBS = (9, 56, 56)
-
-
-class FixedReplay:
-    def __init__(self, batch):
-        self.batch = batch
-
-    def sample(self, batch_size, device=None):
-        return self.batch
 
 
 def fixed_batch(b=16, seed=0):
@@ -50,7 +42,7 @@ def critic_loss_on(agent, batch):
 
 def test_update_on_a_fixed_batch_lowers_the_critic_loss():
     agent = make_agent()
-    replay = FixedReplay(fixed_batch())
+    replay = FixedBatchReplay(fixed_batch())
     before = critic_loss_on(agent, replay.batch)
     for _ in range(30):
         agent.update(replay, env_step=0)
@@ -61,7 +53,7 @@ def test_actor_step_leaves_the_conv_untouched_and_trains_the_actor():
     agent = make_agent(critic_lr=0.0)  # critic step moves nothing, so any conv change would be the actor's
     conv_before = copy.deepcopy(agent.critic.encoder.trunk.state_dict())
     actor_before = copy.deepcopy(agent.actor.state_dict())
-    metrics = agent.update(FixedReplay(fixed_batch()), env_step=0)
+    metrics = agent.update(FixedBatchReplay(fixed_batch()), env_step=0)
     assert "actor_loss" in metrics, "the first update trains the actor"
     for k, v in agent.critic.encoder.trunk.state_dict().items():
         assert torch.equal(v, conv_before[k]), k
@@ -72,7 +64,7 @@ def test_actor_step_leaves_the_conv_untouched_and_trains_the_actor():
 
 def test_actor_and_temperature_every_second_update():
     agent = make_agent()
-    replay = FixedReplay(fixed_batch())
+    replay = FixedBatchReplay(fixed_batch())
     assert "actor_loss" in agent.update(replay, 0)
     assert "actor_loss" not in agent.update(replay, 0)
     assert "actor_loss" in agent.update(replay, 0)
@@ -114,7 +106,7 @@ def test_log_std_bounds_and_squashed_actions():
 
 def test_checkpoint_round_trip_restores_identical_updates():
     a = make_agent()
-    replay = FixedReplay(fixed_batch())
+    replay = FixedBatchReplay(fixed_batch())
     a.update(replay, 0)
     state = copy.deepcopy(a.state_dict())
     b = make_agent(init_temperature=0.5)
