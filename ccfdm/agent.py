@@ -26,6 +26,7 @@ from ccfdm.nets import mlp, weight_init
 from ccfdm.sac import SACAgent, UpdateContext
 
 SIMILARITIES = ("bilinear", "dot")
+FDM_INITS = ("orthogonal", "torch_default")
 CURIOSITY_ERRORS = ("l2", "cosine")
 
 
@@ -90,6 +91,7 @@ class CCFDMAgent(SACAgent):
         curl_weight: float = 0.0,
         fdm_hidden_dim: int = 50,
         fdm_hidden_layers: int = 2,
+        fdm_init: str = "orthogonal",
         **core,
     ):
         super().__init__(obs_shape, action_shape, device, **core)
@@ -100,7 +102,9 @@ class CCFDMAgent(SACAgent):
         z = self.critic.encoder.out_dim
         action_dim = int(np.prod(action_shape))
         self.dynamics = ForwardDynamics(z, action_dim, fdm_hidden_dim, fdm_hidden_layers).to(self.device)
-        self.dynamics.apply(weight_init)
+        if fdm_init == "orthogonal":  # as every other Linear of the suite
+            self.dynamics.apply(weight_init)
+        # "torch_default": PyTorch's own Linear init, as the official code (it never applies weight_init to h, g)
         # CURL's init of W: U[0, 1); one W shared by the FDM and CURL terms (official code).
         self.W = nn.Parameter(torch.rand(z, z, device=self.device)) if similarity == "bilinear" else None
         self.build_aux_optimizer(list(self.dynamics.parameters()) + ([self.W] if self.W is not None else []))
@@ -120,6 +124,8 @@ class CCFDMAgent(SACAgent):
             raise ValueError(f"agent.curl_weight: must be in [0, 1], got {a.curl_weight}")
         if a.intrinsic_weight < 0 or a.intrinsic_decay < 0:
             raise ValueError("agent.intrinsic_weight / agent.intrinsic_decay: must be >= 0")
+        if a.fdm_init not in FDM_INITS:
+            raise ValueError(f"agent.fdm_init: {a.fdm_init!r} is not one of {FDM_INITS}")
         if a.obs_type != "pixels":
             raise ValueError("agent.obs_type: CCFDM learns a pixel encoder; use pixels")
 

@@ -19,13 +19,21 @@ def crop_at(x: torch.Tensor, top: torch.Tensor, left: torch.Tensor, size: int) -
     return windows[torch.arange(x.shape[0], device=x.device), :, top, left]
 
 
-def random_crop(x: torch.Tensor, size: int = 84) -> torch.Tensor:
-    """CURL/RAD random crop: offsets uniform in 0..H-size (0..16 for 100 -> 84)."""
+# Which top-left offsets a random crop draws from, uniformly, for an H x W image cropped to `size`:
+CROP_OFFSETS = {
+    "all": 1,        # 0..H-size, every window (RAD's code; DrQ's shift): 0..16 for 100 -> 84
+    "curl_code": 0,  # 0..H-size-1, numpy randint(0, H-size) in the CURL / CCFDM code: 0..15 for 100 -> 84
+}
+
+
+def random_crop(x: torch.Tensor, size: int = 84, offsets: str = "all") -> torch.Tensor:
+    """CURL/RAD random crop, one offset pair per sample, uniform over `CROP_OFFSETS[offsets]`."""
     b, _, h, w = x.shape
     if h < size or w < size:
         raise ValueError(f"crop_size: {size} exceeds the image {h}x{w}")
-    top = torch.randint(0, h - size + 1, (b,), device=x.device)
-    left = torch.randint(0, w - size + 1, (b,), device=x.device)
+    extra = CROP_OFFSETS[offsets]
+    top = torch.randint(0, max(h - size + extra, 1), (b,), device=x.device)
+    left = torch.randint(0, max(w - size + extra, 1), (b,), device=x.device)
     return crop_at(x, top, left, size)
 
 
@@ -51,6 +59,6 @@ def center_crop(x: torch.Tensor, size: int = 84) -> torch.Tensor:
 
 AUGMENTATIONS = {
     "crop": random_crop,
-    "shift": lambda x, size=None: random_shift(x),
-    "none": lambda x, size=None: x,
+    "shift": lambda x, size=None, offsets=None: random_shift(x),
+    "none": lambda x, size=None, offsets=None: x,
 }

@@ -1,10 +1,12 @@
 """`make bench`: speed and memory of the harness on the present device (a script, not a test).
 
 Prints and writes `results/bench/bench-<device>-<time>.json` (with provenance) holding:
-replay bytes per transition, render frames/s, each agent's update time at batch 128 and 512 with
-its conv-encoder forward/backward passes per update, the optimised CCFDM updates against the
-official-order reference update (same state and batch), and end-to-end env steps/s.
-Speeds are compared only as ratios measured in this one run.
+replay bytes per transition, render frames/s, the conv trunk's forward + backward rate against the
+machine's fp32 matrix-product rate (plain, with the measured chunk / memory format, and in bf16),
+each agent's update time at batch 128 and 512 (and the ratio) with its conv-encoder
+forward/backward passes per update, the optimised CCFDM updates against the official-order
+reference update (same state and batch; the reference runs the plain trunk, as the official code),
+and end-to-end env steps/s. Speeds are compared only as ratios measured in this one run.
 """
 
 from __future__ import annotations
@@ -18,8 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ccfdm import compute as compute_lib
 from ccfdm.cfg import compose, instantiate_agent
-from ccfdm.nets import ConvTrunk
+from ccfdm.nets import ConvCompute, ConvTrunk
 from ccfdm.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
 from ccfdm.replay import Batch, FixedBatchReplay, FrameReplay
 
@@ -62,12 +65,62 @@ def random_batch(b, obs_shape, action_dim, device):
                  torch.rand(b, 1, generator=g).to(device), torch.ones(b, 1, device=device), nxt)
 
 
-def make_agent(name, batch_size, device, action_dim=1):
-    cfg = compose([f"agent={name}", "task=cartpole_swingup", f"agent.batch_size={batch_size}"])
+def make_agent(name, batch_size, device, action_dim=1, precision="fp32", plain=False):
+    """An agent as a run would build it: its conv trunk on the compute `ccfdm.train` would choose
+    (measured and cached per device), or on the plain one (whole batch, NCHW) if `plain`."""
+    cfg = compose([f"agent={name}", "task=cartpole_swingup", f"agent.batch_size={batch_size}",
+                   f"compute.precision={precision}"])
     a = cfg.agent
     obs_shape = (9, a.render_size, a.render_size)
     torch.manual_seed(0)
-    return instantiate_agent(cfg, obs_shape, (action_dim,), device), obs_shape
+    agent = instantiate_agent(cfg, obs_shape, (action_dim,), device)
+    if not plain:
+        agent.set_conv_compute(compute_lib.resolve(cfg.compute, agent.critic.encoder.trunk, batch_size, device)[0])
+    return agent, obs_shape
+
+
+def trunk_flops(trunk: ConvTrunk) -> int:
+    """FLOPs of one sample's forward + backward: per conv 2 x MACs forward, as many for the weight
+    gradient, and as many for the input gradient except at the first layer (the input needs none)."""
+    x, total = torch.zeros(1, *trunk.in_shape), 0
+    for i, layer in enumerate(trunk.convs):
+        y = layer(x)
+        if isinstance(layer, torch.nn.Conv2d):
+            macs = y.numel() * layer.in_channels * layer.kernel_size[0] * layer.kernel_size[1]
+            total += 2 * macs * (2 if i == 0 else 3)
+        x = y
+    return total
+
+
+def matmul_gflops(device, n=4096, repeats=3) -> float:
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    a @ b
+    sync(device)
+    t = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    sync(device)
+    return 2 * n**3 * repeats / (time.perf_counter() - t) / 1e9
+
+
+def bench_conv(batch_sizes, device) -> dict:
+    """The trunk's forward + backward (9x84x84 input) per compute mode, as GFLOP/s and as a share of
+    the fp32 matrix-product rate measured in the same run."""
+    torch.manual_seed(0)
+    trunk = ConvTrunk((9, 84, 84)).to(device)
+    flops = trunk_flops(trunk)
+    peak = matmul_gflops(device)
+    out = {"matmul_fp32_gflops": round(peak, 1), "trunk_flops_per_sample_fwd_bwd": flops, "trunk": []}
+    for b in batch_sizes:
+        chosen, _ = compute_lib.resolve(compose([]).compute, trunk, b, device)
+        modes = {"plain": ConvCompute(), "chosen": chosen,
+                 "chosen_bf16": ConvCompute(chosen.chunk, chosen.channels_last, "bf16")}
+        for label, mode in modes.items():
+            s = compute_lib.time_trunk(trunk, mode, b, device, repeats=3)
+            rate = flops * b / s / 1e9
+            out["trunk"].append({"batch_size": b, "mode": label, **mode.as_dict(), "seconds": round(s, 4),
+                                 "gflops": round(rate, 1), "share_of_matmul": round(rate / peak, 3)})
+    return out
 
 
 def time_updates(step, n, device) -> float:
@@ -83,8 +136,8 @@ def time_updates(step, n, device) -> float:
     return float(np.median(times))
 
 
-def bench_agent(name, batch_size, device, n):
-    agent, obs_shape = make_agent(name, batch_size, device)
+def bench_agent(name, batch_size, device, n, precision="fp32"):
+    agent, obs_shape = make_agent(name, batch_size, device, precision=precision)
     replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
     counter = PassCounter(agent)
     agent.update(replay, 0)
@@ -92,17 +145,21 @@ def bench_agent(name, batch_size, device, n):
     passes = (counter.forwards / 2, counter.backwards / 2)
     counter.close()
     seconds = time_updates(lambda: agent.update(replay, 0), n, device)
-    return {"agent": name, "batch_size": batch_size, "update_s": round(seconds, 4),
+    return {"agent": name, "batch_size": batch_size, "precision": precision,
+            "conv_compute": agent.critic.encoder.trunk.compute.as_dict() if name != "sac_state" else None,
+            "update_s": round(seconds, 4),
             "conv_forwards_per_update": passes[0], "conv_backwards_per_update": passes[1]}
 
 
 def bench_reference(batch_size, device, n):
-    """ccfdm_code optimised vs the official-order reference, and the paper preset, same batch."""
+    """ccfdm_code optimised vs the official-order reference, and the paper preset, same batch. The
+    reference runs the plain trunk (whole batch, NCHW), as the official code does."""
     from ccfdm.reference_update import reference_update
 
     agent, obs_shape = make_agent("ccfdm_code", batch_size, device)
     replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
     reference = copy.deepcopy(agent)
+    reference.set_conv_compute(ConvCompute())
 
     def ref_step():
         ctx = reference.make_context(replay.batch, 0)
@@ -186,6 +243,7 @@ def main(argv=None):
     p.add_argument("--batch-sizes", default="128,512")
     p.add_argument("--agents", default=",".join(AGENTS))
     p.add_argument("--render-frames", type=int, default=60)
+    p.add_argument("--bf16", default="ccfdm", help="agents whose update is also timed in bf16 ('' skips)")
     p.add_argument("--e2e-agent-steps", type=int, default=300, help="0 skips the end-to-end run")
     p.add_argument("--out", default="results/bench")
     args = p.parse_args(argv)
@@ -198,16 +256,32 @@ def main(argv=None):
     torch.set_flush_denormal(True)  # as the training loop does
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
     result = {"started": now_iso(), **base_meta(device), "args": vars(args)}
-    result.update(bench_replay())
-    print(json.dumps(bench_replay(), indent=1))
+    replay_facts = bench_replay()
+    result.update(replay_facts)
+    print(json.dumps(replay_facts, indent=1))
     result.update(bench_render(args.render_frames))
     print({k: v for k, v in result.items() if k.startswith("render") or k == "gl_renderer"})
+    result["conv"] = bench_conv(batch_sizes, device)
+    for row in result["conv"]["trunk"]:
+        print(row, flush=True)
+    print({"matmul_fp32_gflops": result["conv"]["matmul_fp32_gflops"]}, flush=True)
     result["updates"] = []
     for b in batch_sizes:
         for name in args.agents.split(","):
             row = bench_agent(name, b, device, args.repeats)
             print(row, flush=True)
             result["updates"].append(row)
+    by = {(r["agent"], r["batch_size"]): r["update_s"] for r in result["updates"]}
+    if len(batch_sizes) > 1:
+        lo, hi = min(batch_sizes), max(batch_sizes)
+        result["update_ratio_batch_%d_over_%d" % (hi, lo)] = {
+            name: round(by[(name, hi)] / by[(name, lo)], 2) for name in args.agents.split(",")}
+        print(result["update_ratio_batch_%d_over_%d" % (hi, lo)], flush=True)
+    if args.bf16:
+        result["updates_bf16"] = [bench_agent(name, b, device, args.repeats, precision="bf16")
+                                  for b in batch_sizes for name in args.bf16.split(",")]
+        for row in result["updates_bf16"]:
+            print(row, flush=True)
     result["reference"] = bench_reference(128, device, args.repeats)
     print(result["reference"], flush=True)
     if args.e2e_agent_steps:

@@ -15,9 +15,11 @@ from ccfdm.protocol import action_repeat_for
 CONFIG_DIR = Path(__file__).parent / "config"
 
 
-def method_label(agent_name: str, ablation: str | None) -> str:
-    """The label runs are grouped by in the tables: the agent preset, plus its ablation if any."""
-    return agent_name if not ablation else f"{agent_name}+{ablation}"
+def method_label(agent_name: str, ablation: str | None, precision: str = "fp32") -> str:
+    """The label runs are grouped by in the tables: the agent preset, plus its ablation if any, plus
+    `+bf16` for lower-precision conv passes."""
+    label = agent_name if not ablation else f"{agent_name}+{ablation}"
+    return label if precision in (None, "fp32") else f"{label}+{precision}"
 
 
 def _by_task(task: str, overrides, default):
@@ -65,7 +67,10 @@ def _positive_int(value, field: str, allow_zero: bool = False) -> int:
 
 def validate(cfg: DictConfig) -> None:
     """Check every field the run depends on; the first problem raises ValueError naming it."""
-    from ccfdm.augment import AUGMENTATIONS
+    from ccfdm import compute as compute_lib
+    from ccfdm.augment import AUGMENTATIONS, CROP_OFFSETS
+    from ccfdm.nets import CONV_INITS, TANH_LOG_DETS
+    from ccfdm.sac import SCHEDULES
     from ccfdm.envs import configure_gl
     from ccfdm.protocol import split_task
 
@@ -101,6 +106,13 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"agent.obs_type: must be pixels or state, got {a.obs_type!r}")
     if a.augmentation not in AUGMENTATIONS:
         raise ValueError(f"agent.augmentation: {a.augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
+    for field, choices in (("crop_offsets", tuple(CROP_OFFSETS)), ("conv_init", CONV_INITS),
+                           ("tanh_log_det", TANH_LOG_DETS), ("update_schedule", SCHEDULES)):
+        if a[field] not in choices:
+            raise ValueError(f"agent.{field}: {a[field]!r} is not one of {', '.join(choices)}")
+    if a.double_encoder_step and a.update_schedule == "merged":
+        raise ValueError("agent.double_encoder_step: needs a sequential update_schedule (code or aux_first); "
+                         "under merged the critic's optimizer steps the encoder")
     if a.obs_type == "pixels" and a.augmentation != "crop" and a.render_size != a.crop_size:
         raise ValueError(f"agent.crop_size: {a.crop_size} must equal agent.render_size {a.render_size} "
                          f"without random crops (augmentation {a.augmentation})")
@@ -114,6 +126,7 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(f"agent.{field}: must be in (0, 1], got {a[field]}")
     for field in ("actor_update_every", "target_update_every", "num_target_augs", "num_q_augs", "aux_update_every"):
         _positive_int(a[field], f"agent.{field}")
+    compute_lib.validate(cfg.compute)
     if cfg.device not in ("auto", "cpu") and not str(cfg.device).startswith("cuda"):
         raise ValueError(f"device: must be auto, cpu or cuda[:n], got {cfg.device!r}")
     validate_agent = getattr(hydra.utils.get_class(a._target_), "validate_config", None)

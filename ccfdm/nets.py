@@ -2,6 +2,7 @@
 
 - ConvTrunk: obs/255 -> conv3x3(32, stride 2) -> 3 x conv3x3(32, stride 1), ReLU after each
   (84 -> 41 -> 39 -> 37 -> 35; 39,200 features). Shared by critic and actor (tied weights).
+  Delta-orthogonal conv init (CURL / SAC-AE code) or full orthogonal init (DrQ code).
 - Head: Linear -> 50 -> LayerNorm (no tanh; DrQ and SAC-AE add tanh). The critic's head is part
   of the encoder the critic loss trains; the actor has its own head over the same conv output.
 - Actor: MLP 50 -> 1024 -> 1024 -> 2|A|, tanh-squashed Gaussian, log_std in [-10, 2] by tanh
@@ -12,21 +13,51 @@ For state observations (SAC-state) the trunk and heads are identities.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 import torch.nn as nn
 
 
-def weight_init(m: nn.Module) -> None:
-    """Orthogonal Linear init; delta-orthogonal conv init (Xiao et al. 2018), as CURL/SAC-AE."""
+CONV_INITS = ("delta_orthogonal", "orthogonal")
+
+
+def weight_init(m: nn.Module, conv_init: str = "delta_orthogonal") -> None:
+    """Orthogonal Linear init with zero bias; conv init:
+
+    - `delta_orthogonal` (Xiao et al. 2018): zero kernels but an orthogonal centre tap (CURL / SAC-AE code);
+    - `orthogonal`: orthogonal init of the whole 4-D kernel viewed as [out, in*k*k] (DrQ code).
+    Both with the ReLU gain and zero bias."""
     if isinstance(m, nn.Linear):
         nn.init.orthogonal_(m.weight.data)
         m.bias.data.fill_(0.0)
     elif isinstance(m, nn.Conv2d):
-        m.weight.data.fill_(0.0)
         m.bias.data.fill_(0.0)
+        gain = nn.init.calculate_gain("relu")
+        if conv_init == "orthogonal":
+            nn.init.orthogonal_(m.weight.data, gain)
+            return
+        m.weight.data.fill_(0.0)
         mid = m.weight.size(2) // 2
-        nn.init.orthogonal_(m.weight.data[:, :, mid, mid], nn.init.calculate_gain("relu"))
+        nn.init.orthogonal_(m.weight.data[:, :, mid, mid], gain)
+
+
+@dataclass(frozen=True)
+class ConvCompute:
+    """How the conv trunk runs its passes; the math is the same but for summation order (and bf16).
+
+    chunk: samples per conv pass (0: the whole batch). Cache-sized chunks keep the activations of one
+      pass in cache on a CPU, where one batch-512 pass is slower than four of 128.
+    channels_last: NHWC activations and kernels, the layout oneDNN / cuDNN convolve fastest in.
+    autocast: None, or "bf16" (lower precision: a different experiment, recorded with the run)."""
+
+    chunk: int = 0
+    channels_last: bool = False
+    autocast: str | None = None
+
+    def as_dict(self) -> dict:
+        return {"chunk": self.chunk, "channels_last": self.channels_last, "autocast": self.autocast}
 
 
 class ConvTrunk(nn.Module):
@@ -36,11 +67,30 @@ class ConvTrunk(nn.Module):
         for _ in range(num_layers - 1):
             layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
         self.convs = nn.Sequential(*layers)
+        self.in_shape = tuple(obs_shape)
+        self.compute = ConvCompute()
         with torch.no_grad():
             self.out_dim = int(self.convs(torch.zeros(1, *obs_shape)).numel())
 
+    def set_compute(self, compute: ConvCompute) -> None:
+        """Choose chunking, memory format and precision (before the optimizers take their first step)."""
+        self.compute = compute
+        self.convs.to(memory_format=torch.channels_last if compute.channels_last else torch.contiguous_format)
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.convs(obs.float() / 255.0).flatten(1)
+        chunk = self.compute.chunk
+        if not chunk or obs.shape[0] <= chunk:
+            return self._forward(obs)
+        return torch.cat([self._forward(part) for part in obs.split(chunk)])
+
+    def _forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = obs.float() / 255.0
+        if self.compute.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        if self.compute.autocast == "bf16":
+            with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
+                return self.convs(x).float().flatten(1)
+        return self.convs(x).flatten(1)
 
 
 class Head(nn.Module):
@@ -122,20 +172,34 @@ class Critic(nn.Module):
         return self.q_from_conv(self.encoder.trunk(obs), action)
 
 
-def squashed_gaussian_log_prob(noise: torch.Tensor, log_std: torch.Tensor, pi: torch.Tensor) -> torch.Tensor:
-    """log pi(a|s) of a = tanh(mu + std * noise), with the tanh change of variables (SAC App. C)."""
+TANH_LOG_DETS = ("epsilon", "exact")
+
+
+def squashed_gaussian_log_prob(noise: torch.Tensor, log_std: torch.Tensor, u: torch.Tensor, pi: torch.Tensor,
+                               tanh_log_det: str = "epsilon") -> torch.Tensor:
+    """log pi(a|s) of a = pi = tanh(u), u = mu + std * noise: the Gaussian log-density minus
+    sum log(1 - tanh(u)^2), the tanh change of variables (SAC, Haarnoja et al. 2018, App. C).
+
+    `epsilon`: log(relu(1 - a^2) + 1e-6), as the CURL / SAC-AE / CCFDM code;
+    `exact`: 2 (log 2 - u - softplus(-2u)), the same term without the epsilon (DrQ's TanhTransform)."""
     gaussian = (-0.5 * noise.pow(2) - log_std).sum(-1, keepdim=True) - 0.5 * math.log(2 * math.pi) * noise.size(-1)
-    return gaussian - torch.log(torch.relu(1 - pi.pow(2)) + 1e-6).sum(-1, keepdim=True)
+    if tanh_log_det == "exact":
+        log_det = 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
+    else:
+        log_det = torch.log(torch.relu(1 - pi.pow(2)) + 1e-6)
+    return gaussian - log_det.sum(-1, keepdim=True)
 
 
 class Actor(nn.Module):
     """Own head over the (detached) conv features, then a tanh-Gaussian policy MLP."""
 
-    def __init__(self, head: nn.Module, action_dim: int, hidden_dim: int, log_std_min: float, log_std_max: float):
+    def __init__(self, head: nn.Module, action_dim: int, hidden_dim: int, log_std_min: float, log_std_max: float,
+                 tanh_log_det: str = "epsilon"):
         super().__init__()
         self.head = head
         self.policy = mlp(head.out_dim, hidden_dim, 2 * action_dim)
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
+        self.tanh_log_det = tanh_log_det
 
     def forward(self, conv: torch.Tensor, sample: bool = True):
         """Returns (mean action, sampled action, log_pi, log_std); conv must already be detached."""
@@ -145,8 +209,9 @@ class Actor(nn.Module):
         if not sample:
             return torch.tanh(mu), None, None, log_std
         noise = torch.randn_like(mu)
-        pi = torch.tanh(mu + noise * log_std.exp())
-        return torch.tanh(mu), pi, squashed_gaussian_log_prob(noise, log_std, pi), log_std
+        u = mu + noise * log_std.exp()
+        pi = torch.tanh(u)
+        return torch.tanh(mu), pi, squashed_gaussian_log_prob(noise, log_std, u, pi, self.tanh_log_det), log_std
 
 
 @torch.no_grad()

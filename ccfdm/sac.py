@@ -1,13 +1,19 @@
 """The SAC core shared by every agent of the suite (Haarnoja et al. 2018; CURL's pixel variant).
 
-One update, in the order of the CURL / CCFDM code:
+One update is four named steps, in the order of its schedule (`update_schedule`):
 
-    sample -> augment -> critic step (Eq. 3-4, the critic loss trains the encoder)
-           -> actor and temperature step (Eq. 5, every `actor_update_every`, conv detached)
-           -> target EMA (every `target_update_every`: Q heads tau 0.01, encoder tau 0.05)
-           -> auxiliary step (every `aux_update_every`, agents that have one)
+    critic_step  Eq. 3-4, the Bellman error of both Q heads; the critic loss trains the encoder
+    actor_step   Eq. 5 and the temperature, every `actor_update_every`, the conv detached
+    aux_step     a representation loss on the encoder (CURL, CCFDM), every `aux_update_every`
+    target_step  the EMA of the target critic, every `target_update_every` (Q heads tau 0.01,
+                 encoder tau 0.05 in CURL's code)
 
-Agents are small deltas on this class and override only hooks:
+    code       critic -> actor -> target -> aux      the CURL / CCFDM code's order
+    aux_first  aux -> critic -> actor -> target      CCFDM's Algorithm 1
+    merged     critic + aux in one backward -> actor on that conv pass -> target
+
+Agents without an auxiliary loss run the same three steps under every schedule. Agents are small
+deltas on this class and override only hooks:
 
 - `augment(obs)`: the training augmentation (random crop, shift, none);
 - `td_reward(ctx)`: the reward of the TD target (CCFDM adds its intrinsic reward here);
@@ -24,14 +30,27 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ccfdm.augment import AUGMENTATIONS, center_crop
-from ccfdm.nets import Actor, Critic, Head, Identity, make_encoder, soft_update, weight_init
+from ccfdm.augment import AUGMENTATIONS, CROP_OFFSETS, center_crop
+from ccfdm.nets import CONV_INITS, TANH_LOG_DETS, Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, make_encoder, \
+    soft_update, weight_init
+
+# The order of the steps of one update (module docstring); the conv passes each costs are in the README.
+SCHEDULES = ("code", "aux_first", "merged")
 from ccfdm.replay import Batch
+
+
+class Due(NamedTuple):
+    """Which of the cadenced steps this update runs."""
+
+    aux: bool
+    actor: bool
+    target: bool
 
 
 @dataclass
@@ -79,6 +98,9 @@ class SACAgent:
         render_size: int = 100,
         crop_size: int = 84,
         augmentation: str = "crop",
+        crop_offsets: str = "all",
+        conv_init: str = "delta_orthogonal",
+        tanh_log_det: str = "epsilon",
         batch_size: int = 128,
         discount: float = 0.99,
         hidden_dim: int = 1024,
@@ -101,23 +123,24 @@ class SACAgent:
         num_q_augs: int = 1,
         aux_update_every: int = 1,
         aux_lr: float = 1e-3,
-        aux_merged: bool = False,
+        update_schedule: str = "code",
         double_encoder_step: bool = False,
-        actor_reuses_critic_conv: bool = False,
     ):
         if augmentation not in AUGMENTATIONS:
             raise ValueError(f"agent.augmentation: {augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
+        if update_schedule not in SCHEDULES:
+            raise ValueError(f"agent.update_schedule: {update_schedule!r} is not one of {SCHEDULES}")
         self.name = name
         self.device = torch.device(device)
         self.obs_type = obs_type
         self.augmentation = augmentation
+        self.crop_offsets = crop_offsets
         self.crop_size = crop_size
         self.batch_size = batch_size
         self.discount = discount
         self.actor_update_every, self.target_update_every = actor_update_every, target_update_every
-        self.aux_update_every, self.aux_merged = aux_update_every, aux_merged
+        self.aux_update_every, self.update_schedule = aux_update_every, update_schedule
         self.double_encoder_step = double_encoder_step
-        self.actor_reuses_critic_conv = actor_reuses_critic_conv
         self.critic_tau, self.encoder_tau = critic_tau, encoder_tau
         self.num_target_augs, self.num_q_augs = num_target_augs, num_q_augs
         self.target_entropy = -float(np.prod(action_shape))
@@ -135,9 +158,9 @@ class SACAgent:
         self.critic_target = Critic(encoder(), action_dim, hidden_dim)
         trunk = self.critic.encoder.trunk
         actor_head = Head(trunk.out_dim, feature_dim, encoder_tanh) if obs_type == "pixels" else Identity(trunk.out_dim)
-        self.actor = Actor(actor_head, action_dim, hidden_dim, actor_log_std_min, actor_log_std_max)
+        self.actor = Actor(actor_head, action_dim, hidden_dim, actor_log_std_min, actor_log_std_max, tanh_log_det)
         for net in (self.critic, self.actor):
-            net.apply(weight_init)
+            net.apply(lambda m: weight_init(m, conv_init))
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic.to(self.device)
         self.critic_target.to(self.device)
@@ -150,9 +173,15 @@ class SACAgent:
         self.aux_lr = aux_lr
         self.aux_opts: list[torch.optim.Optimizer] = []
 
+    def set_conv_compute(self, compute: ConvCompute) -> None:
+        """How both conv trunks (online and target) run; call before the first update."""
+        for trunk in (self.critic.encoder.trunk, self.critic_target.encoder.trunk):
+            if isinstance(trunk, ConvTrunk):
+                trunk.set_compute(compute)
+
     # ---- hooks ---------------------------------------------------------------------------------
     def augment(self, obs: torch.Tensor) -> torch.Tensor:
-        return AUGMENTATIONS[self.augmentation](obs, self.crop_size)
+        return AUGMENTATIONS[self.augmentation](obs, self.crop_size, self.crop_offsets)
 
     def td_reward(self, ctx: UpdateContext) -> torch.Tensor:
         """The reward inside the TD target; extrinsic here (CCFDM adds curiosity)."""
@@ -163,12 +192,14 @@ class SACAgent:
         raise NotImplementedError
 
     def build_aux_optimizer(self, aux_params) -> None:
-        """Optimizers of the auxiliary loss. Sequential mode steps the encoder with them (as CURL's
-        code); `double_encoder_step` adds CURL's second Adam on the encoder (faithful mode)."""
+        """Optimizers of the auxiliary loss. Sequential schedules step the encoder with them (as CURL's
+        code); `double_encoder_step` adds CURL's second Adam on the encoder (faithful mode). Under
+        `merged` the critic's optimizer steps the encoder once for both losses."""
         encoder_params = list(self.critic.encoder.parameters())
-        params = list(aux_params) + ([] if self.aux_merged else encoder_params)
+        merged = self.update_schedule == "merged"
+        params = list(aux_params) + ([] if merged else encoder_params)
         self.aux_opts = [torch.optim.Adam(params, lr=self.aux_lr)]
-        if self.double_encoder_step and not self.aux_merged:
+        if self.double_encoder_step and not merged:
             self.aux_opts.append(torch.optim.Adam(encoder_params, lr=self.aux_lr))
 
     def extra_state(self) -> dict:
@@ -215,6 +246,13 @@ class SACAgent:
         target_q2 = self.critic_target.Q2(target_z_next, next_action)
         target_v = torch.min(target_q1, target_q2) - self.alpha.detach() * log_pi
         return reward + discount * self.discount * target_v
+
+    def td_target_mean(self, ctx: UpdateContext, reward: torch.Tensor) -> torch.Tensor:
+        """The TD target, averaged over the K augmented views of next_obs (DrQ; K = 1 elsewhere)."""
+        with torch.no_grad():
+            return torch.stack([
+                self.td_target(reward, ctx.batch.discount, v, z) for v, z in zip(ctx.next_obs, ctx.target_z_next)
+            ]).mean(0)
 
     def critic_loss(self, ctx: UpdateContext, convs: list[torch.Tensor], target_q: torch.Tensor) -> torch.Tensor:
         """Bellman error of both Q heads, summed over the M augmented views of obs (DrQ)."""
@@ -266,47 +304,87 @@ class SACAgent:
         ctx = self.make_context(replay.sample(self.batch_size, self.device), env_step)
         return self.update_from_context(ctx)
 
-    def update_from_context(self, ctx: UpdateContext) -> dict[str, torch.Tensor]:
-        aux_due = self.uses_aux and self._due(self.aux_update_every)
+    # ---- the four steps --------------------------------------------------------------------------
+    def obs_convs(self, ctx: UpdateContext, grad: bool = True) -> list[torch.Tensor]:
+        """The online conv trunk on the M augmented views of obs, at the current weights."""
+        with torch.set_grad_enabled(grad):
+            return [self.critic.encoder.trunk(v) for v in ctx.obs]
 
-        # Critic (and, when merged, the auxiliary loss in the same backward). The conv of obs is
-        # computed first so the TD-target hooks (curiosity) can read it detached.
-        convs = [self.critic.encoder.trunk(v) for v in ctx.obs]
+    def critic_step(self, ctx: UpdateContext, convs: list[torch.Tensor], target_q: torch.Tensor,
+                    aux_loss: torch.Tensor | None = None) -> None:
+        """Eq. 3-4 on the critic (and its encoder); `aux_loss` joins the same backward (merged)."""
+        loss = self.critic_loss(ctx, convs, target_q)
+        if aux_loss is None:
+            self._step(loss, [self.critic_opt])
+        else:
+            self._step(loss + aux_loss, [self.critic_opt, *self.aux_opts])
+
+    def actor_step(self, ctx: UpdateContext, conv: torch.Tensor) -> None:
+        """Eq. 5 on the actor, then the temperature, from conv features the actor cannot train."""
+        actor_loss, alpha_loss = self.actor_and_alpha_loss(ctx, conv.detach())
+        self._step(actor_loss, [self.actor_opt])
+        self._step(alpha_loss, [self.alpha_opt])
+
+    def aux_step(self, ctx: UpdateContext, conv: torch.Tensor) -> None:
+        """The auxiliary loss on its own optimizers (the encoder among them: sequential schedules)."""
+        self._step(self.auxiliary_loss(ctx, conv), self.aux_opts)
+
+    def target_step(self, ctx: UpdateContext) -> None:
+        """The EMA of the target critic (and so of the contrastive key encoder)."""
+        self.update_target()
+        ctx.target_updated = True
+
+    # ---- the schedules -----------------------------------------------------------------------------
+    def update_from_context(self, ctx: UpdateContext) -> dict[str, torch.Tensor]:
+        """One update: the shared first passes, then the steps in the order of the schedule."""
+        # The conv of obs before any step, with grad: the critic's input and, detached, what the
+        # TD-target hooks (curiosity) read. The target encoder on next_obs serves every step until
+        # target_step moves it.
+        convs = self.obs_convs(ctx)
         ctx.obs_conv = convs[0]
         with torch.no_grad():
             ctx.target_z_next = [self.critic_target.encoder(v) for v in ctx.next_obs]
             reward = self.td_reward(ctx)
-            target_q = torch.stack([
-                self.td_target(reward, ctx.batch.discount, v, z) for v, z in zip(ctx.next_obs, ctx.target_z_next)
-            ]).mean(0)
-        loss = self.critic_loss(ctx, convs, target_q)
-        optimizers = [self.critic_opt]
-        if aux_due and self.aux_merged:
-            loss = loss + self.auxiliary_loss(ctx, convs[0])
-            optimizers += self.aux_opts
-        self._step(loss, optimizers)
-
-        # Actor and temperature; one conv pass of obs (post critic step) serves them and the aux query.
-        actor_due = self._due(self.actor_update_every)
-        aux_after = aux_due and not self.aux_merged
-        if self.actor_reuses_critic_conv and not aux_after:
-            conv = convs[0].detach()  # features from before the critic step (DrQ-v2 style; a preset choice)
-        elif actor_due or aux_after:
-            with torch.set_grad_enabled(aux_after):
-                conv = self.critic.encoder.trunk(ctx.obs[0])
-        if actor_due:
-            actor_loss, alpha_loss = self.actor_and_alpha_loss(ctx, conv)
-            self._step(actor_loss, [self.actor_opt])
-            self._step(alpha_loss, [self.alpha_opt])
-
-        if self._due(self.target_update_every):
-            self.update_target()
-            ctx.target_updated = True
-
-        if aux_after:
-            self._step(self.auxiliary_loss(ctx, conv), self.aux_opts)
+        due = Due(aux=self.uses_aux and self._due(self.aux_update_every),
+                  actor=self._due(self.actor_update_every), target=self._due(self.target_update_every))
+        {"code": self.schedule_code, "aux_first": self.schedule_aux_first, "merged": self.schedule_merged}[
+            self.update_schedule](ctx, convs, reward, due)
         ctx.metrics["batch_reward"] = ctx.batch.reward.mean()
         return ctx.metrics
+
+    def schedule_code(self, ctx, convs, reward, due: Due) -> None:
+        """critic -> actor -> target -> aux, the CURL / CCFDM code's order. One conv pass of obs after
+        the critic step serves the actor (detached) and the auxiliary query (with grad)."""
+        self.critic_step(ctx, convs, self.td_target_mean(ctx, reward))
+        conv = self.obs_convs(ctx, grad=due.aux)[0] if due.actor or due.aux else None
+        if due.actor:
+            self.actor_step(ctx, conv)
+        if due.target:
+            self.target_step(ctx)
+        if due.aux:
+            self.aux_step(ctx, conv)
+
+    def schedule_aux_first(self, ctx, convs, reward, due: Due) -> None:
+        """aux -> critic -> actor -> target, CCFDM's Algorithm 1 (lines 5-11): the intrinsic reward
+        from the features before any step, the contrastive step, then the RL step at the new weights."""
+        if due.aux:
+            self.aux_step(ctx, convs[0])
+            convs = self.obs_convs(ctx)  # the encoder moved: the critic reads a new pass
+        self.critic_step(ctx, convs, self.td_target_mean(ctx, reward))
+        if due.actor:
+            self.actor_step(ctx, self.obs_convs(ctx, grad=False)[0])
+        if due.target:
+            self.target_step(ctx)
+
+    def schedule_merged(self, ctx, convs, reward, due: Due) -> None:
+        """critic + aux in one backward through one conv pass ("updates the query encoder, action
+        embedding and FDM simultaneously"); the actor reads that same pass, detached."""
+        aux_loss = self.auxiliary_loss(ctx, convs[0]) if due.aux else None
+        self.critic_step(ctx, convs, self.td_target_mean(ctx, reward), aux_loss=aux_loss)
+        if due.actor:
+            self.actor_step(ctx, convs[0])
+        if due.target:
+            self.target_step(ctx)
 
     # ---- checkpoints ---------------------------------------------------------------------------
     def modules(self) -> dict[str, torch.nn.Module]:

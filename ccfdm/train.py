@@ -99,6 +99,12 @@ class Trainer:
             spec.frame_stack, device=replay_device, seed=cfg.seed,
         )
         self.agent = config_lib.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
+        from ccfdm import compute as compute_lib
+
+        recorded = self.record.meta.get("conv_compute") if self.record.exists() else None
+        self.conv_compute, self.conv_compute_source = compute_lib.resolve(
+            cfg.compute, self.agent.critic.encoder.trunk, a.batch_size, self.device, recorded)
+        self.agent.set_conv_compute(self.conv_compute)
         self.action_rng = np.random.default_rng(cfg.seed)  # warm-up actions
         self.env_step = 0
         self.agent_step = 0
@@ -109,6 +115,7 @@ class Trainer:
         self.last_metrics: dict[str, torch.Tensor] = {}
         self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
         self.last_checkpoint_step = -1
+        self.segments: list[dict] = []  # meta.json "segments": commit, host and env-step span of each launch
 
     # ---- run directory -------------------------------------------------------------------------
     def _check_run_dir(self) -> None:
@@ -174,6 +181,9 @@ class Trainer:
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
         self.last_checkpoint_step = self.env_step
+        if self.segments:
+            self.segments[-1].update(end=now_iso(), env_steps=[self.segments[-1]["env_steps"][0], self.env_step])
+            self.record.write_meta(segments=self.segments)
 
     def restore(self) -> bool:
         if not self.record.checkpoint_path.exists():
@@ -221,15 +231,23 @@ class Trainer:
             self.record.dir.mkdir(parents=True, exist_ok=True)
             atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
             self.record.write_meta(
-                task=cfg.task, agent=cfg.agent.name, method=config_lib.method_label(cfg.agent.name, cfg.ablation),
+                task=cfg.task, agent=cfg.agent.name,
+                method=config_lib.method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
                 ablation=cfg.ablation, seed=cfg.seed, env_steps=cfg.env_steps, action_repeat=cfg.action_repeat,
                 batch_size=cfg.agent.batch_size, config_fingerprint=self.fingerprint,
                 status="running", start_time=now_iso(), end_time=None, failure=None,
             )
+        process = base_meta(self.device)
+        # One segment per launch: the commit, host and span it trained (a resumed run lists several).
+        if resumed:  # the launches whose work the checkpoint kept
+            self.segments = [s for s in self.record.meta.get("segments", []) if s["env_steps"][0] < self.env_step]
+        self.segments.append({"commit": process["commit"], "dirty": process["dirty"], "host": process["host"],
+                              "start": now_iso(), "end": None, "env_steps": [self.env_step, self.env_step]})
         self.record.write_meta(
-            **base_meta(self.device), status="running",
+            **process, status="running", segments=self.segments,
             gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
             flush_denormal=self.flush_denormal,
+            conv_compute=self.conv_compute.as_dict(), conv_compute_source=self.conv_compute_source,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
         )
         self.t_start = time.time()

@@ -1,9 +1,12 @@
 import os
+import tempfile
 
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("RERUN", "off")
+# The conv-compute measurements of test runs go to a throwaway cache, not the user's.
+os.environ.setdefault("CCFDM_CACHE", tempfile.mkdtemp(prefix="ccfdm-test-cache-"))
 
 
 @pytest.fixture(scope="session", autouse=True)

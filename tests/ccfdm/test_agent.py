@@ -175,21 +175,123 @@ def fresh(ctx):
                          update=ctx.update, extra=dict(ctx.extra))
 
 
-def test_optimised_ccfdm_code_update_equals_the_official_order_reference():
-    agent = make("ccfdm_code")
+def with_sgd(agent, lr=1e-2):
+    """Every optimizer of `agent` as plain SGD over the same parameters.
+
+    Adam's first steps are lr * g / (|g| + eps): for the many near-zero gradients of a fresh network
+    (dead ReLU units, the 39,200 inputs of the heads) a float-noise difference between two equal
+    computations (oneDNN picks kernels by buffer alignment) becomes a full lr-sized step. SGD keeps a
+    difference of the computations at its own size, so equality of the updates is what is compared."""
+    for name in ("actor_opt", "critic_opt", "alpha_opt"):
+        setattr(agent, name, torch.optim.SGD(getattr(agent, name).param_groups[0]["params"], lr=lr))
+    agent.aux_opts = [torch.optim.SGD(o.param_groups[0]["params"], lr=lr) for o in agent.aux_opts]
+    return agent
+
+
+def assert_same_parameters(agent, ref, atol=1e-5):
+    for name, module in agent.modules().items():
+        other = ref.modules()[name].state_dict()
+        for k, v in module.state_dict().items():
+            assert torch.allclose(v, other[k], atol=atol, rtol=0), f"{name}.{k}: {(v - other[k]).abs().max()}"
+    if getattr(agent, "W", None) is not None:
+        assert torch.allclose(agent.W, ref.W, atol=atol)
+    assert torch.allclose(agent.log_alpha, ref.log_alpha, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_optimised_ccfdm_code_update_equals_the_official_order_reference(seed):
+    agent = with_sgd(make("ccfdm_code"))
     ref = copy.deepcopy(agent)
-    for i, ctx in enumerate(contexts(agent, 4)):
+    for i, ctx in enumerate(contexts(agent, 4, seed=seed)):
         torch.manual_seed(100 + i)
         agent.num_updates += 1
         agent.update_from_context(fresh(ctx))
         torch.manual_seed(100 + i)
         reference_update(ref, fresh(ctx))
-    for name, module in agent.modules().items():
-        other = ref.modules()[name].state_dict()
-        for k, v in module.state_dict().items():
-            assert torch.allclose(v, other[k], atol=1e-5, rtol=0), f"{name}.{k}"
-    assert torch.allclose(agent.W, ref.W, atol=1e-5)
-    assert torch.allclose(agent.log_alpha, ref.log_alpha, atol=1e-6)
+    assert_same_parameters(agent, ref)
     assert float(agent.max_error) == pytest.approx(float(ref.max_error), rel=1e-6)
     # and the comparison is not vacuous: the parameters did move
-    assert not torch.allclose(agent.W, make("ccfdm_code").W)
+    assert not torch.allclose(agent.W, make("ccfdm_code").W, atol=1e-3)
+
+
+def test_ccfdm_code_keeps_torch_default_init_for_h_and_g_and_the_paper_preset_orthogonal():
+    """The official code never applies weight_init to the module holding the action embedding and
+    the predictor: PyTorch's Linear init (uniform within 1/sqrt(fan_in), non-zero biases)."""
+    for preset, default in (("ccfdm_code", True), ("ccfdm", False)):
+        linears = [m for m in make(preset).dynamics.modules() if isinstance(m, torch.nn.Linear)]
+        assert linears
+        for m in linears:
+            w, bound = m.weight.detach(), 1 / math.sqrt(m.in_features)
+            if default:
+                assert torch.count_nonzero(m.bias) == m.bias.numel()
+                assert w.abs().max() <= bound and m.bias.abs().max() <= bound
+                assert not torch.allclose(w @ w.T, torch.eye(w.shape[0]), atol=0.1)
+            else:
+                assert torch.count_nonzero(m.bias) == 0
+                small = w @ w.T if w.shape[0] <= w.shape[1] else w.T @ w
+                assert torch.allclose(small, torch.eye(small.shape[0]), atol=1e-4)
+
+
+def test_paper_preset_takes_curls_cheetah_learning_rate_and_the_code_preset_its_script():
+    for task, lr in (("cheetah_run", 2e-4), ("walker_walk", 1e-3)):
+        a = compose(["agent=ccfdm", f"task={task}"]).agent
+        assert (a.actor_lr, a.critic_lr) == (pytest.approx(lr), pytest.approx(lr))
+    a = compose(["agent=ccfdm_code", "task=cheetah_run"]).agent
+    assert (a.actor_lr, a.critic_lr) == (pytest.approx(1e-3), pytest.approx(1e-3))
+
+
+def step_order(agent, n=2):
+    """The names of the steps each of n updates ran, in order."""
+    calls = []
+    for name in ("critic_step", "actor_step", "aux_step", "target_step"):
+        real = getattr(agent, name)
+
+        def spy(*args, _real=real, _name=name, **kw):
+            calls.append(_name.removesuffix("_step") + ("+aux" if kw.get("aux_loss") is not None else ""))
+            return _real(*args, **kw)
+
+        setattr(agent, name, spy)
+    orders = []
+    for _ in range(n):
+        calls.clear()
+        agent.update(FixedBatchReplay(batch()), env_step=0)
+        orders.append(list(calls))
+    return orders
+
+
+@pytest.mark.parametrize("schedule, first, second", [
+    ("code", ["critic", "actor", "target", "aux"], ["critic", "aux"]),
+    ("aux_first", ["aux", "critic", "actor", "target"], ["aux", "critic"]),
+    ("merged", ["critic+aux", "actor", "target"], ["critic+aux"]),
+])
+def test_each_schedule_runs_its_plain_sequence(schedule, first, second):
+    over = {"update_schedule": schedule, "aux_update_every": 1}
+    if schedule == "merged":
+        over["double_encoder_step"] = False
+    orders = step_order(make("ccfdm_code", **over))
+    assert orders == [first, second], "update 1 runs every step, update 2 skips the every-2nd actor and target"
+
+
+def test_schedules_cost_their_stated_conv_passes():
+    from ccfdm.bench import PassCounter
+
+    def passes(preset, **over):
+        agent = make(preset, **over)
+        counter = PassCounter(agent)
+        agent.update(FixedBatchReplay(batch()), 0)
+        agent.update(FixedBatchReplay(batch()), 0)
+        counter.close()
+        return counter.forwards / 2, counter.backwards / 2
+
+    assert passes("ccfdm") == (3, 1)  # merged: one conv of obs for critic, InfoNCE and actor
+    assert passes("ccfdm", update_schedule="aux_first") == (4.5, 2)  # aux, then a new pass for the critic
+    assert passes("ccfdm_code") == (5.5, 1.5)
+
+
+def test_double_encoder_step_needs_a_sequential_schedule():
+    from ccfdm.cfg import validate
+
+    with pytest.raises(ValueError, match="agent.double_encoder_step"):
+        validate(compose(["agent=ccfdm_code", "agent.update_schedule=merged"]))
+    with pytest.raises(ValueError, match="agent.update_schedule"):
+        validate(compose(["agent=ccfdm", "agent.update_schedule=simultaneous"]))

@@ -27,6 +27,24 @@ def test_random_crop_offsets_in_range_and_shared_by_stacked_frames():
     assert torch.equal(out[:, 0, 0, :] % 1000, left[:, :1] + idx)
 
 
+def test_crop_offsets_curl_code_draws_0_to_15_and_all_draws_0_to_16():
+    """CURL's numpy crop is randint(0, 16): offset 16 never occurs; RAD's crop reaches it."""
+    torch.manual_seed(0)
+    x = coordinate_images(4096, 3, 100, 100)
+    for offsets, high in (("curl_code", 15), ("all", 16)):
+        out = random_crop(x, 84, offsets)
+        top, left = out[:, 0, 0, 0] // 1000, out[:, 0, 0, 0] % 1000
+        assert set(top.long().tolist()) == set(range(high + 1)), offsets
+        assert set(left.long().tolist()) == set(range(high + 1)), offsets
+
+
+def test_presets_draw_the_offsets_of_their_code():
+    from ccfdm.cfg import compose
+
+    offsets = {name: compose([f"agent={name}"]).agent.crop_offsets for name in ("curl", "ccfdm", "ccfdm_code", "rad")}
+    assert offsets == {"curl": "curl_code", "ccfdm": "curl_code", "ccfdm_code": "curl_code", "rad": "all"}
+
+
 def test_crop_at_matches_slicing():
     x = torch.randint(0, 255, (3, 6, 10, 10), dtype=torch.uint8)
     top, left = torch.tensor([0, 2, 3]), torch.tensor([1, 0, 3])

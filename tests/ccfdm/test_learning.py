@@ -32,11 +32,14 @@ def make(name, *over):
     return instantiate_agent(cfg, (9, 64, 64), (1,), "cpu")
 
 
-@pytest.mark.parametrize("name, loss_key", [("ccfdm", "aux_loss"), ("ccfdm_code", "fdm_infonce"), ("curl", "curl_loss")])
-def test_contrastive_loss_falls_on_real_frames(real_batch, name, loss_key):
+# ccfdm_code's h and g keep PyTorch's default init (as the official code): its FDM predictions start near
+# zero, the loss sits at chance (ln 32) for about 25 contrastive steps, then falls (3.57 -> 3.04 by 40).
+@pytest.mark.parametrize("name, loss_key, updates", [("ccfdm", "aux_loss", 24), ("ccfdm_code", "fdm_infonce", 80),
+                                                      ("curl", "curl_loss", 24)])
+def test_contrastive_loss_falls_on_real_frames(real_batch, name, loss_key, updates):
     agent = make(name)
     replay = FixedBatchReplay(real_batch)
-    losses = [float(agent.update(replay, 0).get(loss_key, np.nan)) for _ in range(24)]
+    losses = [float(agent.update(replay, 0).get(loss_key, np.nan)) for _ in range(updates)]
     losses = [x for x in losses if np.isfinite(x)]
     start, end = np.mean(losses[:2]), np.mean(losses[-2:])
     assert end < start - 0.1, f"{name} {loss_key}: {start:.3f} -> {end:.3f}"

@@ -33,6 +33,9 @@ def test_short_real_run_writes_all_records(tmp_path, tiny_cfg):
         assert key in meta, key
     assert set(meta["versions"]) >= {"torch", "mujoco", "dm_control", "python"}
     assert meta["shadow_size"] == 1024 and meta["action_repeat"] == 8
+    assert set(meta["conv_compute"]) == {"chunk", "channels_last", "autocast"} and meta["conv_compute_source"]
+    [segment] = meta["segments"]
+    assert segment["commit"] == meta["commit"] and segment["env_steps"] == [0, 2000] and segment["end"]
     rows = read_eval(run_dir)
     assert [int(r["env_step"]) for r in rows] == [0, 1000, 2000]
     assert [int(r["agent_step"]) for r in rows] == [0, 125, 250]
@@ -89,6 +92,9 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
         assert proc.returncode == 0, err.decode()[-2000:]
     meta = json.loads((killed / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["resumed_at_env_step"] is not None
+    first, second = meta["segments"]
+    assert first["env_steps"][0] == 0 and second["env_steps"] == [meta["resumed_at_env_step"], 3000]
+    assert first["env_steps"][1] == second["env_steps"][0], "the first segment ends at the checkpoint resumed from"
     a, b = read_eval(reference), read_eval(killed)
     assert [int(r["env_step"]) for r in b] == [0, 1000, 2000, 3000], "each eval step exactly once"
     assert [r["episode_returns"] for r in a] == [r["episode_returns"] for r in b]

@@ -6,6 +6,9 @@ obs_type: pixels
 render_size: 100             # rendered frame size; crop agents train on random 84 crops of it
 crop_size: 84
 augmentation: crop           # crop | shift | none
+crop_offsets: all            # random-crop offsets: all = 0..render-crop (RAD's code); curl_code = 0..render-crop-1 (CURL's code)
+conv_init: delta_orthogonal  # delta_orthogonal (CURL / SAC-AE code) | orthogonal (whole kernel, DrQ code)
+tanh_log_det: epsilon        # log(1 - tanh(u)^2 + 1e-6) (CURL / SAC-AE code) | exact (DrQ's TanhTransform)
 batch_size: 128              # CURL/CCFDM public scripts; their papers say 512 (record which)
 discount: 0.99
 hidden_dim: 1024
@@ -28,6 +31,5 @@ num_target_augs: 1           # DrQ's K
 num_q_augs: 1                # DrQ's M
 aux_update_every: 1
 aux_lr: 1e-3
-aux_merged: false
+update_schedule: code        # code: critic, actor, target, aux | aux_first: Algorithm 1 of CCFDM | merged: critic + aux in one backward
 double_encoder_step: false
-actor_reuses_critic_conv: false  # true: the actor reads the conv of obs from before the critic step (saves a pass; changes the math)

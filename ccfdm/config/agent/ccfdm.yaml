@@ -5,14 +5,17 @@ defaults:
 _target_: ccfdm.agent.CCFDMAgent
 name: ccfdm
 augmentation: crop
+crop_offsets: curl_code      # "all other settings are the same as CURL": CURL's code draws 0..15
+actor_lr: ${by_task:${task},{cheetah_run:2e-4},1e-3}    # CURL's per-task lr (2e-4 on cheetah_run)
+critic_lr: ${by_task:${task},{cheetah_run:2e-4},1e-3}
 batch_size: 512              # "the batch size is set to 512"
 critic_tau: 0.01
 encoder_tau: 0.01            # "The EMA coefficient tau = 0.01" (momentum / key encoder)
 aux_lr: 1e-3                 # FDM: Adam, default parameters, lr 1e-3
 aux_update_every: 1          # the contrastive loss every update (Algorithm 1)
-aux_merged: true             # "updates the query encoder, action embedding and FDM simultaneously":
-                             # one backward of critic + InfoNCE through one conv pass (README)
-actor_reuses_critic_conv: true   # the actor reads that same conv pass, detached (saves a pass)
+update_schedule: merged      # "updates the query encoder, action embedding and FDM simultaneously": one
+                             # backward of critic + InfoNCE through one conv pass, the actor on that pass
+                             # (README); aux_first is Algorithm 1's order
 similarity: bilinear         # bilinear q'^T W k' | dot q'^T k'
 fdm: true                    # false: the "no FDM" ablation (InfoNCE between q and the key of o itself)
 curiosity: true              # false: the "no curiosity" ablation
@@ -23,3 +26,4 @@ curiosity_query: online      # q' = g(f_q(o), h(a)) as in the paper's Fig. 2
 curl_weight: 0.0             # InfoNCE on the FDM prediction only
 fdm_hidden_dim: 50
 fdm_hidden_layers: 2         # "two hidden layers of 50 ReLU units"
+fdm_init: orthogonal         # as CURL's networks

@@ -6,6 +6,7 @@ defaults:
 _target_: baselines.curl.CURLAgent
 name: curl
 augmentation: crop
+crop_offsets: curl_code      # utils.random_crop: randint(0, 16) -> 0..15
 actor_lr: ${by_task:${task},{cheetah_run:2e-4},1e-3}
 critic_lr: ${by_task:${task},{cheetah_run:2e-4},1e-3}
 aux_lr: 1e-3                 # CURL's encoder_lr

@@ -9,6 +9,8 @@ crop_size: 84
 augmentation: shift
 batch_size: 512
 encoder_tanh: true
+conv_init: orthogonal        # utils.weight_init: orthogonal_ over the whole 4-D kernel, ReLU gain
+tanh_log_det: exact          # SquashedNormal's TanhTransform: 2 (log 2 - u - softplus(-2u))
 num_target_augs: 2           # K
 num_q_augs: 2                # M
 alpha_lr: 1e-3

@@ -5,5 +5,6 @@ defaults:
 _target_: baselines.rad.RADAgent
 name: rad
 augmentation: crop
+crop_offsets: all            # RAD's crop draws 0..16
 actor_lr: ${by_task:${task},{cheetah_run:2e-4},1e-3}
 critic_lr: ${by_task:${task},{cheetah_run:2e-4},1e-3}

@@ -1,0 +1,134 @@
+"""How the conv trunk runs on the present device: chunk size and memory format, chosen by measurement.
+
+The choice changes only the summation order of the convolutions (a test proves the parameters equal
+within float noise), not the math; `compute.precision=bf16` does change it and is opt-in. The
+measurement times the trunk's forward + backward at the run's batch size for every candidate and keeps
+the fastest; it is cached per device, library version and shape under `cache_dir()`, so every run on
+one machine makes the same choice, and a resumed run reuses the choice recorded in its meta.json.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+
+from ccfdm.nets import ConvCompute, ConvTrunk
+
+PRECISIONS = ("fp32", "bf16")
+CHUNK_CANDIDATES = (256, 128, 64)  # samples per pass tried below the batch size (0 = the whole batch)
+
+
+def cache_dir() -> Path:
+    """The suite's per-user cache: $CCFDM_CACHE, else $XDG_CACHE_HOME/ccfdm, else ~/.cache/ccfdm."""
+    if os.environ.get("CCFDM_CACHE"):
+        return Path(os.environ["CCFDM_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "ccfdm"
+
+
+def device_key(device: torch.device) -> str:
+    if device.type == "cuda":
+        name = torch.cuda.get_device_name(device)
+    else:
+        name = _cpu_model()
+    return f"{name} | torch {torch.__version__} | {torch.get_num_threads()} threads"
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
+def time_trunk(trunk: ConvTrunk, compute: ConvCompute, batch_size: int, device: torch.device, repeats: int = 2) -> float:
+    """Best seconds of one forward + backward of a copy of `trunk` under `compute` (no global RNG used)."""
+    net = copy.deepcopy(trunk).to(device)
+    net.set_compute(compute)
+    g = torch.Generator(device="cpu").manual_seed(0)
+    x = torch.randint(0, 256, (batch_size, *trunk.in_shape), dtype=torch.uint8, generator=g).to(device)
+
+    def step():
+        net.zero_grad(set_to_none=True)
+        net(x).sum().backward()
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
+    step()  # warm-up: kernel selection, allocation
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        step()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def candidates(batch_size: int) -> list[ConvCompute]:
+    chunks = [0] + [c for c in CHUNK_CANDIDATES if c < batch_size]
+    return [ConvCompute(chunk=c, channels_last=cl) for c in chunks for cl in (False, True)]
+
+
+def measure(trunk: ConvTrunk, batch_size: int, device: torch.device) -> tuple[ConvCompute, dict[str, float]]:
+    """The fastest candidate and every candidate's time (seconds, keyed 'chunk=<n> channels_last=<b>')."""
+    times = {}
+    for c in candidates(batch_size):
+        times[f"chunk={c.chunk} channels_last={c.channels_last}"] = time_trunk(trunk, c, batch_size, device)
+    best = min(candidates(batch_size), key=lambda c: times[f"chunk={c.chunk} channels_last={c.channels_last}"])
+    return best, times
+
+
+def resolve(setting, trunk, batch_size: int, device: torch.device, recorded: dict | None = None) -> tuple[ConvCompute, dict]:
+    """The ConvCompute of a run from its `compute` config section.
+
+    `recorded` (the choice in a resumed run's meta.json) wins over a new measurement, so a run keeps one
+    summation order across its segments. Returns the choice and how it was made (for meta.json)."""
+    precision = setting.precision
+    bf16 = "bf16" if precision == "bf16" else None
+    if not isinstance(trunk, ConvTrunk):  # state observations: no conv
+        return ConvCompute(autocast=bf16), {"source": "no conv trunk"}
+    if recorded is not None:
+        return ConvCompute(chunk=recorded["chunk"], channels_last=recorded["channels_last"], autocast=bf16), \
+            {"source": "recorded in meta.json at the run's start"}
+    chunk, channels_last = setting.conv_chunk, setting.channels_last
+    if chunk != "auto" and channels_last != "auto":
+        return ConvCompute(chunk=int(chunk), channels_last=bool(channels_last), autocast=bf16), {"source": "config"}
+    key = f"{device_key(device)} | in {list(trunk.in_shape)} | batch {batch_size}"
+    path = cache_dir() / "conv_compute.json"
+    try:
+        cache = json.loads(path.read_text())
+    except (OSError, ValueError):
+        cache = {}
+    if key not in cache:
+        best, times = measure(trunk, batch_size, device)
+        cache[key] = {"chunk": best.chunk, "channels_last": best.channels_last, "seconds": times}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(cache, indent=1, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    entry = cache[key]
+    chosen = ConvCompute(
+        chunk=entry["chunk"] if chunk == "auto" else int(chunk),
+        channels_last=entry["channels_last"] if channels_last == "auto" else bool(channels_last),
+        autocast=bf16,
+    )
+    return chosen, {"source": f"measured ({path})", "key": key, "seconds": entry["seconds"]}
+
+
+def validate(setting) -> None:
+    """Field checks of the `compute` config section (ValueError naming the field)."""
+    chunk = setting.conv_chunk
+    if chunk != "auto" and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 0):
+        raise ValueError(f"compute.conv_chunk: must be auto or an integer >= 0 (0: the whole batch), got {chunk!r}")
+    if setting.channels_last not in ("auto", True, False):
+        raise ValueError(f"compute.channels_last: must be auto, true or false, got {setting.channels_last!r}")
+    if setting.precision not in PRECISIONS:
+        raise ValueError(f"compute.precision: {setting.precision!r} is not one of {', '.join(PRECISIONS)}")

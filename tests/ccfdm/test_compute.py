@@ -1,0 +1,59 @@
+"""The conv trunk's compute choice: measured once per device and shape, cached, kept across a resume."""
+
+import json
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from ccfdm import compute
+from ccfdm.nets import ConvCompute, ConvTrunk
+
+
+def setting(**kw):
+    base = {"conv_chunk": "auto", "channels_last": "auto", "precision": "fp32"}
+    base.update(kw)
+    return OmegaConf.create(base)
+
+
+def test_auto_measures_once_then_reads_the_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("CCFDM_CACHE", str(tmp_path))
+    trunk = ConvTrunk((9, 32, 32))
+    calls = []
+    real = compute.time_trunk
+    monkeypatch.setattr(compute, "time_trunk", lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    chosen, how = compute.resolve(setting(), trunk, 96, torch.device("cpu"))
+    assert {c.chunk for c in calls} == {0, 64} and {c.channels_last for c in calls} == {False, True}
+    assert chosen in calls and how["source"].startswith("measured")
+    cached = json.loads((tmp_path / "conv_compute.json").read_text())
+    assert len(cached) == 1 and "batch 96" in next(iter(cached))
+    calls.clear()
+    again, _ = compute.resolve(setting(), trunk, 96, torch.device("cpu"))
+    assert again == chosen and calls == [], "the cache answers"
+
+
+def test_recorded_choice_and_explicit_config_win_over_measurement(tmp_path, monkeypatch):
+    monkeypatch.setenv("CCFDM_CACHE", str(tmp_path))
+    monkeypatch.setattr(compute, "time_trunk", lambda *a, **k: pytest.fail("must not measure"))
+    trunk = ConvTrunk((9, 32, 32))
+    recorded = {"chunk": 64, "channels_last": True, "autocast": None}
+    assert compute.resolve(setting(), trunk, 128, torch.device("cpu"), recorded)[0] == ConvCompute(64, True)
+    assert compute.resolve(setting(conv_chunk=32, channels_last=False), trunk, 128, torch.device("cpu"))[0] == \
+        ConvCompute(32, False)
+    assert compute.resolve(setting(precision="bf16", conv_chunk=0, channels_last=False), trunk, 128,
+                           torch.device("cpu"))[0].autocast == "bf16"
+
+
+@pytest.mark.parametrize("field, value", [("conv_chunk", -1), ("conv_chunk", "big"), ("channels_last", "yes"),
+                                          ("precision", "fp16")])
+def test_bad_compute_settings_name_their_field(field, value):
+    with pytest.raises(ValueError, match=f"compute.{field}"):
+        compute.validate(setting(**{field: value}))
+
+
+def test_bf16_runs_carry_their_precision_in_the_method_label():
+    from ccfdm.cfg import compose, method_label
+
+    assert method_label("ccfdm", None, "bf16") == "ccfdm+bf16"
+    assert method_label("ccfdm", "no_fdm", "fp32") == "ccfdm+no_fdm"
+    assert "/ccfdm+bf16/" in compose(["agent=ccfdm", "compute.precision=bf16"]).run_dir
