@@ -1,0 +1,97 @@
+"""What every agent computes, pinned: a short real run per agent from a fixed seed, compared with values
+committed beside this file (`determinism.json`).
+
+Refactors keep this green. A deliberate change of an agent's math regenerates the values in the same
+commit (`.venv/bin/python tests/ccfdm/test_determinism.py`) and says why in the commit message; a
+campaign run resumed across commits is valid only while its agent's values are unchanged.
+
+Each run: cartpole_swingup, seed 7, 1920 env steps (240 agent steps, 200 updates at batch 8 after a
+40-step warm-up), 56x56 crops of 64x64 frames (56x56 frames for the agents without crops), MLPs 128
+wide, one evaluation episode at 0, 960 and 1920 env steps, the plain conv trunk, one CPU thread. Compared: the
+evaluation returns exactly (a CPU run repeats), and per parameter tensor of the final checkpoint its
+sum, its sum of absolute values and eight fixed entries, within 1e-5.
+"""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tiny_configs import make_tiny_cfg  # noqa: E402
+
+VALUES = Path(__file__).with_name("determinism.json")
+AGENTS = ("sac_state", "sac_pixel", "rad", "curl", "drq", "ccfdm", "ccfdm_code")
+ATOL = 1e-5
+
+
+def pinned_cfg(run_dir, agent):
+    return make_tiny_cfg(
+        run_dir, "seed=7", "train.eval_every_env_steps=960", "train.checkpoint_every_env_steps=1920",
+        "train.log_every_updates=100", "agent.hidden_dim=128", "compute.conv_chunk=0", "compute.channels_last=false",
+        agent=agent, env_steps=1920)
+
+
+def digest(state: dict) -> dict:
+    """Per tensor: [sum, sum of |x|, eight entries at fixed strides] of every floating-point tensor."""
+    out = {}
+    for name, tensor in sorted(state.items()):
+        if not torch.is_tensor(tensor) or not tensor.is_floating_point():
+            continue
+        flat = tensor.detach().double().flatten()
+        picks = torch.linspace(0, flat.numel() - 1, 8).long()
+        out[name] = [flat.sum().item(), flat.abs().sum().item()] + flat[picks].tolist()
+    return out
+
+
+def run_pinned(agent: str, tmp: Path) -> dict:
+    from ccfdm.train import run
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        record = run(pinned_cfg(tmp / agent, agent))
+    finally:
+        torch.set_num_threads(threads)
+    with open(record.dir / "eval.csv") as f:
+        rows = list(csv.DictReader(f))
+    state = torch.load(record.checkpoint_path, map_location="cpu", weights_only=False)["agent"]
+    params = {}
+    for module, sd in state["modules"].items():
+        params.update({f"{module}.{k}": v for k, v in sd.items()})
+    params["log_alpha"] = state["log_alpha"]
+    if state["extra"].get("W") is not None:
+        params["W"] = state["extra"]["W"]
+    return {"eval_returns": [r["episode_returns"] for r in rows], "updates": state["num_updates"],
+            "parameters": digest(params)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", AGENTS)
+def test_agent_computes_what_it_computed_when_the_values_were_committed(agent, tmp_path):
+    committed = json.loads(VALUES.read_text())[agent]
+    now = run_pinned(agent, tmp_path)
+    assert now["updates"] == committed["updates"]
+    assert now["eval_returns"] == committed["eval_returns"], "evaluation returns changed"
+    assert now["parameters"].keys() == committed["parameters"].keys()
+    for name, values in committed["parameters"].items():
+        for i, (a, b) in enumerate(zip(now["parameters"][name], values)):
+            scale = max(1.0, abs(values[1])) if i == 0 else (max(1.0, abs(b)) if i == 1 else 1.0)
+            assert abs(a - b) <= ATOL * scale, f"{name}[{i}]: {a} now, {b} committed"
+
+
+if __name__ == "__main__":  # regenerate the committed values (a deliberate change of the math)
+    import tempfile
+
+    from ccfdm.envs import configure_gl
+
+    configure_gl()
+    with tempfile.TemporaryDirectory() as tmp:
+        values = {agent: run_pinned(agent, Path(tmp)) for agent in (sys.argv[1:] or AGENTS)}
+    old = json.loads(VALUES.read_text()) if VALUES.exists() else {}
+    old.update(values)
+    VALUES.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
+    print(VALUES)
