@@ -58,7 +58,7 @@ wheelhouse: $(STAMP)
 clean-venv:
 	rm -rf $(VENV)
 
-# ---- sweeps (issue 5) ----
+# ---- sweeps ----
 # make reproduce [TASKS=a,b] [METHODS=ccfdm,curl] [SEEDS=1-5] [BUDGET=500000] [JOBS=2] [LAUNCH_ARGS=...]
 #   runs the cells of sweeps/paper_grid.yaml with no finished run (resuming partial ones), then `make table`.
 # make sweep SWEEP=no_curiosity|no_fdm|similarity|batch_size|ablations|paper_grid [same options]
@@ -84,7 +84,25 @@ tune: $(STAMP)
 		$(if $(STORAGE),--storage '$(STORAGE)') $(if $(WORKERS),--workers $(WORKERS)) $(if $(SMOKE),--smoke) $(TUNE_ARGS)
 # ---- end sweeps ----
 
-# ---- view (issue 6) ----
+# ---- results campaign ----
+# make campaign [STORE=dir]         harvest finished runs, then start (or resume) the background worker
+# make campaign-status [STORE=dir]  per run: status, env step, last evaluation, speed, ETA; machine load
+# make campaign-harvest [STORE=dir] copy finished runs' records into results/runs, then table and curves
+.PHONY: campaign campaign-status campaign-harvest
+CAMPAIGN = $(PY) -m sweeps.campaign $(1) $(if $(STORE),--store '$(STORE)')
+campaign: $(STAMP)
+	@$(MAKE) --no-print-directory campaign-harvest
+	$(call CAMPAIGN,start)
+
+campaign-status: $(STAMP)
+	@$(call CAMPAIGN,status)
+
+campaign-harvest: $(STAMP)
+	$(call CAMPAIGN,harvest)
+	@$(MAKE) --no-print-directory table curves
+# ---- end campaign ----
+
+# ---- view ----
 # make view RUN=<run_dir> [CHECKPOINT=path] [EPISODES=n] [MAX_STEPS=n] [NAME=name] [VIEW_ARGS="--spawn"|"--serve"]
 #   plays deterministic evaluation episodes of a run's checkpoint into <run_dir>/rerun/<name>.rrd
 #   (python -m ccfdm.view); open the file with `$(VENV)/bin/rerun <file>.rrd`.

@@ -25,7 +25,7 @@ NUMERIC_EVAL_COLUMNS = ("env_step", "agent_step", "mean_return", "std_return", "
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [
     "path", "task", "method", "seed", "budget", "status", "config_fingerprint",
-    "start_time", "end_time", "n_evals", "last_env_step",
+    "start_time", "end_time", "n_evals", "last_env_step", "commits",
 ]
 # Columns of `RunSet.evals` (one row per run and evaluation).
 EVAL_TIDY_COLUMNS = ["path", "task", "method", "seed", "budget", "status", "env_step", "score"]
@@ -118,6 +118,15 @@ def _read_meta(path: Path) -> dict:
     return meta
 
 
+def training_commits(meta: dict) -> str:
+    """The commits a run trained under, in order, ';'-joined (meta.json segments; else its one commit)."""
+    segments = meta.get("segments") or []
+    commits = [str(s.get("commit"))[:10] for s in segments if isinstance(s, dict) and s.get("commit")]
+    if not commits and meta.get("commit"):
+        commits = [str(meta["commit"])[:10]]
+    return ";".join(dict.fromkeys(commits))
+
+
 def load_runs(roots: list[Path]) -> RunSet:
     """Every run below `roots` (found by meta.json, recursively), validated.
 
@@ -165,6 +174,7 @@ def load_runs(roots: list[Path]) -> RunSet:
                 "end_time": str(meta.get("end_time") or ""),
                 "n_evals": len(ev),
                 "last_env_step": int(ev["env_step"].iloc[-1]) if len(ev) else None,
+                "commits": training_commits(meta),
             })
             for step, score in zip(ev["env_step"], ev["mean_return"]):
                 evals.append((where, meta["task"], meta["method"], meta["seed"], meta["env_steps"],

@@ -297,6 +297,12 @@ def render(columns, cells, intervals, interval_notes, runset, notes, missing, fo
     if runset.skipped:
         md += ["## Skipped (bad input, never averaged in)", ""]
         md += [f"- `{s.path}`: {s.reason}" for s in runset.skipped] + [""]
+    several = runset.runs[runset.runs["commits"].str.contains(";", na=False)]
+    if len(several):
+        md += ["## Runs trained across more than one commit", "",
+               "Each resumed under another commit of the suite (meta.json `segments`); the agents' math was "
+               "unchanged between them (`tests/ccfdm/test_determinism.py`).", ""]
+        md += [f"- `{r.path}`: {r.commits.replace(';', ', ')}" for r in several.itertuples()] + [""]
     outside = runset.runs[~runset.runs["task"].isin(TASKS)]
     if len(outside):
         md += [f"{len(outside)} run(s) on tasks outside Table 1 are not shown: "

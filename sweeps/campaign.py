@@ -1,0 +1,270 @@
+"""The results campaign: a queue of `ccfdm.train` runs trained one at a time in the background, at low
+priority, in a run store outside the checkout, and harvested into `results/runs` when they finish.
+
+    python -m sweeps.campaign start    [--store DIR] [--sweep cpu_campaign]   (make campaign)
+    python -m sweeps.campaign status   [--store DIR]                          (make campaign-status)
+    python -m sweeps.campaign harvest  [--store DIR]                          (make campaign-harvest)
+
+The queue is a sweep spec (`sweeps/cpu_campaign.yaml`), run seed by seed in the order of its methods.
+Each run resumes exactly from its last checkpoint (every 10k env steps), so a killed worker, a new
+checkout or a reboot loses at most one checkpoint interval; `start` while a worker runs does nothing and
+says so. A finished run keeps its networks (`final_agent.pt`, no optimizers, no replay) in the store for
+later evaluations; its replay and training checkpoint are deleted. `harvest` copies the small records of
+finished runs (config.yaml, meta.json, eval.csv, train.csv) into results/runs/<task>/<method>/<budget>/
+seed<k> with paths made relative to the project root, and never overwrites a different run there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from sweeps.common import eval_rows, flock, is_locked, read_run, run_lock
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORD_FILES = ("config.yaml", "meta.json", "eval.csv", "train.csv")
+FINAL_AGENT = "final_agent.pt"
+
+
+def default_store() -> Path:
+    """$CCFDM_CAMPAIGN_STORE, else <the suite's cache dir>/campaign (~/.cache/ccfdm/campaign)."""
+    if os.environ.get("CCFDM_CAMPAIGN_STORE"):
+        return Path(os.environ["CCFDM_CAMPAIGN_STORE"])
+    from ccfdm.compute import cache_dir
+
+    return cache_dir() / "campaign"
+
+
+def queue(store: Path, sweep: str, selection: dict):
+    """The campaign's cells in training order: seed by seed, methods in the spec's order.
+    `selection`: overrides (extra ccfdm.train overrides), methods, seeds, budget (None: the spec's)."""
+    from sweeps.grid import expand, load_spec
+
+    spec = load_spec(sweep, runs_root=str(store / "runs"), extra_overrides=selection.get("overrides"),
+                     methods=selection.get("methods"), seeds=selection.get("seeds"), budget=selection.get("budget"))
+    methods = [str(m) for m in spec.sweep.methods]
+    cells = expand(spec)
+    return sorted(cells, key=lambda c: (c.seed, methods.index(c.method) if c.method in methods else len(methods)))
+
+
+def state_path(store: Path) -> Path:
+    return store / "campaign.json"
+
+
+# ---- start / worker --------------------------------------------------------------------------------
+def start(store: Path, sweep: str, selection: dict) -> int:
+    cells = queue(store, sweep, selection)  # validates every run's config before anything starts
+    store.mkdir(parents=True, exist_ok=True)
+    known = state_path(store)
+    if not (store / "runs").is_dir():
+        print(f"campaign: no run store at {store} (a new machine or a first start): starting the queue from the top")
+    if known.exists():
+        old = json.loads(known.read_text())
+        if old.get("sweep") != sweep or old.get("selection") != selection:
+            print(f"error: --store: {store} belongs to campaign {old.get('sweep')!r} with {old.get('selection')}; "
+                  f"use another store", file=sys.stderr)
+            return 2
+    known.write_text(json.dumps({"sweep": sweep, "selection": selection, "runs": [c.run_dir for c in cells]},
+                                indent=1) + "\n")
+    with flock(store / "campaign.lock") as got:
+        if not got:
+            print(f"campaign: a worker is already running on {store}; nothing started (make campaign-status)")
+            return 0
+    log = open(store / "campaign.log", "ab")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sweeps.campaign", "worker", "--store", str(store)],
+        cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+        preexec_fn=lambda: os.nice(19))
+    print(f"campaign: worker {proc.pid} started at nice 19 on {store} ({len(cells)} runs in the queue); "
+          f"log {store / 'campaign.log'}")
+    return 0
+
+
+def worker(store: Path) -> int:
+    """Train the queue recorded in the store, one run at a time (the process `start` leaves behind)."""
+    state = json.loads(state_path(store).read_text())
+    with flock(store / "campaign.lock", owner_note=True) as got:
+        if not got:
+            print("campaign: another worker holds the store; exiting", flush=True)
+            return 0
+        child: list[subprocess.Popen] = []
+
+        def stop(signum, frame):  # the run resumes from its last checkpoint next time
+            for p in child:
+                p.send_signal(signal.SIGTERM)
+            raise SystemExit(128 + signum)
+
+        signal.signal(signal.SIGTERM, stop)
+        for cell in queue(store, state["sweep"], state["selection"]):
+            run = read_run(Path(cell.run_dir))
+            if run is not None and run.status == "finished":
+                finalize(Path(cell.run_dir))
+                continue
+            if run is not None and run.status == "failed":
+                print(f"[campaign] {cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped", flush=True)
+                continue
+            with run_lock(cell.run_dir) as mine:
+                if not mine:
+                    print(f"[campaign] {cell.run_dir}: locked by another process; skipped", flush=True)
+                    continue
+                print(f"[campaign] {time.strftime('%F %T')} {cell.method} {cell.task} seed {cell.seed}: "
+                      f"{'resuming' if run else 'starting'} {cell.run_dir}", flush=True)
+                child[:] = [subprocess.Popen([sys.executable, "-m", "ccfdm.train", *cell.overrides,
+                                              "train.progress=false"], cwd=ROOT)]
+                rc = child[0].wait()
+                child.clear()
+            print(f"[campaign] {time.strftime('%F %T')} {cell.run_dir}: exit {rc}", flush=True)
+            run = read_run(Path(cell.run_dir))
+            if run is not None and run.status == "finished":
+                finalize(Path(cell.run_dir))
+        print(f"[campaign] {time.strftime('%F %T')} queue done", flush=True)
+    return 0
+
+
+def finalize(run_dir: Path) -> None:
+    """Keep a finished run's networks (final_agent.pt), drop its replay and training checkpoint."""
+    import torch
+
+    ckpt_dir = run_dir / "checkpoints"
+    latest = ckpt_dir / "latest.pt"
+    if (run_dir / FINAL_AGENT).exists() or not latest.exists():
+        return
+    state = torch.load(latest, map_location="cpu", weights_only=False)
+    agent = {k: v for k, v in state["agent"].items() if k != "optimizers"}
+    tmp = run_dir / (FINAL_AGENT + ".tmp")
+    torch.save({"fingerprint": state["fingerprint"], "agent": agent, "env_step": state["counters"]["env_step"]}, tmp)
+    os.replace(tmp, run_dir / FINAL_AGENT)
+    for path in ckpt_dir.iterdir():
+        if path.name != ".sweep.lock":
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+# ---- status ------------------------------------------------------------------------------------------
+def last_row(path: Path) -> dict | None:
+    import csv
+
+    if not path.is_file():
+        return None
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return rows[-1] if rows else None
+
+
+def status(store: Path) -> int:
+    known = state_path(store)
+    if not known.exists():
+        print(f"campaign: no campaign in {store} (make campaign starts one)")
+        return 0
+    state = json.loads(known.read_text())
+    worker_alive = False
+    with flock(store / "campaign.lock") as got:
+        worker_alive = not got
+    load = os.getloadavg()
+    print(f"campaign {state['sweep']} in {store}: worker {'running' if worker_alive else 'not running'}; "
+          f"machine load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min) on {os.cpu_count()} cores"
+          f"{', of which about 1-2 is the campaign' if worker_alive else ''}")
+    print(f"{'run':<52} {'status':<9} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
+    for run_dir in map(Path, state["runs"]):
+        run = read_run(run_dir)
+        name = str(run_dir.relative_to(store / "runs")) if run_dir.is_relative_to(store / "runs") else str(run_dir)
+        if run is None:
+            print(f"{name:<52} {'queued':<9}")
+            continue
+        meta = run.meta
+        train = last_row(run_dir / "train.csv")
+        evals = eval_rows(run_dir)
+        step = int(float(train["env_step"])) if train else 0
+        if meta.get("status") == "finished":
+            step = int(meta.get("env_steps", step))
+        speed = float(train["steps_per_s"]) if train and train.get("steps_per_s") else float("nan")
+        last_eval = f"{evals[max(evals)]:.1f}" if evals else "-"
+        remaining = int(meta.get("env_steps", 0)) - step
+        eta = "-" if meta.get("status") == "finished" or not speed > 0 else _fmt(remaining / speed)
+        shown = meta.get("status", "?")
+        if shown == "running" and not is_locked(run_dir):
+            shown = "stopped"  # killed or interrupted: resumes from its checkpoint
+        print(f"{name:<52} {shown:<9} {step:>9} {last_eval:>10} {speed:>9.1f} {eta:>8}")
+    return 0
+
+
+def _fmt(seconds: float) -> str:
+    h, m = divmod(int(seconds) // 60, 60)
+    return f"{h}h{m:02d}m"
+
+
+# ---- harvest -------------------------------------------------------------------------------------------
+def portable(text: str, run_dir: Path, target_rel: str) -> str:
+    """Paths of the store and of this checkout replaced by paths relative to the project root."""
+    return text.replace(str(run_dir), target_rel).replace(str(ROOT) + "/", "")
+
+
+def harvest(store: Path, results: Path = ROOT / "results" / "runs") -> list[Path]:
+    """Copy each finished run's records into results/runs (same layout as the store); returns the new ones."""
+    known = state_path(store)
+    if not known.exists():
+        print(f"campaign: no campaign in {store}; nothing to harvest")
+        return []
+    new = []
+    for run_dir in map(Path, json.loads(known.read_text())["runs"]):
+        run = read_run(run_dir)
+        if run is None or run.status != "finished":
+            continue
+        rel = run_dir.relative_to(store / "runs")
+        target = results / rel
+        target_rel = f"results/runs/{rel}"  # the record's name in the project, wherever `results` is
+        if (target / "meta.json").exists():
+            there = json.loads((target / "meta.json").read_text())
+            if there.get("config_fingerprint") != run.meta.get("config_fingerprint") or \
+                    there.get("start_time") != run.meta.get("start_time"):
+                print(f"campaign: {target_rel} holds another run; left as it is (not harvested: {run_dir})")
+            continue
+        target.mkdir(parents=True, exist_ok=True)
+        for name in RECORD_FILES:
+            src = run_dir / name
+            if src.exists():
+                (target / name).write_text(portable(src.read_text(), run_dir, target_rel))
+        print(f"campaign: harvested {target_rel} (final eval {run.meta.get('final_eval'):.1f})")
+        new.append(target)
+    return new
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("command", choices=("start", "status", "harvest", "worker"))
+    p.add_argument("--store", type=Path, default=None, help="run store (default: $CCFDM_CAMPAIGN_STORE or "
+                   "~/.cache/ccfdm/campaign)")
+    p.add_argument("--sweep", default="cpu_campaign", help="the sweep spec of the queue (sweeps/<name>.yaml)")
+    p.add_argument("--methods", default=None, help="a subset of the spec's methods, comma-separated")
+    p.add_argument("--seeds", default=None, help="seeds instead of the spec's, e.g. 1-3 or 1,4")
+    p.add_argument("--budget", default=None, help="env steps instead of the spec's, e.g. 100k")
+    p.add_argument("--override", action="append", default=[], help="extra ccfdm.train override for every run")
+    args = p.parse_args(argv)
+    store = (args.store or default_store()).resolve()
+    try:
+        if args.command == "start":
+            from sweeps.common import parse_budget, parse_list, parse_seeds
+
+            selection = {"overrides": args.override, "methods": parse_list(args.methods, "--methods"),
+                         "seeds": parse_seeds(args.seeds, "--seeds"),
+                         "budget": parse_budget(args.budget, "--budget") if args.budget else None}
+            return start(store, args.sweep, selection)
+        if args.command == "worker":
+            return worker(store)
+        if args.command == "status":
+            return status(store)
+        harvest(store)
+        return 0
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""The results campaign: queue order, one worker per store, a real tiny run harvested with portable paths."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sweeps import campaign
+from sweeps.common import flock
+
+TINY = ["agent.batch_size=8", "train.warmup_agent_steps=40", "train.eval_every_env_steps=1000",
+        "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20", "train.replay_capacity=2000",
+        "agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024", "compute.conv_chunk=0",
+        "compute.channels_last=false"]
+
+
+def test_queue_runs_seed_by_seed_in_the_specs_method_order(tmp_path):
+    cells = campaign.queue(tmp_path, "cpu_campaign", {})
+    order = [(c.seed, c.method) for c in cells]
+    methods = ["ccfdm_code", "ccfdm+batch_size_128", "curl", "rad", "sac_pixel"]
+    assert order == [(s, m) for s in (1, 2, 3) for m in methods]
+    ablated = next(c for c in cells if c.method == "ccfdm+batch_size_128")
+    assert "agent=ccfdm" in ablated.overrides and "agent.batch_size=128" in ablated.overrides
+    assert all("env_steps=100000" in c.overrides and c.task == "cartpole_swingup" for c in cells)
+    assert all(Path(c.run_dir).is_relative_to(tmp_path / "runs") for c in cells)
+
+
+def test_a_second_start_while_a_worker_runs_does_nothing(tmp_path, monkeypatch, capsys):
+    spawned = []
+    monkeypatch.setattr(campaign.subprocess, "Popen", lambda *a, **k: spawned.append(a))
+    store = tmp_path / "store"
+    store.mkdir()
+    with flock(store / "campaign.lock") as got:  # a live worker holds the store
+        assert got
+        assert campaign.main(["start", "--store", str(store), "--seeds", "1"]) == 0
+    assert spawned == [] and "already running" in capsys.readouterr().out
+    assert campaign.main(["start", "--store", str(store), "--seeds", "2"]) == 2, "another selection: refused"
+    assert "--store" in capsys.readouterr().err
+
+
+def test_bad_selection_is_refused_before_anything_is_written(tmp_path, capsys):
+    store = tmp_path / "store"
+    assert campaign.main(["start", "--store", str(store), "--methods", "ccfdm+nothing"]) == 2
+    assert "sweep.methods" in capsys.readouterr().err and not store.exists()
+
+
+@pytest.mark.slow
+def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records(tmp_path, capsys):
+    store, results = tmp_path / "store", tmp_path / "results_runs"
+    args = ["--store", str(store), "--methods", "sac_pixel", "--seeds", "1", "--budget", "1000",
+            *[f"--override={o}" for o in TINY]]
+    selection = {"overrides": TINY, "methods": ["sac_pixel"], "seeds": [1], "budget": 1000}
+    store.mkdir()  # what `start` writes before it leaves the worker in the background; here it runs in the foreground
+    cells = campaign.queue(store, "cpu_campaign", selection)
+    (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
+                                                     "runs": [c.run_dir for c in cells]}))
+    assert campaign.worker(store) == 0
+    run_dir = Path(cells[0].run_dir)
+    assert (run_dir / "final_agent.pt").exists()
+    assert [p.name for p in (run_dir / "checkpoints").iterdir()] == [".sweep.lock"], "replay and optimizers dropped"
+    campaign.main(["status", *args[:2]])
+    out = capsys.readouterr().out
+    assert "cartpole_swingup/sac_pixel/1k/seed1" in out and "finished" in out and "machine load" in out
+    [target] = campaign.harvest(store, results)
+    assert sorted(p.name for p in target.iterdir()) == ["config.yaml", "eval.csv", "meta.json", "train.csv"]
+    for name in ("config.yaml", "meta.json"):
+        text = (target / name).read_text()
+        assert str(tmp_path) not in text and str(campaign.ROOT) not in text, f"{name} has absolute paths"
+    meta = json.loads((target / "meta.json").read_text())
+    assert meta["status"] == "finished" and len(meta["segments"]) == 1
+    assert campaign.harvest(store, results) == [], "harvested once"
+    # the final networks load into a fresh agent of the same config
+    import torch
+
+    saved = torch.load(run_dir / "final_agent.pt", weights_only=False)
+    assert saved["env_step"] == 1000 and "optimizers" not in saved["agent"]
+
+
+def test_status_without_a_campaign_says_so(tmp_path, capsys):
+    assert campaign.main(["status", "--store", str(tmp_path / "none")]) == 0
+    assert "no campaign" in capsys.readouterr().out
