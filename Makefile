@@ -106,9 +106,16 @@ campaign-harvest: $(STAMP)
 # make view RUN=<run_dir> [CHECKPOINT=path] [EPISODES=n] [MAX_STEPS=n] [NAME=name] [VIEW_ARGS="--spawn"|"--serve"]
 #   plays deterministic evaluation episodes of a run's checkpoint into <run_dir>/rerun/<name>.rrd
 #   (python -m ccfdm.view); open the file with `$(VENV)/bin/rerun <file>.rrd`.
-.PHONY: view
+.PHONY: view generalize
 view: $(STAMP)
-	@test -n "$(RUN)" || { echo "usage: make view RUN=<run_dir> [CHECKPOINT=path] [EPISODES=n] [MAX_STEPS=n] [NAME=name] [VIEW_ARGS=--spawn|--serve]" >&2; exit 2; }
+	@test -n "$(RUN)" || { echo "usage: make view RUN=<run_dir> [CHECKPOINT=path] [EPISODES=n] [MAX_STEPS=n] [NAME=name] [SETTING=color_hard] [VIEW_ARGS=--spawn|--serve]" >&2; exit 2; }
 	$(PY) -m ccfdm.view '$(RUN)' $(if $(CHECKPOINT),--checkpoint '$(CHECKPOINT)') $(if $(EPISODES),--episodes $(EPISODES)) \
-		$(if $(MAX_STEPS),--max-steps $(MAX_STEPS)) $(if $(NAME),--name '$(NAME)') $(VIEW_ARGS)
+		$(if $(MAX_STEPS),--max-steps $(MAX_STEPS)) $(if $(NAME),--name '$(NAME)') $(if $(SETTING),--setting $(SETTING)) $(VIEW_ARGS)
+
+# make generalize RUN=<run_dir> [SETTINGS=clean,color_hard] [EPISODES=n] [CHECKPOINT=path]
+#   evaluation episodes of the run's checkpoint under each visual perturbation -> <run_dir>/generalization.csv
+generalize: $(STAMP)
+	@test -n "$(RUN)" || { echo "usage: make generalize RUN=<run_dir> [SETTINGS=a,b] [EPISODES=n] [CHECKPOINT=path]" >&2; exit 2; }
+	$(PY) -m ccfdm.generalize '$(RUN)' $(if $(SETTINGS),--settings $(SETTINGS)) $(if $(EPISODES),--episodes $(EPISODES)) \
+		$(if $(CHECKPOINT),--checkpoint '$(CHECKPOINT)')
 # ---- end view ----

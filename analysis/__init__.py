@@ -1,4 +1,4 @@
-"""Tables and figures regenerated from run records (issue 4: `make table`, `make curves`).
+"""Tables and figures regenerated from run records (`make table`, `make curves`).
 
 This package reads only files (run directories, shipped reference CSVs) and never imports torch
 or any agent code, so it runs on any machine with pandas, numpy, scipy and matplotlib.

@@ -6,6 +6,8 @@ Writes, under --out (default results/):
     table_intervals.csv              IQM and mean with 95% stratified bootstrap CIs across tasks,
                                      and the probability of improvement of ccfdm over each method
                                      (Agarwal et al. 2021); also a section of table.md and table.tex
+    generalization.md, .csv          returns under the visual perturbations of ccfdm.generalize, with
+    figures/generalization.png       the ratio to clean (analysis/generalization.py)
 
     python -m analysis.table
     python -m analysis.table --runs results/runs other/runs --out /tmp/t --no-external
@@ -401,8 +403,11 @@ def main(argv=None) -> int:
     cells.to_csv(paths["table.csv"], index=False)
     intervals.to_csv(paths["table_intervals.csv"], index=False)
 
+    from analysis.generalization import report
+
+    gen_paths = report(args.runs, args.out, args.out / "figures")
     used = ours["origin"].nunique()
-    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    print(f"wrote {', '.join(str(p) for p in [*paths.values(), *gen_paths])}")
     print(f"runs: {used} averaged in, {len(data['notes'])} not averaged in (see notes), "
           f"{len(runset.skipped)} skipped as bad input; external files: {len(data['ext_files'])}; "
           f"{len(missing)} cells with no run")

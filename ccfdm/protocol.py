@@ -20,6 +20,9 @@ PAPER_BUDGETS = (100_000, 500_000)
 # dm_control episodes are 1000 physics steps; time-limit ends are not terminal.
 EPISODE_ENV_STEPS = 1000
 
+# The evaluation environment's seed is the run's seed plus this: a task RNG stream of its own.
+EVAL_SEED_OFFSET = 1_000_000
+
 
 def action_repeat_for(task: str) -> int:
     """The protocol's action repeat for `task`; other tasks must set `action_repeat=` explicitly."""

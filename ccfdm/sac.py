@@ -410,8 +410,9 @@ class SACAgent:
             raise ValueError(f"agent: checkpoint is of agent {state.get('name')!r}, config says {self.name!r}")
         for k, m in self.modules().items():
             m.load_state_dict(state["modules"][k])
-        for k, o in self.optimizers().items():
-            o.load_state_dict(state["optimizers"][k])
+        for k, o in self.optimizers().items():  # a networks-only state (final_agent.pt) has none
+            if "optimizers" in state:
+                o.load_state_dict(state["optimizers"][k])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         self.num_updates = int(state["num_updates"])

@@ -23,6 +23,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ccfdm import cfg as config_lib
+from ccfdm.protocol import EVAL_SEED_OFFSET
 from ccfdm.records import RunRecord, atomic_write_text, base_meta, config_fingerprint, now_iso
 
 
@@ -61,6 +62,21 @@ def set_global_rng_state(state: dict) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+def evaluate_policy(agent, env, episodes: int, before_episode: Callable[[int], None] | None = None) -> list[float]:
+    """The protocol's evaluation: `episodes` whole episodes of the deterministic policy (tanh of the
+    mean, centre crop), extrinsic returns. `before_episode(i)` runs before episode i's reset."""
+    returns = []
+    for i in range(episodes):
+        if before_episode is not None:
+            before_episode(i)
+        obs, done, total = env.reset(), False, 0.0
+        while not done:
+            obs, reward, done, _ = env.step(agent.act(obs, eval_mode=True))
+            total += reward
+        returns.append(total)
+    return returns
+
+
 class Trainer:
     """One run: builds env, eval env, replay and agent from a validated config, then trains."""
 
@@ -89,7 +105,7 @@ class Trainer:
             image_size=a.render_size, camera_id=cfg.env.camera_id, shadow_size=cfg.env.shadow_size,
         )
         self.env = DMCEnv(cfg.task, seed=cfg.seed, **env_kwargs)
-        self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + 1_000_000, **env_kwargs)  # separate RNG stream
+        self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **env_kwargs)  # separate RNG stream
         spec = self.env.spec
         from ccfdm.replay import FrameReplay
 
@@ -133,14 +149,7 @@ class Trainer:
 
     # ---- evaluation ----------------------------------------------------------------------------
     def evaluate(self) -> list[float]:
-        returns = []
-        for _ in range(self.cfg.train.eval_episodes):
-            obs, done, total = self.eval_env.reset(), False, 0.0
-            while not done:
-                obs, reward, done, _ = self.eval_env.step(self.agent.act(obs, eval_mode=True))
-                total += reward
-            returns.append(total)
-        return returns
+        return evaluate_policy(self.agent, self.eval_env, self.cfg.train.eval_episodes)
 
     def _record_eval(self) -> None:
         rerun_rng = self.eval_env.rng_state() if self.cfg.train.get("rerun_eval", False) else None

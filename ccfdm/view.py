@@ -51,9 +51,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ccfdm.protocol import EVAL_SEED_OFFSET
+
 RERUN_PIN = "rerun-sdk==0.41.*"
 APPLICATION_ID = "ccfdm"
-VIEW_SEED_OFFSET = 2_000_000  # training env: seed, evaluation env: seed + 1_000_000
+VIEW_SEED_OFFSET = 2_000_000  # training env: seed, evaluation env: seed + EVAL_SEED_OFFSET
 TRAIN_EVAL_SUBDIR = "rerun"
 
 
@@ -248,6 +250,13 @@ def describe(rr, stream, *, cfg, train_env_step: int, checkpoint: str, fingerpri
 
 
 # ---- loading a run ---------------------------------------------------------------------------------
+def default_checkpoint(run_dir: Path) -> Path:
+    """The training checkpoint if there is one, else a finished campaign run's networks."""
+    latest = Path(run_dir) / "checkpoints" / "latest.pt"
+    final = Path(run_dir) / "final_agent.pt"
+    return final if not latest.exists() and final.exists() else latest
+
+
 def load_run(run_dir: Path, checkpoint: Path | None):
     """The run's resolved config and checkpoint, checked against each other (ViewError otherwise)."""
     import torch
@@ -261,7 +270,7 @@ def load_run(run_dir: Path, checkpoint: Path | None):
     config_path = run_dir / "config.yaml"
     if not config_path.exists():
         raise ViewError(f"{config_path} is missing: not a run directory of `python -m ccfdm.train`")
-    ckpt = checkpoint or run_dir / "checkpoints" / "latest.pt"
+    ckpt = checkpoint or default_checkpoint(run_dir)
     if not ckpt.exists():
         raise ViewError(f"no checkpoint at {ckpt}: the run has not saved one yet (train it, or pass --checkpoint PATH)")
     cfg = OmegaConf.load(config_path)
@@ -269,7 +278,8 @@ def load_run(run_dir: Path, checkpoint: Path | None):
         raise ViewError(f"{config_path}: unknown agent {cfg.get('agent', {}).get('name')!r}")
     try:
         state = torch.load(ckpt, map_location="cpu", weights_only=False)
-        agent_state, counters = state["agent"], state["counters"]
+        agent_state = state["agent"]
+        counters = state.get("counters") or {"env_step": state["env_step"]}  # final_agent.pt: networks only
     except Exception as exc:
         raise ViewError(f"checkpoint {ckpt} is unreadable or not a ccfdm.train checkpoint ({type(exc).__name__}: {exc})")
     if agent_state.get("name") != cfg.agent.name:
@@ -312,6 +322,8 @@ def parse_args(argv):
     p.add_argument("--name", default=None, help="recording name: <run_dir>/rerun/<name>.rrd (default eval-<env_step>)")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda[:n]")
     p.add_argument("--seed", type=int, default=None, help=f"viewing env seed (default: training seed + {VIEW_SEED_OFFSET})")
+    p.add_argument("--setting", default="clean", help="a visual perturbation of ccfdm.generalize (e.g. color_hard): "
+                   "what the agent sees under it")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--spawn", action="store_true", help="open the native viewer on the file (needs a display)")
     mode.add_argument("--serve", action="store_true", help="host the web viewer on 127.0.0.1 until Ctrl-C")
@@ -322,6 +334,10 @@ def parse_args(argv):
         p.error("--episodes must be >= 1")
     if args.max_steps is not None and args.max_steps < 1:
         p.error("--max-steps must be >= 1")
+    from ccfdm.generalize import SETTINGS
+
+    if args.setting not in SETTINGS:
+        p.error(f"--setting {args.setting!r}: not one of {', '.join(SETTINGS)}")
     if args.name is not None and (not args.name or "/" in args.name or os.sep in args.name or args.name.startswith(".")):
         p.error(f"--name {args.name!r}: a plain file name without directories")
     return args
@@ -351,7 +367,7 @@ def view(args) -> Path | None:
     agent = config_lib.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape, device)
     agent.load_state_dict(state["agent"])
 
-    name = args.name or f"eval-{train_env_step}"
+    name = args.name or f"eval-{train_env_step}" + ("" if args.setting == "clean" else f"-{args.setting}")
     path = unique_path(args.run_dir / "rerun", name)
     ccfdm = callable(getattr(agent, "transition_diagnostics", None))
     bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
@@ -361,7 +377,12 @@ def view(args) -> Path | None:
     try:
         describe(rr, rec.stream, cfg=cfg, train_env_step=train_env_step, checkpoint=ckpt,
                  fingerprint=state.get("fingerprint"), agent=agent, view_seed=seed)
+        from ccfdm.generalize import SETTINGS, Perturber, episode_rng
+
+        env.render()  # GL contexts exist before a texture upload
+        perturber = Perturber(env.physics, int(cfg.env.camera_id))
         for ep in range(args.episodes):
+            perturber.apply(SETTINGS[args.setting], episode_rng(args.setting, ep))
             ret = recorder.play(ep, args.max_steps)
             print(f"episode {ep}: return {ret:.2f}", file=sys.stderr)
     except KeyboardInterrupt:
@@ -422,7 +443,7 @@ def record_training_eval(trainer, rng_state) -> Path | None:
     try:
         env.set_rng_state(rng_state)
         describe(rr, rec.stream, cfg=trainer.cfg, train_env_step=trainer.env_step, checkpoint="(training, live)",
-                 fingerprint=trainer.fingerprint, agent=agent, view_seed=int(trainer.cfg.seed) + 1_000_000)
+                 fingerprint=trainer.fingerprint, agent=agent, view_seed=int(trainer.cfg.seed) + EVAL_SEED_OFFSET)
         RolloutRecorder(rr, rec.stream, agent, env, trainer.env_step).play(0)
     except Exception as exc:
         rec.close(keep=False)

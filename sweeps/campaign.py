@@ -29,7 +29,7 @@ from pathlib import Path
 from sweeps.common import eval_rows, flock, is_locked, read_run, run_lock
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORD_FILES = ("config.yaml", "meta.json", "eval.csv", "train.csv")
+RECORD_FILES = ("config.yaml", "meta.json", "eval.csv", "train.csv", "generalization.csv", "generalization.json")
 FINAL_AGENT = "final_agent.pt"
 
 
@@ -224,6 +224,13 @@ def harvest(store: Path, results: Path = ROOT / "results" / "runs") -> list[Path
             if there.get("config_fingerprint") != run.meta.get("config_fingerprint") or \
                     there.get("start_time") != run.meta.get("start_time"):
                 print(f"campaign: {target_rel} holds another run; left as it is (not harvested: {run_dir})")
+                continue
+            # the same run: only evaluations made after it finished (generalization) can be new
+            for name in RECORD_FILES:
+                src, dst = run_dir / name, target / name
+                if src.exists() and (not dst.exists() or dst.read_text() != portable(src.read_text(), run_dir, target_rel)):
+                    dst.write_text(portable(src.read_text(), run_dir, target_rel))
+                    print(f"campaign: updated {target_rel}/{name}")
             continue
         target.mkdir(parents=True, exist_ok=True)
         for name in RECORD_FILES:

@@ -77,6 +77,16 @@ def test_recording_is_written_reopens_and_has_the_entities(ccfdm_run, monkeypatc
     assert rrd.stat().st_mtime_ns == before
     verify(ccfdm_run / "rerun" / "eval-1000-1.rrd")
 
+    # A perturbed episode (ccfdm.generalize's settings) is recorded under its own name.
+    assert view_main(ccfdm_run, "--max-steps", 2, "--device", "cpu", "--setting", "color_hard") == 0
+    verify(ccfdm_run / "rerun" / "eval-1000-color_hard.rrd")
+
+
+def test_unknown_setting_is_refused(ccfdm_run, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        view_main(ccfdm_run, "--setting", "colour_hard")
+    assert exit_info.value.code == 2 and "colour_hard" in capsys.readouterr().err
+
 
 def test_training_hook_records_the_evaluated_episode(ccfdm_run):
     rrd = ccfdm_run / "rerun" / "train-eval-1000.rrd"
