@@ -70,6 +70,8 @@ def check_input_options(parser, args) -> None:
     """Defaults and checks of the shared options; errors name the option at fault."""
     from pathlib import Path
 
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out: {args.out} is a file, not a directory")
     if args.runs is None:
         args.runs = [Path("results/runs")]
     else:

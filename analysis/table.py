@@ -348,7 +348,14 @@ def collect(args) -> dict:
     ours = pd.concat(ours, ignore_index=True)
     ext = pd.concat(ext, ignore_index=True)
 
-    # --methods fixes the columns; by default the suite's methods, then any other label found.
+    # --methods fixes the columns (and only their runs are read); by default the suite's methods, then any
+    # other label found.
+    if args.methods:
+        known = list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
+        unknown = [m for m in args.methods if m not in known]
+        if unknown:
+            raise ValueError(f"--methods: unknown method label(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        ours = ours[ours["method"].isin(args.methods)].reset_index(drop=True)
     our_labels = list(args.methods) if args.methods else \
         list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
     columns = [Column(m, "ours", m) for m in our_labels]
@@ -412,7 +419,8 @@ def main(argv=None) -> int:
           f"{len(runset.skipped)} skipped as bad input; external files: {len(data['ext_files'])}; "
           f"{len(missing)} cells with no run")
     if no_runs:
-        print(f"no finished runs under {' '.join(str(r) for r in args.runs)}: "
+        of = f"of {', '.join(args.methods)} " if args.methods else ""
+        print(f"no finished runs {of}under {' '.join(str(r) for r in args.runs)}: "
               "wrote the table with the paper's columns and empty cells")
     return 0
 

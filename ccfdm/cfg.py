@@ -15,6 +15,10 @@ from ccfdm.protocol import action_repeat_for
 CONFIG_DIR = Path(__file__).parent / "config"
 
 
+class ConfigError(ValueError):
+    """Bad input (a config field, a run dir, a checkpoint that does not fit): one line, exit 2, nothing run."""
+
+
 def method_label(agent_name: str, ablation: str | None, precision: str = "fp32") -> str:
     """The label runs are grouped by in the tables: the agent preset, plus its ablation if any, plus
     `+bf16` for lower-precision conv passes."""
@@ -63,6 +67,37 @@ def _positive_int(value, field: str, allow_zero: bool = False) -> int:
     if value < 0 or (value == 0 and not allow_zero):
         raise ValueError(f"{field}: must be {'>= 0' if allow_zero else '> 0'}, got {value}")
     return value
+
+
+def check_device(name, field: str) -> None:
+    """auto, cpu or cuda[:n], and a CUDA device must exist in this torch build (before anything is built)."""
+    import re
+
+    import torch
+
+    name = str(name)
+    if name in ("auto", "cpu"):
+        return
+    m = re.fullmatch(r"cuda(?::(\d+))?", name)
+    if m is None:
+        raise ValueError(f"{field}: must be auto, cpu or cuda[:n], got {name!r}")
+    if not torch.cuda.is_available():
+        raise ValueError(f"{field}: {name} asked for, but this torch ({torch.__version__}) sees no CUDA device; "
+                         "available: cpu")
+    index, count = int(m.group(1) or 0), torch.cuda.device_count()
+    if index >= count:
+        raise ValueError(f"{field}: {name} asked for, but this machine has {count} CUDA device(s): "
+                         f"{', '.join(f'cuda:{i}' for i in range(count))}")
+
+
+def warnings_for(cfg: DictConfig) -> list[str]:
+    """Valid but probably unintended settings, said before the run starts."""
+    agent_steps = int(cfg.env_steps) // int(cfg.action_repeat)
+    if agent_steps <= int(cfg.train.warmup_agent_steps):
+        return [f"note: env_steps={cfg.env_steps} is {agent_steps} agent steps at action repeat {cfg.action_repeat}, "
+                f"no more than train.warmup_agent_steps={cfg.train.warmup_agent_steps}: the run makes no update "
+                "(a random policy)"]
+    return []
 
 
 def validate(cfg: DictConfig) -> None:
@@ -124,11 +159,19 @@ def validate(cfg: DictConfig) -> None:
     for field in ("critic_tau", "encoder_tau"):
         if not 0 < a[field] <= 1:
             raise ValueError(f"agent.{field}: must be in (0, 1], got {a[field]}")
+    if not 0 < a.discount <= 1:
+        raise ValueError(f"agent.discount: must be in (0, 1], got {a.discount}")
+    for field in ("hidden_dim", "feature_dim"):
+        _positive_int(a[field], f"agent.{field}")
     for field in ("actor_update_every", "target_update_every", "num_target_augs", "num_q_augs", "aux_update_every"):
         _positive_int(a[field], f"agent.{field}")
     compute_lib.validate(cfg.compute)
-    if cfg.device not in ("auto", "cpu") and not str(cfg.device).startswith("cuda"):
-        raise ValueError(f"device: must be auto, cpu or cuda[:n], got {cfg.device!r}")
+    check_device(cfg.device, "device")
+    if t.replay_device != "auto":
+        check_device(t.replay_device, "train.replay_device")
+    run_dir = Path(str(cfg.run_dir))
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"run_dir: {run_dir} is a file, not a directory")
     validate_agent = getattr(hydra.utils.get_class(a._target_), "validate_config", None)
     if validate_agent is not None:
         validate_agent(a)

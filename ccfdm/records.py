@@ -124,7 +124,15 @@ class CSVLog:
         if fields is None:
             return
         self.fields = list(fields)
-        keep = [r for r in rows if int(float(r["env_step"])) <= env_step]
+        keep = []
+        for line, r in enumerate(rows, 2):
+            try:
+                step = int(float(r["env_step"]))
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(f"{self.path}: line {line} has no numeric env_step ({r.get('env_step')!r}); "
+                                 "the file is corrupt. Nothing was changed: repair or remove the run dir") from None
+            if step <= env_step:
+                keep.append(r)
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=self.fields)
         writer.writeheader()
@@ -155,7 +163,15 @@ class RunRecord:
         self.replay_dir = self.checkpoint_dir / "replay"
         self.eval = CSVLog(self.dir / "eval.csv", EVAL_FIELDS)
         self.train = CSVLog(self.dir / "train.csv")
-        self.meta: dict = json.loads(self.meta_path.read_text()) if self.meta_path.exists() else {}
+        self.meta: dict = {}
+        if self.meta_path.exists():
+            try:
+                self.meta = json.loads(self.meta_path.read_text())
+            except (ValueError, UnicodeDecodeError) as err:
+                raise ValueError(f"{self.meta_path}: not valid JSON ({err}); nothing was changed: repair or remove "
+                                 "the run dir") from None
+            if not isinstance(self.meta, dict):
+                raise ValueError(f"{self.meta_path}: not a JSON object; nothing was changed")
 
     def exists(self) -> bool:
         return self.meta_path.exists()
@@ -180,10 +196,11 @@ class RunRecord:
         try:
             return torch.load(self.checkpoint_path, map_location=map_location, weights_only=False)
         except Exception as exc:
-            raise RuntimeError(
-                f"checkpoint: {self.checkpoint_path} is corrupt or unreadable ({type(exc).__name__}: {exc}). "
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ValueError(
+                f"checkpoint: {self.checkpoint_path} is corrupt or unreadable ({type(exc).__name__}: {reason}). "
                 "Nothing was deleted; move it aside to start the run again, or restore it."
-            ) from exc
+            ) from None
 
 
 def base_meta(device: torch.device) -> dict:

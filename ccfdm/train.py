@@ -23,6 +23,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ccfdm import cfg as config_lib
+from ccfdm.cfg import ConfigError
 from ccfdm.protocol import EVAL_SEED_OFFSET
 from ccfdm.records import RunRecord, atomic_write_text, base_meta, config_fingerprint, now_iso
 
@@ -233,9 +234,11 @@ class Trainer:
         row.update({k: float(v) for k, v in self.last_metrics.items()})
         self.record.train.write(row)
 
-    def train(self) -> RunRecord:
+    def train(self, resumed: bool | None = None) -> RunRecord:
+        """Train to the budget; `resumed`: whether restore() already loaded the checkpoint (None: do it now)."""
         cfg, tc = self.cfg, self.cfg.train
-        resumed = self.restore()
+        if resumed is None:
+            resumed = self.restore()
         if not resumed:
             self.record.dir.mkdir(parents=True, exist_ok=True)
             atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
@@ -322,15 +325,26 @@ def _progress(cfg, initial: int):
 
 
 def run(cfg: DictConfig, on_eval=None) -> RunRecord:
-    """Validate, build, train; a failure after start is recorded in meta.json."""
-    config_lib.validate(cfg)
+    """Validate, build, train; a failure after start is recorded in meta.json.
+
+    Bad input (a field, the run dir, a checkpoint that does not fit or does not load) raises ConfigError
+    before anything trains and leaves the run dir as it was; a fault during training keeps its traceback."""
+    try:
+        config_lib.validate(cfg)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    for note in config_lib.warnings_for(cfg):
+        print(note, file=sys.stderr)
     try:
         trainer = Trainer(cfg, on_eval=on_eval)
+        resumed = trainer.restore()
     except AlreadyFinished as done:
         print(f"run already finished, nothing to do: {done}", file=sys.stderr)
         return RunRecord(str(done))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     try:
-        return trainer.train()
+        return trainer.train(resumed=resumed)
     except RunFailed:
         raise
     except BaseException as exc:
@@ -348,9 +362,12 @@ def main() -> None:
     def _main(cfg: DictConfig) -> None:
         try:
             record = run(cfg)
-        except (ValueError, RunFailed) as err:
+        except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
-            sys.exit(2 if isinstance(err, ValueError) else 1)
+            sys.exit(2)
+        except RunFailed as err:  # a non-finite loss: recorded in meta.json, the last good checkpoint kept
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(1)
         print(record.dir)
 
     _main()

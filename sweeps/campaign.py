@@ -9,7 +9,8 @@ The queue is a sweep spec (`sweeps/cpu_campaign.yaml`), run seed by seed in the 
 Each run resumes exactly from its last checkpoint (every 10k env steps), so a killed worker, a new
 checkout or a reboot loses at most one checkpoint interval; `start` while a worker runs does nothing and
 says so. A finished run keeps its networks (`final_agent.pt`, no optimizers, no replay) in the store for
-later evaluations; its replay and training checkpoint are deleted. `harvest` copies the small records of
+later evaluations; its replay and training checkpoint are deleted, and it is evaluated under the visual
+perturbations of `ccfdm.generalize` (generalization.csv beside its records). `harvest` copies the small records of
 finished runs (config.yaml, meta.json, eval.csv, train.csv) into results/runs/<task>/<method>/<budget>/
 seed<k> with paths made relative to the project root, and never overwrites a different run there.
 """
@@ -30,6 +31,7 @@ from sweeps.common import eval_rows, flock, is_locked, read_run, run_lock
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORD_FILES = ("config.yaml", "meta.json", "eval.csv", "train.csv", "generalization.csv", "generalization.json")
+# generalization.* exist once ccfdm.generalize evaluated the finished run (the worker does, as each finishes)
 FINAL_AGENT = "final_agent.pt"
 
 
@@ -106,6 +108,7 @@ def worker(store: Path) -> int:
             run = read_run(Path(cell.run_dir))
             if run is not None and run.status == "finished":
                 finalize(Path(cell.run_dir))
+                generalize(Path(cell.run_dir))
                 continue
             if run is not None and run.status == "failed":
                 print(f"[campaign] {cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped", flush=True)
@@ -124,6 +127,7 @@ def worker(store: Path) -> int:
             run = read_run(Path(cell.run_dir))
             if run is not None and run.status == "finished":
                 finalize(Path(cell.run_dir))
+                generalize(Path(cell.run_dir))
         print(f"[campaign] {time.strftime('%F %T')} queue done", flush=True)
     return 0
 
@@ -144,6 +148,15 @@ def finalize(run_dir: Path) -> None:
     for path in ckpt_dir.iterdir():
         if path.name != ".sweep.lock":
             shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+def generalize(run_dir: Path) -> None:
+    """Evaluate a finished pixel run under the visual perturbations (ccfdm.generalize), once."""
+    if (run_dir / "generalization.csv").exists() or read_run(run_dir).meta.get("agent") == "sac_state":
+        return
+    print(f"[campaign] {time.strftime('%F %T')} {run_dir}: generalization evaluation", flush=True)
+    rc = subprocess.run([sys.executable, "-m", "ccfdm.generalize", str(run_dir)], cwd=ROOT).returncode
+    print(f"[campaign] {time.strftime('%F %T')} {run_dir}: generalization exit {rc}", flush=True)
 
 
 # ---- status ------------------------------------------------------------------------------------------

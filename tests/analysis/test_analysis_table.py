@@ -132,6 +132,23 @@ def test_cli_errors_name_the_option(tmp_path, capsys):
     assert "--external" in capsys.readouterr().err
 
 
+def test_out_that_is_a_file_is_refused(tmp_path, capsys):
+    path = tmp_path / "a_file"
+    path.write_text("x")
+    with pytest.raises(SystemExit):
+        main(["--out", str(path)])
+    assert "--out" in capsys.readouterr().err and path.read_text() == "x"
+
+
+def test_a_subset_of_methods_gets_just_those_columns(tmp_path, fixture_runs, capsys):
+    out = run_table(tmp_path, fixture_runs, "--methods", "ccfdm", "curl")
+    table = pd.read_csv(out / "table.csv")
+    ours = set(table[table["source"] == "ours"]["column"])
+    assert ours == {"ccfdm", "curl"}
+    assert main(["--runs", str(fixture_runs), "--out", str(tmp_path / "o2"), "--methods", "foo"]) == 2
+    assert "--methods: unknown method label(s) foo" in capsys.readouterr().err
+
+
 def test_module_entry_point_and_no_torch(tmp_path, fixture_runs, repo):
     """`make table` runs exactly `python -m analysis.table`; the package must not pull in torch."""
     import subprocess

@@ -114,6 +114,9 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     ("agent.critic_tau=1.5", "agent.critic_tau"),
     ("env.gl=vulkan", "env.gl"),
     ("train.warmup_agent_steps=0", "train.warmup_agent_steps"),
+    ("agent.discount=2", "agent.discount"),
+    ("agent.hidden_dim=0", "agent.hidden_dim"),
+    ("train.replay_device=gpu", "train.replay_device"),
 ])
 def test_invalid_values_name_the_field_before_any_build(tmp_path, tiny_cfg, override, field, monkeypatch):
     import ccfdm.envs
@@ -165,7 +168,7 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, ti
     rec.write_meta(status="running", config_fingerprint=config_fingerprint(OmegaConf.to_container(cfg, resolve=True)))
     rec.checkpoint_dir.mkdir(parents=True)
     rec.checkpoint_path.write_bytes(b"not a checkpoint")
-    with pytest.raises(RuntimeError, match="corrupt"):
+    with pytest.raises(ValueError, match="corrupt"):
         run(cfg)
     assert rec.checkpoint_path.read_bytes() == b"not a checkpoint"
 
@@ -201,3 +204,89 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_pa
     assert meta["failure"]["last_good_checkpoint_env_step"] == 1000
     state = torch.load(run_dir / "checkpoints" / "latest.pt", weights_only=False)
     assert state["counters"]["env_step"] == 1000
+
+
+@pytest.mark.skipif(__import__("torch").cuda.device_count() >= 8, reason="this machine has a cuda:7")
+@pytest.mark.parametrize("device", ["cuda", "cuda:7"])
+def test_a_cuda_device_that_is_not_there_is_refused_before_any_build(tmp_path, tiny_cfg, device):
+    import torch
+
+    if device == "cuda" and torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    with pytest.raises(ValueError, match=r"^device: .*(sees no CUDA device; available: cpu|CUDA device\(s\))"):
+        run(tiny_cfg(tmp_path / "gpu", f"device={device}"))
+    assert not (tmp_path / "gpu").exists()
+
+
+def test_run_dir_that_is_a_file_is_refused(tmp_path, tiny_cfg):
+    path = tmp_path / "a_file"
+    path.write_text("x")
+    with pytest.raises(ValueError, match="run_dir: .* is a file"):
+        run(tiny_cfg(path))
+    assert path.read_text() == "x"
+
+
+def test_corrupt_meta_or_eval_csv_names_the_file(tmp_path, tiny_cfg):
+    from ccfdm.cfg import ConfigError
+
+    bad_meta = tmp_path / "bad_meta"
+    bad_meta.mkdir()
+    (bad_meta / "meta.json").write_text("{not json")
+    with pytest.raises(ConfigError, match=r"meta\.json: not valid JSON"):
+        run(tiny_cfg(bad_meta))
+    assert (bad_meta / "meta.json").read_text() == "{not json"
+    from ccfdm.records import CSVLog
+
+    csv_path = tmp_path / "eval.csv"
+    csv_path.write_text("env_step,mean_return\n0,1.0\nabc,2.0\n")
+    with pytest.raises(ValueError, match=r"eval\.csv: line 3 has no numeric env_step \('abc'\)"):
+        CSVLog(csv_path).truncate_after(1000)
+
+
+@pytest.mark.slow
+def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_path):
+    from tiny_configs import make_tiny_cfg
+
+    run_dir = tmp_path / "run"
+    run(make_tiny_cfg(run_dir, agent="sac_state"))
+    meta_path = run_dir / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["status"] = "running"  # as a killed run leaves it
+    meta_path.write_text(json.dumps(meta))
+    ckpt = run_dir / "checkpoints" / "latest.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    before = meta_path.read_text()
+    overrides = [a for a in ("agent=sac_state", "task=cartpole_swingup", "seed=3", "env_steps=1000",
+                             f"run_dir={run_dir}", "agent.batch_size=8", "train.warmup_agent_steps=40",
+                             "train.eval_every_env_steps=1000", "train.eval_episodes=1",
+                             "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20",
+                             "train.replay_capacity=2000", "train.progress=false")]
+    proc = subprocess.run([sys.executable, "-m", "ccfdm.train", *overrides], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[2], timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "corrupt or unreadable" in proc.stderr
+    assert meta_path.read_text() == before, "meta.json keeps the last good state"
+    assert meta["segments"][-1]["env_steps"][1] == 1000
+
+
+def test_a_fault_during_training_keeps_its_traceback_and_marks_the_run_failed(tmp_path, tiny_cfg, monkeypatch):
+    from ccfdm.cfg import ConfigError
+    from ccfdm.sac import SACAgent
+
+    def broken(self, replay, env_step):
+        raise ValueError("a bug inside the update")
+
+    monkeypatch.setattr(SACAgent, "update", broken)
+    with pytest.raises(ValueError, match="a bug inside the update") as info:
+        run(tiny_cfg(tmp_path / "fault", agent="sac_state"))
+    assert not isinstance(info.value, ConfigError), "not reported as bad input"
+    meta = json.loads((tmp_path / "fault" / "meta.json").read_text())
+    assert meta["status"] == "failed" and "a bug inside the update" in meta["failure"]["error"]
+
+
+def test_a_budget_without_updates_says_so(tmp_path, tiny_cfg, capsys):
+    from ccfdm.cfg import warnings_for
+
+    [note] = warnings_for(tiny_cfg(tmp_path / "r", "train.warmup_agent_steps=125"))
+    assert "makes no update" in note
+    assert warnings_for(tiny_cfg(tmp_path / "r")) == []

@@ -59,13 +59,16 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     assert campaign.worker(store) == 0
     run_dir = Path(cells[0].run_dir)
     assert (run_dir / "final_agent.pt").exists()
+    rows = (run_dir / "generalization.csv").read_text().splitlines()
+    assert rows[0].startswith("setting,") and len(rows) == 1 + 7, "evaluated under every setting from final_agent.pt"
     assert [p.name for p in (run_dir / "checkpoints").iterdir()] == [".sweep.lock"], "replay and optimizers dropped"
     campaign.main(["status", *args[:2]])
     out = capsys.readouterr().out
     assert "cartpole_swingup/sac_pixel/1k/seed1" in out and "finished" in out and "machine load" in out
     [target] = campaign.harvest(store, results)
-    assert sorted(p.name for p in target.iterdir()) == ["config.yaml", "eval.csv", "meta.json", "train.csv"]
-    for name in ("config.yaml", "meta.json"):
+    assert sorted(p.name for p in target.iterdir()) == ["config.yaml", "eval.csv", "generalization.csv",
+                                                        "generalization.json", "meta.json", "train.csv"]
+    for name in ("config.yaml", "meta.json", "generalization.json"):
         text = (target / name).read_text()
         assert str(tmp_path) not in text and str(campaign.ROOT) not in text, f"{name} has absolute paths"
     meta = json.loads((target / "meta.json").read_text())
