@@ -60,14 +60,38 @@ def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
     paths = []
     for fmt in formats:
         path = out_dir / f"{name}.{fmt}"
-        fig.savefig(path, dpi=150, bbox_inches="tight")
+        # No creation date (PDF) and no software stamp: the same runs give the same bytes, so a rerun
+        # leaves git clean.
+        metadata = {"CreationDate": None} if fmt == "pdf" else {"Software": None}
+        fig.savefig(path, dpi=150, bbox_inches="tight", metadata=metadata)
         paths.append(path)
     plt.close(fig)
     return paths
 
 
-def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataFrame, max_step: int) -> None:
+# One colour per method in every figure, whatever runs exist: the suite's methods, the shipped DrQ-v2
+# curves and the paper's columns each keep theirs (labels not listed take the leftover colours in order).
+FIXED_COLORS = {
+    "ccfdm": "#d62728", "ccfdm_code": "#ff7f0e", "curl": "#1f77b4", "rad": "#2ca02c", "drq": "#9467bd",
+    "sac_pixel": "#8c564b", "sac_state": "#7f7f7f", "DrQ-v2": "#17becf",
+    "CCFDM (paper)": "#000000", "DrQ (paper)": "#e377c2", "SAC-CURL (paper)": "#393b79",
+    "PlaNet (paper)": "#637939", "SAC-AE (paper)": "#8c6d31", "SLAC (paper)": "#843c39",
+    "SAC-Pixel (paper)": "#bcbd22", "SAC-State (paper)": "#5254a3",
+}
+SPARE_COLORS = ("#aec7e8", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5")
+
+
+def method_colors(labels) -> dict:
+    spare = iter(SPARE_COLORS * (1 + len(labels) // len(SPARE_COLORS)))
+    return {lab: FIXED_COLORS.get(lab) or next(spare) for lab in labels}
+
+
+def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataFrame, max_step: int,
+              ours_labels=()) -> None:
     sel = curves[(curves["task"] == task) & (curves["env_step"] <= max_step)]
+    if not sel["label"].isin(list(ours_labels)).any():
+        ax.text(0.5, 0.55, "no runs of this suite yet", transform=ax.transAxes, ha="center", va="center",
+                fontsize=9, color="0.4")
     for label, g in sel.groupby("label", sort=False):
         s = curve_summary(g)
         seeds = g["seed"].nunique()
@@ -80,6 +104,10 @@ def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataF
     if len(ref):
         ax.errorbar(ref["env_steps"], ref["mean"], yerr=ref["std"], fmt="*", color="black", ms=8, capsize=3,
                     label=f"{PAPER_FOCUS} (paper, mean ± std)")
+        clipped = ref[ref["mean"] + ref["std"] > MAX_RETURN]
+        if len(clipped):  # the axis ends at the maximum return: say where a bar runs past it
+            ax.plot(clipped["env_steps"], [MAX_RETURN * 0.985] * len(clipped), "^", color="black", ms=5,
+                    label="paper error bar clipped at 1000")
     ax.set_title(task)
     ax.set_xlim(0, max_step * 1.03)  # room for the markers at the last budget
     ax.set_ylim(0, MAX_RETURN)
@@ -90,20 +118,27 @@ def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataF
 
 
 def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -> None:
-    """Mean over tasks of the per-task mean normalised score, per method and budget."""
+    """Mean over the six tasks of the per-task mean normalised score, per method and budget. Only a method
+    with all six tasks at a budget enters (a mean over fewer tasks is not the same quantity); the others
+    are named in a note under the plot. Returns the notes."""
     series = []  # (label, budget, value, low, high, n_tasks, has_ci)
+    left_out = []
     for label in run_scores["column"].unique():
         for budget in BUDGETS:
             sel = run_scores[(run_scores["column"] == label) & (run_scores["env_steps"] == budget)]
             per_task = [sel.loc[sel["task"] == t, "score"].to_numpy(float) / MAX_RETURN
                         for t in TASKS if (sel["task"] == t).any()]
-            if per_task:
+            if per_task and len(per_task) < len(TASKS):
+                left_out.append(f"{label} at {budget_label(budget)} ({len(per_task)}/{len(TASKS)} tasks)")
+            elif per_task:
                 low, high = stats.stratified_bootstrap_ci(per_task, statistic="mean")
                 series.append((label, budget, stats.mean_of_task_means(per_task), low, high, len(per_task), True))
     for method in PAPER_METHODS:
         for budget in BUDGETS:
             sel = paper[(paper["method"] == method) & (paper["env_steps"] == budget) & paper["task"].isin(TASKS)]
-            if len(sel):
+            if 0 < sel["task"].nunique() < len(TASKS):
+                left_out.append(f"{method} (paper) at {budget_label(budget)} ({sel['task'].nunique()}/{len(TASKS)} tasks)")
+            elif len(sel):
                 series.append((f"{method} (paper)", budget, sel["mean"].mean() / MAX_RETURN, np.nan, np.nan,
                                len(sel), False))
     labels = list(dict.fromkeys(s[0] for s in series))
@@ -112,7 +147,7 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
     for i, label in enumerate(labels):
         pts = [s for s in series if s[0] == label]
         n_tasks = sorted({s[5] for s in pts})
-        suffix = "" if n_tasks == [len(TASKS)] else f" ({'/'.join(map(str, n_tasks))} of {len(TASKS)} tasks)"
+        suffix = ""
         xs = [budgets.index(s[1]) - 0.4 + width * (i + 0.5) for s in pts]
         ys = [s[2] for s in pts]
         err = np.array([[s[2] - s[3], s[4] - s[2]] if not np.isnan(s[3]) else [0, 0] for s in pts]).T
@@ -127,7 +162,12 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
     ax.set_title("Score averaged over the six DMC tasks\n(filled: per-run data with 95% stratified bootstrap CI;"
                  " hollow: paper's Table 1, no CI)", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    if labels:
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    notes = ["Left out, fewer than six tasks: " + "; ".join(left_out)] if left_out else []
+    for i, note in enumerate(notes):
+        ax.text(0, -0.16 - 0.06 * i, note, transform=ax.transAxes, fontsize=7, va="top", wrap=True)
+    return notes
 
 
 def main(argv=None) -> int:
@@ -144,31 +184,28 @@ def main(argv=None) -> int:
 
     all_labels = list(dict.fromkeys(list(curves["label"]) + list(data["run_scores"]["column"])
                                     + [f"{m} (paper)" for m in PAPER_METHODS]))
-    # Distinct colours for the run-level methods; the paper's hollow markers get their own palette.
-    ours_cycle, paper_cycle = plt.get_cmap("tab10").colors, plt.get_cmap("Dark2").colors
-    run_labels = [lab for lab in all_labels if not lab.endswith("(paper)")]
-    paper_labels = [lab for lab in all_labels if lab.endswith("(paper)")]
-    colors = {lab: ours_cycle[i % len(ours_cycle)] for i, lab in enumerate(run_labels)}
-    colors |= {lab: paper_cycle[i % len(paper_cycle)] for i, lab in enumerate(paper_labels)}
+    colors = method_colors(sorted(all_labels, key=lambda lab: (lab not in FIXED_COLORS, lab)))
+    ours_labels = set(ours["label"])
 
     out_dir = args.out / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for task in TASKS:
         fig, ax = plt.subplots(figsize=(5, 3.6))
-        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step)
+        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step, ours_labels)
+        ax.set_title(f"{task}\n(mean over seeds; band: 95% bootstrap CI over seeds)", fontsize=9)
         ax.legend(fontsize=7, loc="best")
         written += _save(fig, out_dir, f"curves_{task}", args.format)
 
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), sharex=True, sharey=True)
     for ax, task in zip(axes.ravel(), TASKS):
-        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step)
+        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step, ours_labels)
     handles = {}  # one legend entry per method; seed counts differ per task, so drop them here
     for ax in axes.ravel():
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(re.sub(r" \(\d+ seeds?\)$", "", lab), h)
     fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=min(len(handles), 6), fontsize=8)
-    fig.suptitle("Evaluation return (mean over seeds, 95% bootstrap band)")
+    fig.suptitle("Evaluation return (mean over seeds; band: 95% bootstrap CI over seeds)")
     fig.tight_layout(rect=(0, 0.06, 1, 0.96))
     written += _save(fig, out_dir, "curves_all", args.format)
 

@@ -54,8 +54,10 @@ def test_aggregation_on_fixture_runs(tmp_path, fixture_runs, capsys):
     md = (out / "table.md").read_text()
     assert "seed_4 (failed, last env_step 100000)" in md
     assert "(running, last env_step 300000)" in md
-    assert "make reproduce TASKS=finger_spin METHODS=ccfdm BUDGET=100000" in md
-    assert "TASKS=cartpole_swingup METHODS=ccfdm BUDGET=100000" not in md  # that cell has runs
+    ccfdm_lines = [line for line in md.splitlines() if line.startswith("make reproduce METHODS=ccfdm ")]
+    assert 1 <= len(ccfdm_lines) <= 2, "one command per method and budget"
+    assert any("finger_spin" in line for line in ccfdm_lines)
+    assert not any("cartpole_swingup" in line and line.endswith("BUDGET=100000") for line in ccfdm_lines)
     stdout = capsys.readouterr().out
     assert "table.md" in stdout and "averaged in" in stdout
 
@@ -105,7 +107,8 @@ def test_no_runs_still_writes_everything(tmp_path, capsys):
         assert (out / name).is_file()
     md = (out / "table.md").read_text()
     assert "No finished runs found" in md and "Probability of improvement skipped" in md
-    assert md.count("make reproduce") == len(TASKS) * len(BUDGETS) * len(DEFAULT_METHODS)
+    assert md.count("make reproduce") == len(DEFAULT_METHODS), "one 500k command per method fills every cell"
+    assert f"make reproduce METHODS=curl TASKS={','.join(TASKS)} BUDGET=500000" in md
     csv = pd.read_csv(out / "table.csv")
     assert (csv.loc[csv["source"] == "ours", "cell"] == "no run").all()
     assert cell(csv, "finger_spin", "CCFDM (paper)", 500_000)["mean"] == 906
@@ -130,6 +133,19 @@ def test_cli_errors_name_the_option(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--external", str(tmp_path / "nope.csv")])
     assert "--external" in capsys.readouterr().err
+
+
+def test_missing_cells_are_grouped_per_method():
+    from analysis.table import missing_commands
+
+    empty = pd.DataFrame([("curl", "cartpole_swingup", 500_000), ("curl", "cartpole_swingup", 100_000),
+                          ("curl", "walker_walk", 100_000), ("rad", "reacher_easy", 500_000)],
+                         columns=["method", "task", "env_steps"])
+    assert missing_commands(empty) == [
+        "make reproduce METHODS=curl TASKS=cartpole_swingup BUDGET=500000",  # gives its 100k cell too
+        "make reproduce METHODS=curl TASKS=walker_walk BUDGET=100000",
+        "make reproduce METHODS=rad TASKS=reacher_easy BUDGET=500000",
+    ]
 
 
 def test_out_that_is_a_file_is_refused(tmp_path, capsys):
