@@ -36,6 +36,7 @@ def register_resolvers() -> None:
         "protocol_action_repeat": action_repeat_for,
         "method_label": method_label,
         "by_task": _by_task,
+        "agent_list": lambda: ", ".join(agent_names()),
     }.items():
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)

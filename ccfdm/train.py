@@ -355,8 +355,31 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
         raise
 
 
+def check_command_line(args: list[str]) -> str | None:
+    """An unknown agent or key as one line (Hydra's own report is several, with exit 1); None if it composes.
+    Hydra's flags (--help, -m, ...) and hydra.* overrides are left to Hydra."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if any(a.startswith("-") or a.lstrip("+~").startswith("hydra") for a in args):
+        return None
+    try:
+        config_lib.compose(args)
+    except ValueError as err:
+        return str(err)
+    except (HydraException, OmegaConfBaseException) as err:
+        lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+        return "; ".join(lines[:3])
+    return None
+
+
 def main() -> None:
     import hydra
+
+    problem = check_command_line(sys.argv[1:])
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        sys.exit(2)
 
     @hydra.main(config_path="config", config_name="config", version_base="1.3")
     def _main(cfg: DictConfig) -> None:

@@ -61,6 +61,23 @@ class TrialPrunedRun(Exception):
     run_status = "pruned"
 
 
+GAMMA_WARN = 1e-2  # above this upper end of gamma, say what it means
+RANGE_FLAGS = ("--c-range", "--gamma-range")
+
+
+def join_range_values(argv: list[str]) -> list[str]:
+    """`--gamma-range -1,1` as `--gamma-range=-1,1`: argparse takes a value starting with '-' for a flag."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in RANGE_FLAGS and i + 1 < len(argv):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="python -m sweeps.tune", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
@@ -87,7 +104,7 @@ def parse_args(argv=None):
     p.add_argument("--summary-only", action="store_true", help="write the summary and stop")
     p.add_argument("--smoke", action="store_true", help=f"tiny runs ({SMOKE_BUDGET} env steps, small nets)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra ccfdm.train override")
-    return p.parse_args(argv)
+    return p.parse_args(join_range_values(list(sys.argv[1:] if argv is None else argv)))
 
 
 def parse_range(text: str | None, name: str) -> tuple[float, float]:
@@ -161,7 +178,12 @@ class Tuner:
             raise ValueError(f"trials: must be >= 1, got {args.trials}")
         if args.workers < 1:
             raise ValueError(f"workers: must be >= 1, got {args.workers}")
+        self.check_agent(args.agent)
         self.ranges = {"C": parse_range(args.c_range, "C"), "gamma": parse_range(args.gamma_range, "gamma")}
+        if self.ranges["gamma"][1] > GAMMA_WARN:
+            print(f"[tune] note: gamma up to {self.ranges['gamma'][1]:g} per env step: e^(-gamma t) is "
+                  f"{math.exp(-self.ranges['gamma'][1] * 500):.1e} after 500 env steps, so curiosity is off almost "
+                  "from the start in that part of the range", file=sys.stderr, flush=True)
         self.pruner_text = args.pruner
         make_pruner(args.pruner, self.budget, len(self.seeds))  # checks the text
         own = {o.split("=", 1)[0] for o in args.set}  # --set wins over --smoke's value of the same key
@@ -178,6 +200,17 @@ class Tuner:
     def run_overrides(self, params: dict, seed: int, run_dir: Path, trial_root: int) -> list[str]:
         return self.base + [f"{PARAMS[k][0]}={params[k]!r}" for k in PARAMS] + [
             f"seed={seed}", f"run_dir={run_dir}", f"+optuna.study={self.study_name}", f"+optuna.trial={trial_root}"]
+
+    @staticmethod
+    def check_agent(agent: str) -> None:
+        """Only agents with a curiosity weight C and decay gamma (the CCFDM presets) can be tuned."""
+        from ccfdm import cfg as config_lib
+
+        tunable = [a for a in config_lib.agent_names()
+                   if all(PARAMS[k][0].split(".", 1)[1] in config_lib.compose([f"agent={a}"]).agent for k in PARAMS)]
+        if agent not in tunable:
+            raise ValueError(f"--agent: {agent!r} has no curiosity weight C or decay gamma to tune; "
+                             f"agents that have them: {', '.join(tunable)}")
 
     def check_config(self) -> None:
         """Compose and validate a run at both corners of the space: bad input stops here."""

@@ -38,6 +38,15 @@ train:
   rerun_eval: false          # record the first episode of each evaluation to <run_dir>/rerun/ (ccfdm.view)
 
 hydra:
+  help:                      # the agents of the registry (ccfdm.cfg.agent_names), not the core file they include
+    template: |-
+      python -m ccfdm.train agent=<agent> task=<task> seed=<n> env_steps=<budget> run_dir=<path> [key=value ...]
+
+      Agents: ${agent_list:}
+      Tasks: any dm_control suite task by name (e.g. cartpole_swingup, walker_walk).
+
+      == Config (every key can be overridden: key=value) ==
+      $CONFIG
   run:
     dir: .                   # run_dir is ours; Hydra writes nothing (output_subdir null, no log files)
   output_subdir: null

@@ -143,7 +143,17 @@ def test_unknown_agent_lists_valid_agents():
 
 def test_unknown_agent_on_the_command_line_lists_valid_agents():
     out = subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_magic"], cwd=ROOT, capture_output=True, text=True)
-    assert out.returncode != 0 and "sac_pixel" in out.stderr and "sac_state" in out.stderr
+    assert out.returncode == 2 and "sac_pixel" in out.stderr and "sac_state" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_unknown_key_is_one_line_exit_2_and_help_lists_only_real_agents():
+    out = subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_state", "agent.no_such_key=1"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and "agent.no_such_key" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    out = subprocess.run([sys.executable, "-m", "ccfdm.train", "--help"], cwd=ROOT, capture_output=True, text=True)
+    agents_line = next(line for line in out.stdout.splitlines() if line.startswith("Agents:"))
+    assert "ccfdm" in agents_line and "sac_state" in agents_line and "_sac_core" not in out.stdout
 
 
 def test_task_without_protocol_action_repeat_asks_for_one(tmp_path, tiny_cfg):

@@ -131,3 +131,16 @@ def test_tune_ccfdm_smoke(tmp_path, capsys):
     assert (sd / "best.json").is_file() and (sd / "trials.csv").is_file()
     cfg = (sd / "trials" / "0000" / "seed1" / "config.yaml").read_text()
     assert "intrinsic_weight: " in cfg and "name: ccfdm" in cfg
+
+
+def test_agent_without_c_and_gamma_and_negative_ranges_are_one_line(tmp_path, capsys):
+    assert tune.main(["--agent", "curl", "--smoke", "--study-dir", str(tmp_path / "s1")]) == 2
+    err = capsys.readouterr().err
+    assert "--agent: 'curl' has no curiosity weight C or decay gamma" in err and "ccfdm_code" in err
+    assert tune.main(["--gamma-range", "-1,1", "--smoke", "--study-dir", str(tmp_path / "s2")]) == 2
+    assert "gamma_range: low must be > 0" in capsys.readouterr().err, "the negative value is read as a value"
+
+
+def test_a_gamma_range_that_switches_curiosity_off_is_noted(tmp_path, capsys):
+    assert tune.main(["--gamma-range", "1e-5,5e-2", "--smoke", "--create-only", "--study-dir", str(tmp_path / "s")]) == 0
+    assert "note: gamma up to 0.05" in capsys.readouterr().err
