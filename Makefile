@@ -12,13 +12,21 @@ export MPLBACKEND ?= Agg
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+# constraints.txt pins every transitive dependency to the tested versions (torch aside: TORCH_VERSION);
+# `make lock` regenerates it from the installed environment.
+LOCK := constraints.txt
+$(STAMP): pyproject.toml $(LOCK)
 	@$(MAKE) --no-print-directory system-deps
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==$(TORCH_VERSION)"
-	$(PY) -m pip install -q -e ".[test]"
+	$(PY) -m pip install -q -c $(LOCK) -e ".[test]"
 	touch $(STAMP)
+
+.PHONY: lock
+lock: $(STAMP)
+	$(PY) -m pip freeze --exclude-editable | grep -v -E '^torch==' > $(LOCK)
+	@echo "wrote $(LOCK): $$(wc -l < $(LOCK)) pinned packages"
 
 # Headless rendering: EGL (Mesa's llvmpipe on CPU, the driver on GPUs), OSMesa as the fallback.
 system-deps:
@@ -49,6 +57,14 @@ table: $(STAMP)
 curves: $(STAMP)
 	$(PY) -m analysis.curves $(CURVES_ARGS)
 
+# The committed tables and figures are exactly what `make table` and `make curves` make of the committed runs.
+RESULT_FILES := table.md table.tex table.csv table_intervals.csv generalization.md generalization.csv
+.PHONY: check-results
+check-results: $(STAMP)
+	@tmp=$$(mktemp -d) && $(PY) -m analysis.table --out $$tmp >/dev/null && $(PY) -m analysis.curves --out $$tmp >/dev/null \
+	&& for f in $(RESULT_FILES); do cmp results/$$f $$tmp/$$f || { echo "results/$$f is not what make table writes"; exit 1; }; done \
+	&& diff -rq results/figures $$tmp/figures && echo "results/: tables and figures match the committed runs"
+
 # Wheels for an offline node (e.g. a cluster GPU node without network) of Python $(WHEEL_PYTHON).
 # torch is left out (GPU nodes bring their own); add it with WHEEL_EXTRA=torch==$(TORCH_VERSION).
 WHEEL_PYTHON ?= 3.12
@@ -63,7 +79,7 @@ clean-venv:
 #   runs the cells of sweeps/paper_grid.yaml with no finished run (resuming partial ones), then `make table`.
 # make sweep SWEEP=no_curiosity|no_fdm|similarity|batch_size|ablations|paper_grid [same options]
 # make tune [TASK=cartpole_swingup] [TRIALS=20] [SEEDS=1] [BUDGET=100000] [STUDY_DIR=...] [STORAGE=url]
-#   [WORKERS=1] [TUNE_ARGS=...]; TRIALS=2 SMOKE=1 is a few-minute CPU smoke study.
+#   [WORKERS=1] [TUNE_ARGS=...]; TRIALS=2 SMOKE=1 is a smoke study of two 1000-env-step trials (about 25 s on 2 CPU cores).
 .PHONY: reproduce sweep tune
 SWEEP ?= paper_grid
 SWEEP_OPTS = $(if $(TASKS),--tasks $(TASKS)) $(if $(METHODS),--methods $(METHODS)) $(if $(SEEDS),--seeds $(SEEDS)) \

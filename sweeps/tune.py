@@ -1,7 +1,7 @@
 """Optuna tuning of CCFDM's curiosity weight C and its decay gamma: `python -m sweeps.tune` (`make tune`).
 
     python -m sweeps.tune --task cartpole_swingup --trials 20 --budget 100k --seeds 1,2
-    python -m sweeps.tune --smoke --trials 2                      # a few minutes on a CPU
+    python -m sweeps.tune --smoke --trials 2                      # about 25 s on 2 CPU cores
     python -m sweeps.tune --storage postgresql://user:pw@host/db --workers 4   # shared study
 
 Search space: C = agent.intrinsic_weight and gamma = agent.intrinsic_decay, both log-uniform
