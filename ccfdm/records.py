@@ -210,5 +210,11 @@ def base_meta(device: torch.device) -> dict:
         "versions": library_versions(),
         "device": device_name(device),
         "host": socket.gethostname(),
-        "argv": sys.argv,
+        "argv": portable_argv(sys.argv),
     }
+
+
+def portable_argv(argv: list[str]) -> list[str]:
+    """The command line with this checkout's absolute paths made relative to the project root."""
+    root = str(Path(__file__).resolve().parents[1])
+    return [a.replace(root + os.sep, "").replace(root, ".") for a in argv]

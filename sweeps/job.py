@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
@@ -19,21 +20,30 @@ from omegaconf import DictConfig
 
 def run_cell(plan_file: str, index: int) -> str:
     from ccfdm.train import RunFailed, run
-    from sweeps.common import compose_run, run_lock
+    from sweeps.common import compose_run, read_run, run_lock
 
     with open(plan_file) as f:
-        cell = json.load(f)["cells"][index]
-    print(f"[sweep] {cell['method']} {cell['task']} seed {cell['seed']}: {cell['run_dir']}", flush=True)
+        cells = json.load(f)["cells"]
+    cell, n = cells[index], len(cells)
+    print(f"[sweep] {index + 1} of {n} started: {cell['method']} {cell['task']} seed {cell['seed']}: "
+          f"{cell['run_dir']}", flush=True)
     with run_lock(cell["run_dir"]) as got:
         if not got:
-            print(f"[sweep] skipped, another process is running {cell['run_dir']}", flush=True)
+            print(f"[sweep] {index + 1} of {n} skipped, another process is running {cell['run_dir']}", flush=True)
             return "locked"
         try:
             record = run(compose_run(cell["overrides"]))
+            status = str(record.meta.get("status"))
         except (ValueError, RunFailed) as err:  # recorded in meta.json; the other jobs go on
             print(f"[sweep] {cell['run_dir']}: error: {err}", file=sys.stderr, flush=True)
-            return "failed"
-        return str(record.meta.get("status"))
+            status = "failed"
+    done = sum((read_run(Path(c["run_dir"])) or _NONE).status == "finished" for c in cells)
+    print(f"[sweep] {index + 1} of {n} {status}: {cell['run_dir']} ({done} of {n} finished)", flush=True)
+    return status
+
+
+class _NONE:
+    status = None
 
 
 @hydra.main(config_path=".", config_name="paper_grid", version_base="1.3")

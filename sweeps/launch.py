@@ -214,7 +214,7 @@ def launch(name: str, cfg, plan: Plan, hydra_overrides: list[str]) -> int:
     sweep_dir = Path(str(OmegaConf.select(cfg, "hydra.sweep.dir")))
     ignore_dir(Path(*sweep_dir.parts[:2]) if sweep_dir.parts[:2] == ("results", "sweeps") else sweep_dir)
     sweep_dir.mkdir(parents=True, exist_ok=True)
-    plan_file = (sweep_dir / "plan.json").resolve()
+    plan_file = sweep_dir / "plan.json"  # relative to the project root, as the records that name it
     cells = [dict(task=cs.cell.task, method=cs.cell.method, seed=cs.cell.seed, budget=cs.cell.budget,
                   run_dir=cs.cell.run_dir, overrides=list(cs.cell.overrides), command=cs.cell.command())
              for cs in pending]

@@ -128,3 +128,33 @@ def test_bad_input_fails_before_any_run(tmp_path, capsys, argv, field):
     assert main(argv + ["--runs-root", str(tmp_path / "runs")]) == 2
     assert field in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypatch):
+    import json
+
+    from sweeps import job
+
+    cells = [{"method": "sac_state", "task": "cartpole_swingup", "seed": s, "run_dir": str(tmp_path / f"r{s}"),
+              "overrides": ["agent=sac_state", f"seed={s}", f"run_dir={tmp_path / f'r{s}'}"]} for s in (1, 2, 3)]
+    plan = tmp_path / "plan.json"
+    plan.write_text(json.dumps({"sweep": "x", "cells": cells}))
+
+    class Done:
+        meta = {"status": "finished"}
+
+    monkeypatch.setattr("ccfdm.train.run", lambda cfg: (tmp_path / "r2" / "meta.json").write_text(
+        json.dumps({"status": "finished"})) and Done())
+    monkeypatch.setattr("sweeps.common.compose_run", lambda overrides: None)
+    assert job.run_cell(str(plan), 1) == "finished"
+    out = capsys.readouterr().out
+    assert "[sweep] 2 of 3 started: sac_state cartpole_swingup seed 2" in out
+    assert "[sweep] 2 of 3 finished" in out and "(1 of 3 finished)" in out
+
+
+def test_recorded_command_lines_are_relative_to_the_project_root():
+    from ccfdm.records import portable_argv
+    from sweeps.campaign import ROOT
+
+    assert portable_argv([f"{ROOT}/sweeps/job.py", f"plan_file={ROOT}/results/sweeps/x/plan.json", "seed=1"]) == \
+        ["sweeps/job.py", "plan_file=results/sweeps/x/plan.json", "seed=1"]
