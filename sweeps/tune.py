@@ -31,6 +31,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 import warnings
 import zlib
 from pathlib import Path
@@ -179,6 +180,7 @@ class Tuner:
         if args.workers < 1:
             raise ValueError(f"workers: must be >= 1, got {args.workers}")
         self.check_agent(args.agent)
+        self._start, self._trained = None, {}  # progress(): this worker's speed
         self.ranges = {"C": parse_range(args.c_range, "C"), "gamma": parse_range(args.gamma_range, "gamma")}
         if self.ranges["gamma"][1] > GAMMA_WARN:
             print(f"[tune] note: gamma up to {self.ranges['gamma'][1]:g} per env step: e^(-gamma t) is "
@@ -352,7 +354,9 @@ class Tuner:
 
                     def on_eval(env_step: int, mean_return: float, offset=offset, seed=seed) -> None:
                         report(offset + env_step, mean_return)
-                        if trial.should_prune():
+                        pruned = trial.should_prune()
+                        self.progress(trial.number, seed, env_step, mean_return, pruned, offset)
+                        if pruned:
                             raise TrialPrunedRun(f"pruned by {type(trial.study.pruner).__name__} at seed {seed}, "
                                                  f"env step {env_step} (return {mean_return:.1f})")
 
@@ -373,6 +377,20 @@ class Tuner:
                 raise
         return float(sum(scores) / len(scores))
 
+    def progress(self, number: int, seed: int, env_step: int, mean_return: float, pruned: bool, offset: int) -> None:
+        """One line per evaluation, with this worker's estimate of the time the study still needs (at its
+        speed so far; pruned trials end early, so it errs long)."""
+        now = time.time()
+        self._start = self._start or now
+        self._trained[number] = max(self._trained.get(number, 0), offset + env_step)
+        done = sum(self._trained.values())
+        planned = self.args.trials * len(self.seeds) * self.budget
+        eta = "?"
+        if done and now > self._start:
+            eta = f"{max(planned - done, 0) / (done / (now - self._start)) / max(self.args.workers, 1) / 60:.0f} min"
+        print(f"[tune] trial {number} seed {seed} env step {env_step}: return {mean_return:.1f}"
+              f"{' -> pruned' if pruned else ''}; study ETA {eta}", flush=True)
+
     def score(self, run_dir: Path) -> float:
         rows = eval_rows(run_dir)
         if self.budget not in rows:
@@ -390,6 +408,7 @@ class Tuner:
         from ccfdm.train import RunFailed
 
         study, seed = self.load_study(worker_id)
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # its per-trial INFO lines repeat ours
         print(f"[tune] worker {worker_id}: study {self.study_name!r}, sampler seed {seed}", flush=True)
         ran = 0
         while True:

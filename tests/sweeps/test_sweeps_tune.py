@@ -3,6 +3,7 @@ and rejects bad input before any run. The machinery tests tune sac_state's init_
 alpha_lr in place of C and gamma (fast, no rendering); test_tune_ccfdm_smoke is the real thing."""
 
 import json
+import re
 
 import optuna
 import pytest
@@ -29,7 +30,11 @@ def test_tiny_study_prunes_resumes_and_retries(tmp_path, monkeypatch, capsys):
     assert [t.state.name for t in load(sd, name).trials] == ["COMPLETE", "COMPLETE"]
     for f in ("best.json", "trials.csv", "history.png", "importance.png", "intermediate.png"):
         assert (sd / f).is_file(), f
-    assert "best trial" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    out = captured.out
+    assert "best trial" in out
+    assert re.search(r"\[tune\] trial \d+ seed \d+ env step \d+: return -?[\d.]+(?: -> pruned)?; study ETA", out)
+    assert "finished with value" not in out + captured.err, "Optuna's own INFO lines are not repeated"
 
     # continue the same study to 3 trials with a pruner that stops everything: trial 2 is pruned
     assert tune.main(base + ["--trials", "3", "--pruner", "threshold:1e9"]) == 0
