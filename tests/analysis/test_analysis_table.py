@@ -73,7 +73,7 @@ def test_markdown_and_latex_parse(tmp_path, fixture_runs):
     assert len(main_table) == 2 + len(TASKS) * len(BUDGETS)
 
     tex = (out / "table.tex").read_text()
-    assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == 3
+    assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == 4  # ours, the paper's, intervals, PoI
     assert tex.count(r"\begin{table*}") == tex.count(r"\end{table*}")
     for block in re.findall(r"\\begin\{tabular\}\{(\w+)\}(.*?)\\end\{tabular\}", tex, re.S):
         spec, body = block
@@ -182,3 +182,22 @@ def test_module_entry_point_and_no_torch(tmp_path, fixture_runs, repo):
     assert proc.returncode == 0, proc.stderr
     assert "Warning" not in proc.stderr
     assert (out / "table.md").is_file() and "wrote" in proc.stdout
+
+
+@pytest.mark.skipif(__import__("shutil").which("pdflatex") is None,
+                    reason="no pdflatex (apt-get install texlive-latex-base texlive-latex-recommended)")
+def test_latex_tables_compile_within_the_page_width(tmp_path, fixture_runs):
+    import subprocess
+
+    out = run_table(tmp_path, fixture_runs)
+    tex = (out / "table.tex").read_text()
+    assert "500k" in tex and "500K" not in tex, "budgets spelled as in table.md"
+    assert "``no run''" in tex and "'no run'" not in tex, "typographic quotes"
+    assert tex.count(r"\begin{table*}") >= 3 and r"\resizebox{\linewidth}" in tex
+    (tmp_path / "doc.tex").write_text("\\documentclass{article}\n\\usepackage{booktabs,graphicx}\n"
+                                      "\\begin{document}\n\\input{" + str(out / "table.tex") + "}\n\\end{document}\n")
+    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "doc.tex"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    log = (tmp_path / "doc.log").read_text(errors="replace")
+    assert proc.returncode == 0, log[-2000:]
+    assert "Overfull \\hbox" not in log, "a table is wider than the text"
