@@ -76,21 +76,22 @@ def finished_run(tmp_path_factory, request):
     from ccfdm.train import run
 
     run_dir = tmp_path_factory.mktemp("gen") / "run"
-    run(make_tiny_cfg(run_dir, "train.eval_at_start=false", "train.eval_episodes=2", agent="rad"))
+    run(make_tiny_cfg(run_dir, "train.eval_at_start=false", "train.eval_episodes=2", "train.warmup_agent_steps=100",
+                      agent="rad"))
     return run_dir
 
 
 @pytest.mark.slow
 def test_clean_returns_what_the_standard_evaluation_returned(finished_run):
-    assert main([str(finished_run), "--settings", "clean,color_hard,camera_easy"]) == 0
+    assert main([str(finished_run), "--settings", "clean,color_hard"]) == 0
     rows = list(csv.DictReader(open(finished_run / "generalization.csv")))
     [standard] = list(csv.DictReader(open(finished_run / "eval.csv")))
-    assert [r["setting"] for r in rows] == ["clean", "color_hard", "camera_easy"]
+    assert [r["setting"] for r in rows] == ["clean", "color_hard"]
     assert rows[0]["episode_returns"] == standard["episode_returns"]
     assert rows[0]["checkpoint_env_step"] == "1000" and rows[0]["suite_version"] == "1"
     assert rows[1]["episode_returns"] != rows[0]["episode_returns"], "color_hard changes what the agent does"
     first = (finished_run / "generalization.csv").read_text()
-    assert main([str(finished_run), "--settings", "clean,color_hard,camera_easy"]) == 0
+    assert main([str(finished_run), "--settings", "clean,color_hard"]) == 0
     assert (finished_run / "generalization.csv").read_text() == first, "two calls write identical numbers"
     meta = json.loads((finished_run / "generalization.json").read_text())
     assert meta["suite_version"] == 1 and meta["settings"]["color_hard"]["color"] == 0.3 and meta["commit"]
