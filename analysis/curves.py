@@ -146,15 +146,13 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
     width = 0.8 / max(len(labels), 1)
     for i, label in enumerate(labels):
         pts = [s for s in series if s[0] == label]
-        n_tasks = sorted({s[5] for s in pts})
-        suffix = ""
         xs = [budgets.index(s[1]) - 0.4 + width * (i + 0.5) for s in pts]
         ys = [s[2] for s in pts]
         err = np.array([[s[2] - s[3], s[4] - s[2]] if not np.isnan(s[3]) else [0, 0] for s in pts]).T
         paper_pt = not pts[0][6]
         ax.errorbar(xs, ys, yerr=err, fmt="s" if paper_pt else "o", mfc="white" if paper_pt else None,
                     color=colors.get(label, "gray"), capsize=3, ms=6,
-                    label=label + suffix + ("" if paper_pt else " [95% CI]"))
+                    label=label + ("" if paper_pt else " [95% CI]"))
     ax.set_xticks(range(len(budgets)), [f"{budget_label(b)} environment steps" for b in budgets])
     ax.set_xlim(-0.5, len(budgets) - 0.5)
     ax.set_ylim(0, 1)

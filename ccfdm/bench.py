@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+from dataclasses import asdict
 import time
 from pathlib import Path
 
@@ -118,7 +119,7 @@ def bench_conv(batch_sizes, device) -> dict:
         for label, mode in modes.items():
             s = compute_lib.time_trunk(trunk, mode, b, device, repeats=3)
             rate = flops * b / s / 1e9
-            out["trunk"].append({"batch_size": b, "mode": label, **mode.as_dict(), "seconds": round(s, 4),
+            out["trunk"].append({"batch_size": b, "mode": label, **asdict(mode), "seconds": round(s, 4),
                                  "gflops": round(rate, 1), "share_of_matmul": round(rate / peak, 3)})
     return out
 
@@ -146,7 +147,7 @@ def bench_agent(name, batch_size, device, n, precision="fp32"):
     counter.close()
     seconds = time_updates(lambda: agent.update(replay, 0), n, device)
     return {"agent": name, "batch_size": batch_size, "precision": precision,
-            "conv_compute": agent.critic.encoder.trunk.compute.as_dict() if name != "sac_state" else None,
+            "conv_compute": asdict(agent.critic.encoder.trunk.compute) if name != "sac_state" else None,
             "update_s": round(seconds, 4),
             "conv_forwards_per_update": passes[0], "conv_backwards_per_update": passes[1]}
 

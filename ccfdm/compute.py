@@ -79,11 +79,9 @@ def candidates(batch_size: int) -> list[ConvCompute]:
 
 def measure(trunk: ConvTrunk, batch_size: int, device: torch.device) -> tuple[ConvCompute, dict[str, float]]:
     """The fastest candidate and every candidate's time (seconds, keyed 'chunk=<n> channels_last=<b>')."""
-    times = {}
-    for c in candidates(batch_size):
-        times[f"chunk={c.chunk} channels_last={c.channels_last}"] = time_trunk(trunk, c, batch_size, device)
-    best = min(candidates(batch_size), key=lambda c: times[f"chunk={c.chunk} channels_last={c.channels_last}"])
-    return best, times
+    times = {c: time_trunk(trunk, c, batch_size, device) for c in candidates(batch_size)}
+    best = min(times, key=times.get)
+    return best, {f"chunk={c.chunk} channels_last={c.channels_last}": s for c, s in times.items()}
 
 
 def resolve(setting, trunk, batch_size: int, device: torch.device, recorded: dict | None = None) -> tuple[ConvCompute, dict]:

@@ -56,9 +56,6 @@ class ConvCompute:
     channels_last: bool = False
     autocast: str | None = None
 
-    def as_dict(self) -> dict:
-        return {"chunk": self.chunk, "channels_last": self.channels_last, "autocast": self.autocast}
-
 
 class ConvTrunk(nn.Module):
     def __init__(self, obs_shape: tuple[int, ...], num_filters: int = 32, num_layers: int = 4):

@@ -36,9 +36,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ccfdm.augment import AUGMENTATIONS, CROP_OFFSETS, center_crop
-from ccfdm.nets import CONV_INITS, TANH_LOG_DETS, Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, make_encoder, \
-    soft_update, weight_init
+from ccfdm.augment import AUGMENTATIONS, center_crop
+from ccfdm.nets import Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, make_encoder, soft_update, weight_init
 
 # The order of the steps of one update (module docstring); the conv passes each costs are in the README.
 SCHEDULES = ("code", "aux_first", "merged")

@@ -12,6 +12,7 @@ Re-running the same command with the same run_dir resumes from the last checkpoi
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 import os
 import random
 import sys
@@ -23,6 +24,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ccfdm import cfg as config_lib
+from ccfdm import compute as compute_lib
 from ccfdm.cfg import ConfigError
 from ccfdm.protocol import EVAL_SEED_OFFSET
 from ccfdm.records import RunRecord, atomic_write_text, base_meta, config_fingerprint, now_iso
@@ -116,8 +118,6 @@ class Trainer:
             spec.frame_stack, device=replay_device, seed=cfg.seed,
         )
         self.agent = config_lib.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
-        from ccfdm import compute as compute_lib
-
         recorded = self.record.meta.get("conv_compute") if self.record.exists() else None
         self.conv_compute, self.conv_compute_source = compute_lib.resolve(
             cfg.compute, self.agent.critic.encoder.trunk, a.batch_size, self.device, recorded)
@@ -259,7 +259,7 @@ class Trainer:
             **process, status="running", segments=self.segments,
             gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
             flush_denormal=self.flush_denormal,
-            conv_compute=self.conv_compute.as_dict(), conv_compute_source=self.conv_compute_source,
+            conv_compute=asdict(self.conv_compute), conv_compute_source=self.conv_compute_source,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
         )
         self.t_start = time.time()

@@ -1,8 +1,6 @@
 """The results campaign: queue order, one worker per store, a real tiny run harvested with portable paths."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
