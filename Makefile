@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==$(TORCH_VERSION)"
-	$(PY) -m pip install -q -c $(LOCK) -e ".[test]"
+	$(PY) -m pip install -q -c $(LOCK) -e ".[test,postgres]"
 	touch $(STAMP)
 
 .PHONY: lock
@@ -38,6 +38,27 @@ system-deps:
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# The cluster path on real engines: a one-node Slurm cluster (munge, slurmctld, slurmd) and a PostgreSQL
+# server, started in a scratch folder by the tests and stopped again (also when a test fails). The Debian
+# packages are installed when missing (as root, with apt-get); where they cannot be, the target says so
+# and skips.
+CLUSTER_PROGRAMS := munged mungekey slurmctld slurmd sbatch
+.PHONY: test-cluster cluster-deps
+cluster-deps:
+	@missing=""; for p in $(CLUSTER_PROGRAMS); do command -v $$p >/dev/null || missing="$$missing $$p"; done; \
+	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v initdb >/dev/null || missing="$$missing postgresql"; \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+		echo "installing slurm-wlm munge postgresql (apt-get; missing:$$missing)"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurm-wlm munge postgresql >/dev/null; \
+	else echo "cannot install the cluster services (missing:$$missing; needs root and apt-get)"; exit 3; fi
+
+test-cluster: $(STAMP)
+	@$(MAKE) --no-print-directory cluster-deps; rc=$$?; \
+	if [ $$rc = 3 ]; then echo "SKIPPED: make test-cluster (Slurm/PostgreSQL not installable here)"; exit 0; fi; \
+	[ $$rc = 0 ] || exit $$rc; \
+	CCFDM_CLUSTER_TESTS=1 $(PY) -m pytest -q tests/sweeps/cluster
 
 # A real short run (sac_pixel, cartpole_swingup, small batch): about 4.5 minutes on 2 CPU cores. It lands
 # outside results/runs/ so that it never enters the table or the curves.

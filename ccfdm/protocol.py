@@ -15,7 +15,6 @@ PAPER_ACTION_REPEAT = {
     "walker_walk": 2,
 }
 PAPER_TASKS = tuple(PAPER_ACTION_REPEAT)
-PAPER_BUDGETS = (100_000, 500_000)
 
 # dm_control episodes are 1000 physics steps; time-limit ends are not terminal.
 EPISODE_ENV_STEPS = 1000
@@ -46,9 +45,3 @@ def split_task(task: str) -> tuple[str, str]:
     valid = sorted(f"{d}_{t}" for d, t in suite.ALL_TASKS)
     raise ValueError(f"task: unknown dm_control task {task!r}; valid tasks: {', '.join(valid)}")
 
-
-def known_tasks() -> list[str]:
-    from ccfdm.envs import import_suite
-
-    suite = import_suite()
-    return sorted(f"{d}_{t}" for d, t in suite.ALL_TASKS)

@@ -225,11 +225,6 @@ class SACAgent:
         mu, pi, _, _ = self.actor(self.critic.encoder.trunk(self.one_obs(obs)), sample=not eval_mode)
         return (mu if eval_mode else pi)[0].cpu().numpy()
 
-    @torch.no_grad()
-    def q_values(self, obs: np.ndarray, action: np.ndarray) -> tuple[float, float]:
-        q1, q2 = self.critic(self.one_obs(obs), self.one_action(action))
-        return float(q1), float(q2)
-
     @property
     def alpha(self) -> torch.Tensor:
         return self.log_alpha.exp()

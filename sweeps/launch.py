@@ -164,9 +164,6 @@ def estimate(plan: Plan, mode: str, probe_seconds: float) -> tuple[float | None,
     return (None if missing and total == 0 else total), lines
 
 
-_AR_CACHE: dict[str, int] = {}
-
-
 def _action_repeat(cell: Cell) -> int:
     for o in cell.overrides:
         if o.startswith("action_repeat="):

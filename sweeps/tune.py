@@ -3,6 +3,7 @@
     python -m sweeps.tune --task cartpole_swingup --trials 20 --budget 100k --seeds 1,2
     python -m sweeps.tune --smoke --trials 2                      # about 25 s on 2 CPU cores
     python -m sweeps.tune --storage postgresql://user:pw@host/db --workers 4   # shared study
+    python -m sweeps.tune --storage postgresql://user:pw@host/db --worker-id 1  # the same study, another machine
 
 Search space: C = agent.intrinsic_weight and gamma = agent.intrinsic_decay, both log-uniform
 (defaults 0.01-1 and 1e-6-1e-4). Objective (maximised): the mean evaluation return at the budget,
@@ -97,6 +98,10 @@ def parse_args(argv=None):
     p.add_argument("--storage", default=None,
                    help="an RDB URL (postgresql://..., sqlite:///...) or a journal file path; default "
                         "<study_dir>/journal.log (no server)")
+    p.add_argument("--heartbeat", type=float, default=60.0,
+                   help="RDB storage: seconds between a running trial's heartbeats (default 60)")
+    p.add_argument("--grace-period", type=float, default=300.0,
+                   help="RDB storage: a trial without a heartbeat for this long is failed and retried (default 300)")
     p.add_argument("--sampler-seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes on this machine")
     p.add_argument("--worker-id", type=int, default=0, help="this worker's index (its sampler seed derives from it)")
@@ -146,27 +151,68 @@ def make_pruner(text: str, budget: int, n_seeds: int):
     raise ValueError(f"pruner: must be median, hyperband, none or threshold:<lower>, got {text!r}")
 
 
-def open_storage(spec: str | None, study_dir: Path):
+def rdb_url(spec: str) -> str:
+    """SQLAlchemy's URL for an RDB storage: plain postgresql:// means the psycopg (3) driver, the project's
+    `postgres` extra, unless psycopg2 is what is installed; explicit drivers (postgresql+psycopg2://) are kept."""
+    import importlib.util
+
+    scheme, sep, rest = spec.partition("://")
+    if scheme in ("postgresql", "postgres"):
+        if importlib.util.find_spec("psycopg") is not None:
+            return f"postgresql+psycopg{sep}{rest}"
+        if importlib.util.find_spec("psycopg2") is None:
+            raise ValueError("storage: a PostgreSQL study needs the psycopg driver: pip install '.[postgres]'")
+        return f"postgresql+psycopg2{sep}{rest}"
+    return spec
+
+
+def shown_storage(spec: str | None) -> str:
+    """The storage as printed and recorded: an RDB URL without its password."""
+    if not spec:
+        return "journal.log"
+    if "://" not in spec:
+        return spec
+    from sqlalchemy.engine import make_url
+
+    try:
+        return make_url(spec).render_as_string(hide_password=True)
+    except Exception:  # noqa: BLE001 - an unparsable URL is reported by open_storage; never print it whole
+        return spec.split("://", 1)[0] + "://..."
+
+
+def open_storage(spec: str | None, study_dir: Path, heartbeat: float = 60.0, grace_period: float = 300.0):
     """The Optuna storage; any problem is a ValueError naming `storage` (before any run)."""
     import optuna
+    import sqlalchemy.exc
     from optuna.storages import JournalStorage, RDBStorage
     from optuna.storages.journal import JournalFileBackend
 
     try:
         if spec and "://" in spec:
-            # Heartbeats: a trial whose worker died is failed after the grace period and retried
-            # (same parameters, same run dirs: it resumes from its checkpoint).
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                storage = RDBStorage(spec, heartbeat_interval=60, grace_period=300,
-                                     heartbeat_stale_trial_callback=_retry_callback()(max_retry=3))
-            storage.get_all_studies()  # connects now
-            return storage
+            # Heartbeats: a trial whose worker died (on any machine) is failed after the grace period and
+            # retried by a live worker (same parameters, same run dirs: it resumes from its checkpoint).
+            url = rdb_url(spec)
+            for attempt in range(5):
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                        storage = RDBStorage(url, heartbeat_interval=heartbeat, grace_period=grace_period,
+                                             heartbeat_stale_trial_callback=_retry_callback()(max_retry=3))
+                    storage.get_all_studies()  # connects now
+                    return storage
+                except sqlalchemy.exc.IntegrityError:
+                    # Workers started together on an empty database race to create Optuna's tables;
+                    # the loser sees a duplicate and finds the tables made on its next try.
+                    if attempt == 4:
+                        raise
+                    time.sleep(0.5 + attempt)
         path = Path(spec) if spec else study_dir / "journal.log"
         path.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(JournalFileBackend(str(path)))
+    except ValueError:
+        raise
     except Exception as err:  # noqa: BLE001 - every failure to open is the same bad input
-        raise ValueError(f"storage: cannot open {spec or str(study_dir / 'journal.log')!r}: "
+        raise ValueError(f"storage: cannot open {shown_storage(spec) if spec else str(study_dir / 'journal.log')!r}: "
                          f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}") from None
 
 
@@ -196,7 +242,9 @@ class Tuner:
         self.base = [f"agent={args.agent}", f"task={args.task}", f"env_steps={self.budget}",
                      "train.progress=false", *self.extra]
         self.check_config()
-        self.storage = open_storage(args.storage, self.study_dir)
+        if not 0 < args.heartbeat < args.grace_period:
+            raise ValueError(f"heartbeat: must be > 0 and below --grace-period ({args.grace_period:g}), got {args.heartbeat:g}")
+        self.storage = open_storage(args.storage, self.study_dir, args.heartbeat, args.grace_period)
 
     # -- configs ---------------------------------------------------------------------------------
     def run_overrides(self, params: dict, seed: int, run_dir: Path, trial_root: int) -> list[str]:
@@ -258,7 +306,7 @@ class Tuner:
                                  f"choose another STUDY_DIR (or pass --study-name {owner})")
         else:
             self.study_dir.mkdir(parents=True, exist_ok=True)
-            marker.write_text(json.dumps({"study": self.study_name, "storage": self.args.storage or "journal.log"}) + "\n")
+            marker.write_text(json.dumps({"study": self.study_name, "storage": shown_storage(self.args.storage)}) + "\n")
 
     def load_study(self, worker_id: int):
         import optuna
@@ -281,7 +329,8 @@ class Tuner:
 
         if "retry_of" in trial.user_attrs:
             return int(trial.user_attrs["retry_of"])
-        frozen = trial if hasattr(trial, "system_attrs") else trial.study._storage.get_trial(trial._trial_id)
+        # a live Trial carries no retry history: read it from the study's record of the same trial
+        frozen = trial if hasattr(trial, "system_attrs") else trial.study.get_trials(deepcopy=False)[trial.number]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             history = RetryFailedTrialCallback.retry_history(frozen)
@@ -292,17 +341,18 @@ class Tuner:
         every interrupted trial; returns the trial roots queued."""
         from optuna.trial import TrialState
 
+        dead = set()
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             lock = self.trial_dir(self.root_of(t)) / ".trial.lock"
             if lock.exists() and not _lock_held(lock):
-                study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
                 study.tell(t.number, state=TrialState.FAIL)
+                dead.add(t.number)
         latest: dict[int, object] = {}
         for t in study.get_trials(deepcopy=False):
             latest[self.root_of(t)] = t  # trials come in number order: the last one wins
         queued = []
         for root, t in sorted(latest.items()):
-            if t.state == TrialState.FAIL and t.user_attrs.get("interrupted"):
+            if t.state == TrialState.FAIL and (t.number in dead or t.user_attrs.get("interrupted")):
                 study.enqueue_trial(t.params, user_attrs={"retry_of": root}, skip_if_exists=False)
                 queued.append(root)
         return queued
@@ -412,15 +462,21 @@ class Tuner:
         print(f"[tune] worker {worker_id}: study {self.study_name!r}, sampler seed {seed}", flush=True)
         ran = 0
         while True:
+            # A trial whose worker stopped sending heartbeats (killed, machine lost) is failed here and
+            # queued again, so it is neither counted as running nor left unfinished.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                optuna.storages.fail_stale_trials(study)
             done, running = self.counts(study)
             if done + running >= self.args.trials:
                 break
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                study.optimize(self.objective, n_trials=1, catch=(RunFailed,))
+                ours: list = []  # this worker's trial (the study's last one may be another worker's)
+                study.optimize(self.objective, n_trials=1, catch=(RunFailed,),
+                               callbacks=[lambda _study, frozen: ours.append(frozen)])
             ran += 1
-            t = study.trials[-1] if study.trials else None
-            if t is not None:
+            for t in ours:
                 print(f"[tune] trial {t.number}: {t.state.name} value={t.value} params={t.params}", flush=True)
         return ran
 
@@ -499,31 +555,20 @@ def main(argv=None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(f"[tune] study {tuner.study_name!r} in {tuner.study_dir} (storage: {args.storage or 'journal.log'}); "
+    print(f"[tune] study {tuner.study_name!r} in {tuner.study_dir} (storage: {shown_storage(args.storage)}); "
           f"{args.agent} on {args.task}, {tuner.budget} env steps, seeds {tuner.seeds}, objective {args.objective}, "
           f"C in {tuner.ranges['C']}, gamma in {tuner.ranges['gamma']}, pruner {args.pruner}", flush=True)
     if args.create_only:
         return 0
     rc = 0
     try:
-        if not args.no_setup and not args.summary_only:
-            queued = tuner.recover(study)
-            if queued:
-                print(f"[tune] resuming interrupted trial(s) {queued} (same parameters, same run dirs)", flush=True)
-            done, running = tuner.counts(study)
-            print(f"[tune] {done} of {args.trials} trials finished, {running} running elsewhere", flush=True)
-        if args.summary_only:
-            pass
-        elif args.workers == 1 or args.no_setup:
-            tuner.work(args.worker_id)
-        else:
-            argv_w = [a for a in (argv if argv is not None else sys.argv[1:])]
-            procs = []
-            for i in range(args.workers):
-                cmd = [sys.executable, "-m", "sweeps.tune", *_without(argv_w, "--workers", "--worker-id"),
-                       "--no-setup", "--worker-id", str(args.worker_id + i)]
-                procs.append(subprocess.Popen(cmd))
-            rc = max(p.wait() for p in procs)
+        if not args.summary_only:
+            if not args.no_setup:
+                report_recovery(tuner, study)
+            if args.workers == 1 or args.no_setup:
+                tuner.work(args.worker_id)
+            else:
+                rc = run_local_workers(args, list(argv if argv is not None else sys.argv[1:]))
     except KeyboardInterrupt:
         print("[tune] interrupted; re-run the same command to resume the study", file=sys.stderr)
         rc = 130
@@ -543,6 +588,25 @@ def main(argv=None) -> int:
             print("[tune] no completed trial yet")
         print(f"[tune] summary: {tuner.study_dir}/best.json, trials.csv, history.png, importance.png, intermediate.png")
     return rc
+
+
+def report_recovery(tuner: Tuner, study) -> None:
+    """Queue again the trials of dead workers on this machine, then say where the study stands."""
+    queued = tuner.recover(study)
+    if queued:
+        print(f"[tune] resuming interrupted trial(s) {queued} (same parameters, same run dirs)", flush=True)
+    done, running = tuner.counts(study)
+    print(f"[tune] {done} of {tuner.args.trials} trials finished, {running} running elsewhere", flush=True)
+
+
+def run_local_workers(args, argv: list[str]) -> int:
+    """--workers N: N worker processes on this machine (ids worker_id .. worker_id + N - 1); the worst exit code."""
+    procs = []
+    for i in range(args.workers):
+        cmd = [sys.executable, "-m", "sweeps.tune", *_without(argv, "--workers", "--worker-id"),
+               "--no-setup", "--worker-id", str(args.worker_id + i)]
+        procs.append(subprocess.Popen(cmd))
+    return max(p.wait() for p in procs)
 
 
 def _without(argv: list[str], *flags: str) -> list[str]:

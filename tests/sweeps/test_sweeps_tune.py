@@ -95,6 +95,9 @@ def test_two_workers_never_share_a_trial(tmp_path, monkeypatch):
     (["--agent", "no_such_agent"], "agent"),
     (["--task", "no_such_task"], "task"),
     (["--trials", "0"], "trials"),
+    (["--heartbeat", "0"], "heartbeat"),
+    (["--heartbeat", "400", "--grace-period", "300"], "heartbeat"),
+    (["--storage", "postgresql://u:hunter2@127.0.0.1:1/db"], "storage: cannot open 'postgresql://u:***@127.0.0.1:1/db'"),
 ])
 def test_bad_input_fails_before_any_run(tmp_path, capsys, monkeypatch, extra, field):
     monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
@@ -102,6 +105,14 @@ def test_bad_input_fails_before_any_run(tmp_path, capsys, monkeypatch, extra, fi
     assert tune.main(["--agent", "sac_state", "--smoke", "--study-dir", str(sd), *extra]) == 2
     assert field in capsys.readouterr().err
     assert not (sd / "trials").exists()
+
+
+def test_a_postgresql_url_takes_the_installed_driver_and_never_shows_its_password(capsys):
+    assert tune.rdb_url("postgresql://u:pw@h:5432/db") == "postgresql+psycopg://u:pw@h:5432/db"
+    assert tune.rdb_url("postgresql+psycopg2://u:pw@h/db") == "postgresql+psycopg2://u:pw@h/db"  # kept as asked
+    assert tune.rdb_url("sqlite:///x.db") == "sqlite:///x.db"
+    assert tune.shown_storage("postgresql://u:pw@h:5432/db") == "postgresql://u:***@h:5432/db"
+    assert tune.shown_storage(None) == "journal.log"
 
 
 def test_study_dir_and_settings_belong_to_one_study(tmp_path, capsys, monkeypatch):

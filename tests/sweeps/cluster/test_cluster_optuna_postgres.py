@@ -1,0 +1,95 @@
+"""One Optuna study on a real PostgreSQL server, shared by two worker processes started apart (as two
+machines would): no trial runs twice, a worker killed mid-trial has its trial retried by the other
+through the heartbeat (resuming its run from the checkpoint), and best.json / trials.csv agree with the
+database."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+
+from sweeps.tune import rdb_url
+
+TRIALS, BUDGET = 2, 2000  # smoke runs: evaluations and checkpoints every 1000 env steps
+
+
+def tune_command(url: str, study_dir: Path, worker_id: int) -> list[str]:
+    """`make tune STORAGE=<url> SMOKE=1 ...` as each machine would run it (the README shows the same)."""
+    return [sys.executable, "-m", "sweeps.tune", "--smoke", "--trials", str(TRIALS), "--budget", str(BUDGET),
+            "--pruner", "none", "--storage", url, "--study-dir", str(study_dir), "--study-name", "shared",
+            "--worker-id", str(worker_id), "--heartbeat", "1", "--grace-period", "5"]
+
+
+def start(cmd: list[str], log: Path) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env, start_new_session=True)
+
+
+def wait_for(predicate, what: str, timeout: float):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        got = predicate()
+        if got is not None:
+            return got
+        time.sleep(0.5)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_two_workers_share_a_study_and_a_killed_workers_trial_is_retried(postgres, tmp_path):
+    study_dir = tmp_path / "study"
+    logs = [tmp_path / "worker0.log", tmp_path / "worker1.log"]
+    doomed = start(tune_command(postgres.url, study_dir, 0), logs[0])
+    survivor = start(tune_command(postgres.url, study_dir, 1), logs[1])  # at the same time, on an empty database
+
+    # Kill worker 0 once its trial has an evaluation and a checkpoint at 1000 env steps.
+    def checkpointed_trial():
+        for line in logs[0].read_text().splitlines():
+            if line.startswith("[tune] trial ") and " seed 1 env step 1000:" in line:
+                number = int(line.split()[2])  # a first attempt: its trial dir is named by its number
+                return number if (study_dir / f"trials/{number:04d}/seed1/checkpoints/latest.pt").exists() else None
+        return None
+
+    try:
+        killed_number = wait_for(checkpointed_trial, "worker 0's first checkpoint", timeout=300)
+        os.killpg(doomed.pid, signal.SIGKILL)
+        doomed.wait()
+        assert survivor.wait(timeout=600) == 0, logs[1].read_text()[-3000:]
+    finally:
+        for worker in (doomed, survivor):
+            if worker.poll() is None:
+                os.killpg(worker.pid, signal.SIGKILL)
+                worker.wait()
+    study = optuna.load_study(study_name="shared", storage=rdb_url(postgres.url))
+    trials = study.get_trials()
+    killed = trials[killed_number]
+    assert killed.state.name == "FAIL"
+    complete = [t for t in trials if t.state.name == "COMPLETE"]
+    assert len(complete) == TRIALS
+    # no trial ran twice: each finished trial has its own run dir and its own parameters
+    dirs = [t.user_attrs["run_dir"] for t in complete]
+    assert len(set(dirs)) == TRIALS and len({tuple(sorted(t.params.items())) for t in complete}) == TRIALS
+    # the killed trial was retried with its parameters in its run dir, resuming from the checkpoint
+    (retry,) = [t for t in complete if t.user_attrs["run_dir"] == killed.user_attrs["run_dir"]]
+    assert retry.number > killed.number and retry.params == killed.params
+    run_dir = Path(killed.user_attrs["run_dir"]) / "seed1"
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "finished" and len(meta["segments"]) == 2
+    assert meta["segments"][1]["env_steps"][0] == 1000
+    with open(run_dir / "eval.csv") as f:
+        assert [int(r["env_step"]) for r in csv.DictReader(f)] == [0, 1000, 2000]
+
+    # the summary files say what the database says
+    with open(study_dir / "trials.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(int(r["number"]), r["state"]) for r in rows] == [(t.number, t.state.name) for t in trials]
+    for r, t in zip(rows, trials):
+        assert (r["value"] == "" and t.value is None) or float(r["value"]) == t.value
+    best = json.loads((study_dir / "best.json").read_text())["best"]
+    assert best["number"] == study.best_trial.number and best["value"] == study.best_value
+    assert "ccfdm-test" not in (study_dir / "study.json").read_text()  # the password is not recorded
