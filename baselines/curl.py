@@ -10,7 +10,7 @@ the contrastive gradient steps it twice: `double_encoder_step: true` is that fai
 import torch
 import torch.nn as nn
 
-from ccfdm.agent import info_nce
+from ccfdm.losses import info_nce
 from ccfdm.sac import SACAgent
 
 

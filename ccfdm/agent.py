@@ -22,27 +22,13 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ccfdm.losses import info_nce, similarity_logits
 from ccfdm.nets import mlp, weight_init
 from ccfdm.sac import SACAgent, UpdateContext
 
 SIMILARITIES = ("bilinear", "dot")
 FDM_INITS = ("orthogonal", "torch_default")
 CURIOSITY_ERRORS = ("l2", "cosine")
-
-
-def similarity_logits(queries: torch.Tensor, keys: torch.Tensor, W: torch.Tensor | None) -> torch.Tensor:
-    """sim(q_i, k_j) for all pairs, [B, B]: bilinear q^T W k (W given) or dot product q^T k."""
-    return queries @ (W @ keys.T) if W is not None else queries @ keys.T
-
-
-def info_nce(queries: torch.Tensor, keys: torch.Tensor, W: torch.Tensor | None = None) -> torch.Tensor:
-    """Eq. 6, InfoNCE: -log exp(sim(q'_i, k'_i)) / sum_j exp(sim(q'_i, k'_j)), mean over i.
-
-    Positives on the diagonal, the other samples of the batch as negatives. Logits minus their row
-    maximum (as CURL) for stability; the loss is unchanged by it."""
-    logits = similarity_logits(queries, keys, W)
-    logits = logits - logits.max(dim=1, keepdim=True).values
-    return F.cross_entropy(logits, torch.arange(logits.shape[0], device=logits.device))
 
 
 def fdm_prediction_error(predicted: torch.Tensor, key: torch.Tensor, measure: str = "l2") -> torch.Tensor:

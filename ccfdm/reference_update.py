@@ -15,7 +15,8 @@ import math
 import torch
 import torch.nn.functional as F
 
-from ccfdm.agent import CCFDMAgent, info_nce
+from ccfdm.agent import CCFDMAgent
+from ccfdm.losses import info_nce
 
 
 def reference_update(agent: CCFDMAgent, ctx) -> None:

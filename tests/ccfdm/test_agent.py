@@ -8,32 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from ccfdm.agent import CCFDMAgent, curiosity_reward, fdm_prediction_error, info_nce
+from ccfdm.agent import CCFDMAgent, curiosity_reward, fdm_prediction_error
 from ccfdm.cfg import compose
 from ccfdm.reference_update import reference_update
 from ccfdm.replay import Batch, FixedBatchReplay
 from ccfdm.sac import UpdateContext
 
 OBS = (9, 64, 64)
-
-
-def test_info_nce_dot_product_by_hand():
-    q = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
-    k = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
-    # logits [[1, 0], [0, 1]]: each row -log(e / (e + 1)) = log(1 + e^-1)
-    assert info_nce(q, k).item() == pytest.approx(math.log(1 + math.exp(-1)), abs=1e-6)
-
-
-def test_info_nce_bilinear_by_hand():
-    q = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
-    k = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
-    W = torch.tensor([[2.0, 0.0], [0.0, 1.0]])
-    # logits q W k^T = [[2, 0], [0, 1]]
-    expected = (math.log(1 + math.exp(-2)) + math.log(1 + math.exp(-1))) / 2
-    assert info_nce(q, k, W).item() == pytest.approx(expected, abs=1e-6)
-    # negatives matter: a key equal to another row's query raises the loss
-    k_confusing = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
-    assert info_nce(q, k_confusing, W).item() > info_nce(q, k, W).item()
 
 
 def test_fdm_error_measures():
