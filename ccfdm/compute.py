@@ -130,3 +130,41 @@ def validate(setting) -> None:
         raise ValueError(f"compute.channels_last: must be auto, true or false, got {setting.channels_last!r}")
     if setting.precision not in PRECISIONS:
         raise ValueError(f"compute.precision: {setting.precision!r} is not one of {', '.join(PRECISIONS)}")
+    for lever in LEVERS:
+        if not isinstance(setting.get(lever, False), bool):
+            raise ValueError(f"compute.{lever}: must be true or false, got {setting.get(lever)!r}")
+
+
+# ---- speed levers of a CUDA device ----------------------------------------------------------------
+LEVERS = ("tf32", "compile")  # config keys under `compute`; channels_last is the conv choice above
+
+
+def set_tf32(on: bool) -> None:
+    """TF32 tensor-core math for matmuls and cuDNN convolutions (PyTorch's cuDNN default is on: set both).
+    torch >= 2.9 has per-backend fp32_precision settings and warns on the old allow_tf32 flags."""
+    if hasattr(torch.backends.cuda.matmul, "fp32_precision"):
+        mode = "tf32" if on else "ieee"
+        torch.backends.cuda.matmul.fp32_precision = mode
+        torch.backends.cudnn.conv.fp32_precision = mode
+    else:
+        torch.backends.cuda.matmul.allow_tf32 = on
+        torch.backends.cudnn.allow_tf32 = on
+
+
+def compile_trunks(agent) -> int:
+    """torch.compile every conv trunk of the agent in place (state_dict keys unchanged); returns how many."""
+    trunks = [m for net in agent.modules().values() for m in net.modules() if isinstance(m, ConvTrunk)]
+    for trunk in trunks:
+        trunk.convs.compile()
+    return len(trunks)
+
+
+def apply_levers(setting, agent, device: torch.device) -> dict:
+    """Switch on the levers the config asks for; returns what is on (meta.json's speed_levers).
+    Both are CUDA levers: on a CPU they stay off whatever the config says."""
+    cuda = device.type == "cuda"
+    tf32 = bool(setting.get("tf32", False)) and cuda
+    set_tf32(tf32)
+    compiled = compile_trunks(agent) if cuda and setting.get("compile", False) else 0
+    return {"tf32": tf32, "compile": compiled > 0, "channels_last": bool(agent.critic.encoder.trunk.compute.channels_last)
+            if isinstance(agent.critic.encoder.trunk, ConvTrunk) else False}

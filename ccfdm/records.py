@@ -27,7 +27,8 @@ import torch
 
 EVAL_FIELDS = ["env_step", "agent_step", "mean_return", "std_return", "episode_returns", "wall_time_s"]
 # Keys that may differ between two launches of the same run without changing what it computes.
-BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "optuna")
+BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "optuna",
+                    "compute.tf32", "compute.compile")
 
 
 def now_iso() -> str:

@@ -122,6 +122,7 @@ class Trainer:
         self.conv_compute, self.conv_compute_source = compute_lib.resolve(
             cfg.compute, self.agent.critic.encoder.trunk, a.batch_size, self.device, recorded)
         self.agent.set_conv_compute(self.conv_compute)
+        self.speed_levers = compute_lib.apply_levers(cfg.compute, self.agent, self.device)
         self.action_rng = np.random.default_rng(cfg.seed)  # warm-up actions
         self.env_step = 0
         self.agent_step = 0
@@ -260,6 +261,7 @@ class Trainer:
             gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
             flush_denormal=self.flush_denormal,
             conv_compute=asdict(self.conv_compute), conv_compute_source=self.conv_compute_source,
+            speed_levers=self.speed_levers,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
         )
         self.t_start = time.time()

@@ -18,6 +18,10 @@ compute:                     # how the conv trunk runs (README "Speed"); meta.js
   conv_chunk: auto           # samples per conv pass: auto = measured on this device (cached); 0 = the whole batch
   channels_last: auto        # auto = measured | true | false (NHWC activations and kernels)
   precision: fp32            # fp32 | bf16 (autocast of the conv passes: a different experiment, "+bf16" in the method label)
+  # Speed levers of a CUDA device (a GPU window's bench chooses them); meta.json's speed_levers records what was
+  # on. Like `device`, they change how the same config runs, not the config (no part of its fingerprint).
+  tf32: false                # TF32 matmuls and convolutions (false: exact fp32, also for cuDNN's convolutions)
+  compile: false             # torch.compile of the conv trunks (critic and target)
 
 env:
   frame_stack: 3
