@@ -1,0 +1,541 @@
+"""`make gpu-window MINUTES=8 OUT=<dir>`: one short GPU window turned into finished, recorded runs.
+
+    python -m sweeps.gpu_window --minutes 8 --out <dir> [--device auto] [--tiny] [--work <dir>]
+
+1. Preflight (seconds): torch, the GPU and its driver, the GL renderer of a real dm_control render (on a
+   GPU a software renderer such as llvmpipe stops the window at once, naming the fix), library versions.
+2. Bench: each queued agent's update time at two batch sizes (ccfdm.bench), render frames/s, the speed
+   levers of the card (TF32, torch.compile of the conv trunks; channels_last is measured per run by
+   ccfdm.compute) kept where they help, and the total env steps/s of 1, 2, 4, 8 and 12 concurrent runs
+   (real `ccfdm.train` processes, paused and resumed with SIGSTOP / SIGCONT, so they start only once).
+3. Runs from the queue (sweeps/gpu_window.yaml, table order; cells already finished in results/runs are
+   skipped) as many at once as the bench found fastest, each a `ccfdm.train` process pinned to its own core
+   with one thread. A run starts only if its estimate ends before the deadline; at the deadline the rest
+   are stopped (they record status interrupted).
+4. The finished runs' records (config.yaml, meta.json, eval.csv, train.csv) with the window's provenance,
+   paths relative to the project, packed into at most 7 archives of at most 16 MiB each, plus window.json:
+   <out>/records-<k>.tar.gz. `python -m sweeps.import_records <archive>` lands them in results/runs.
+
+`--tiny` is the same path end to end on a CPU in a few minutes: a few thousand env steps per run at small
+batch and frame sizes, device=cpu, the same archive layout (import_records refuses such runs for the table
+unless told otherwise: they are not the suite's configs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ccfdm.protocol import EPISODE_ENV_STEPS
+
+ROOT = Path(__file__).resolve().parents[1]
+WINDOW_SPEC = "gpu_window"
+CONCURRENCY_LEVELS = (1, 2, 4, 8, 12)
+ARCHIVE_MAX_BYTES = 16 * 2**20
+ARCHIVE_MAX_FILES = 7                    # plus window.json: at most 8 files come back from a window
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "unknown")
+# Tiny mode: the queue's first task, two seeds, 1000 env steps per run, small batches and frames.
+TINY = {"tasks": ["cartpole_swingup"], "seeds": [1, 2], "budget": 1000,
+        "overrides": ["agent.batch_size=8", "train.warmup_agent_steps=40", "train.eval_every_env_steps=1000",
+                      "train.eval_episodes=1", "train.eval_at_start=false", "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20",
+                      "train.replay_capacity=2000", "env.shadow_size=1024"]}
+TINY_FRAMES = {True: ["agent.render_size=64", "agent.crop_size=56"],   # random-crop agents: crop 56 of 64
+               False: ["agent.render_size=56", "agent.crop_size=56"]}  # the others see the rendered frame
+# Bench processes: the queue's first cell, but no evaluation or checkpoint while they are measured.
+BENCH_RUN_OVERRIDES = ["env_steps=1000000", "train.eval_every_env_steps=1000000", "train.eval_at_start=false",
+                       "train.checkpoint_every_env_steps=1000000", "train.warmup_agent_steps=50",
+                       "train.log_every_updates=2", "train.replay_capacity=10000"]
+SAFETY = 1.15  # estimates are scaled by this until finished runs calibrate them
+
+
+class WindowError(ValueError):
+    """Bad input or a machine that cannot run the window: one line, exit 2, nothing trained."""
+
+
+# ---- 1. preflight ----------------------------------------------------------------------------------
+def nvidia_driver() -> str | None:
+    try:
+        out = subprocess.run(["nvidia-smi", "--query-gpu=driver_version", "--format=csv,noheader"],
+                             capture_output=True, text=True, timeout=20)
+        return out.stdout.strip().splitlines()[0] if out.returncode == 0 and out.stdout.strip() else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def preflight(device_name: str, tiny: bool) -> dict:
+    """What the window runs on; raises WindowError when it cannot use the GPU it was asked for."""
+    import torch
+
+    from ccfdm.envs import DMCEnv, configure_gl, gl_renderer_string
+    from ccfdm.records import library_versions
+
+    t = time.perf_counter()
+    if device_name == "auto":
+        device_name = "cpu" if tiny or not torch.cuda.is_available() else "cuda"
+    if device_name.startswith("cuda") and not torch.cuda.is_available():
+        raise WindowError(f"--device: {device_name} asked for, but torch {torch.__version__} sees no CUDA device "
+                          "(--tiny runs the CPU path)")
+    if device_name == "cpu" and not tiny:
+        raise WindowError("--device: no CUDA device here; a window trains on a GPU (--tiny runs the CPU path)")
+    gl = configure_gl()
+    env = DMCEnv("cartpole_swingup", action_repeat=8, seed=0, image_size=84)
+    env.reset()
+    renderer = gl_renderer_string(env.physics)
+    if device_name.startswith("cuda") and any(s in renderer.lower() for s in SOFTWARE_RENDERERS):
+        raise WindowError(
+            f"preflight: dm_control renders with {renderer!r} (MUJOCO_GL={gl}), not the NVIDIA driver: unpack the GL "
+            "loaders first (source device-bundle/setup.sh, or apt-get install libegl1 libglvnd0 libopengl0 libgl1 "
+            "libglx0), export MUJOCO_GL=egl, and where the driver lives in /usr/local/nvidia export "
+            "__EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json")
+    cuda = device_name.startswith("cuda")
+    return {"device": device_name, "gpu": torch.cuda.get_device_name(0) if cuda else None,
+            "driver": nvidia_driver() if cuda else None, "cuda": torch.version.cuda if cuda else None,
+            "gl_backend": gl, "gl_renderer": renderer, "versions": library_versions(),
+            "cpu_cores": sorted(os.sched_getaffinity(0)), "seconds": round(time.perf_counter() - t, 1)}
+
+
+# ---- the queue -------------------------------------------------------------------------------------
+def tiny_overrides(agent: str) -> list[str]:
+    from ccfdm.cfg import compose
+
+    crops = compose([f"agent={agent}"]).agent.augmentation == "crop"
+    return TINY["overrides"] + TINY_FRAMES[crops]
+
+
+def window_queue(work_runs: Path, tiny: bool, results_runs: Path = ROOT / "results" / "runs"):
+    """The window's cells in table order (task, then method, then seed), each with the extra overrides it
+    carries beyond the suite's cell; cells finished (or covered by a longer run) in results/runs are dropped."""
+    from sweeps.grid import expand, load_spec, make_plan
+
+    spec = load_spec(WINDOW_SPEC)
+    tasks = TINY["tasks"] if tiny else [str(t) for t in spec.sweep.tasks]
+    methods = [str(m) for m in spec.sweep.methods]
+    seeds = TINY["seeds"] if tiny else [int(s) for s in spec.sweep.seeds]
+    budget = TINY["budget"] if tiny else int(spec.sweep.budget)
+    queued = []
+    for method in methods:
+        extra = tiny_overrides(method.partition("+")[0]) if tiny else []
+        cells = expand(load_spec(WINDOW_SPEC, runs_root=str(work_runs), tasks=tasks, methods=[method], seeds=seeds,
+                                 budget=budget, extra_overrides=extra))
+        # "covered": a finished run of this task, method and seed in results/runs has an evaluation at the budget
+        queued += [(s.cell, extra) for s in make_plan(cells, results_runs).states if s.state not in ("done", "covered")]
+    order = {t: i for i, t in enumerate(tasks)}
+    return sorted(queued, key=lambda q: (order[q[0].task], methods.index(q[0].method), q[0].seed))
+
+
+# ---- 2. bench --------------------------------------------------------------------------------------
+def bench_updates(agents: list[str], batch_sizes: list[int], device, repeats: int) -> dict:
+    from ccfdm.bench import bench_agent
+
+    return {f"{a}@{b}": bench_agent(a, b, device, repeats)["update_s"] for a in agents for b in batch_sizes}
+
+
+def try_levers(agent: str, batch_size: int, device, updates_per_run: int, repeats: int) -> dict:
+    """TF32 and torch.compile of the conv trunks, each timed against the plain update in this process;
+    a lever is kept when it helps (compile: when its saving over a run pays for its compile time)."""
+    from ccfdm import compute as compute_lib
+    from ccfdm.bench import FixedBatchReplay, make_agent, random_batch, time_updates
+
+    def timed(tf32: bool, compile_: bool) -> tuple[float, float]:
+        compute_lib.set_tf32(tf32)
+        ag, obs_shape = make_agent(agent, batch_size, device)
+        replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
+        t = time.perf_counter()
+        if compile_:
+            compute_lib.compile_trunks(ag)
+            ag.update(replay, 0)
+            ag.update(replay, 0)
+        first = time.perf_counter() - t
+        return time_updates(lambda: ag.update(replay, 0), repeats, device), first
+
+    out = {"cuda_graphs": {"on": False, "tried": False, "why": "the update synchronises with the host each step"}}
+    plain, _ = timed(False, False)
+    tf32, _ = timed(True, False)
+    keep_tf32 = tf32 < 0.97 * plain
+    out["tf32"] = {"on": keep_tf32, "tried": True, "update_s_off": round(plain, 5), "update_s_on": round(tf32, 5)}
+    base = tf32 if keep_tf32 else plain
+    try:
+        compiled, compile_s = timed(keep_tf32, True)
+        saving = (base - compiled) * updates_per_run
+        out["compile"] = {"on": saving > 1.2 * compile_s, "tried": True, "update_s_off": round(base, 5),
+                          "update_s_on": round(compiled, 5), "compile_s": round(compile_s, 1),
+                          "saving_per_run_s": round(saving, 1)}
+    except Exception as err:  # noqa: BLE001  (a lever that fails is left off, and the window goes on)
+        out["compile"] = {"on": False, "tried": True, "error": f"{type(err).__name__}: {str(err)[:200]}"}
+    compute_lib.set_tf32(keep_tf32)
+    return out
+
+
+def lever_overrides(levers: dict) -> list[str]:
+    return [f"compute.{name}={'true' if levers.get(name, {}).get('on') else 'false'}" for name in ("tf32", "compile")]
+
+
+def child_env(work: Path) -> dict:
+    """One thread per process; the conv-compute choices cached in the window's own cache."""
+    return dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", CCFDM_CACHE=str(work / "cache"),
+                PYTHONUNBUFFERED="1", HYDRA_FULL_ERROR="0")
+
+
+def start_train(overrides: list[str], core: int, work: Path, log: Path) -> subprocess.Popen:
+    with open(log, "ab") as out:
+        return subprocess.Popen([sys.executable, "-m", "ccfdm.train", *overrides, "train.progress=false"],
+                                cwd=ROOT, env=child_env(work), stdout=out, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, preexec_fn=lambda: os.sched_setaffinity(0, {core}))
+
+
+def last_env_step(run_dir: Path) -> int | None:
+    path = run_dir / "train.csv"
+    try:
+        lines = path.read_text().strip().splitlines()
+    except OSError:
+        return None
+    if len(lines) < 2:
+        return None
+    try:
+        return int(float(next(csv.DictReader(io.StringIO(lines[0] + "\n" + lines[-1])))["env_step"]))
+    except (KeyError, ValueError, StopIteration):
+        return None
+
+
+def bench_concurrency(overrides: list[str], levels: list[int], cores: list[int], work: Path, seconds: float,
+                      startup_limit: float) -> dict:
+    """Total env steps/s of N concurrent runs for each N in levels. All max(levels) processes start once and
+    train until each has logged; then each level resumes its first N (SIGCONT) for `seconds` and pauses them."""
+    n = max(levels)
+    bench = work / "bench"
+    bench.mkdir(parents=True, exist_ok=True)
+    dirs = [bench / f"run{i}" for i in range(n)]
+    t0 = time.perf_counter()
+    procs = [start_train([*overrides, *BENCH_RUN_OVERRIDES, f"run_dir={d}"], cores[i % len(cores)], work,
+                         bench / f"run{i}.log") for i, d in enumerate(dirs)]
+    try:
+        ready: list[float | None] = [None] * n  # seconds from start to the first logged update
+        while not all(r is not None for r in ready):
+            for i, (p, d) in enumerate(zip(procs, dirs)):
+                if ready[i] is None and last_env_step(d) is not None:
+                    ready[i] = time.perf_counter() - t0
+                    p.send_signal(signal.SIGSTOP)
+                if p.poll() is not None:
+                    raise WindowError(f"bench: a training process exited with {p.returncode} before it trained "
+                                      f"(log: {bench / f'run{i}.log'})")
+            if time.perf_counter() - t0 > startup_limit:
+                raise WindowError(f"bench: training processes took over {startup_limit:.0f} s to start "
+                                  f"(logs in {bench})")
+            time.sleep(0.2)
+        result = {"startup_s": round(statistics.median(ready), 1), "all_started_s": round(max(ready), 1),
+                  "seconds_per_level": seconds, "levels": {}}
+        for level in levels:
+            active = list(range(level))
+            before = [last_env_step(dirs[i]) for i in active]
+            for i in active:
+                procs[i].send_signal(signal.SIGCONT)
+            t = time.perf_counter()
+            time.sleep(seconds)
+            after = [last_env_step(dirs[i]) for i in active]
+            elapsed = time.perf_counter() - t
+            for i in active:
+                procs[i].send_signal(signal.SIGSTOP)
+            total = sum(a - b for a, b in zip(after, before)) / elapsed
+            result["levels"][level] = {"env_steps_per_s": round(total, 1), "per_run": round(total / level, 1)}
+        return result
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGCONT)
+            p.kill()
+            p.wait()
+        shutil.rmtree(bench, ignore_errors=True)
+
+
+# ---- 3. runs ---------------------------------------------------------------------------------------
+@dataclass
+class Run:
+    cell: object
+    extra: list[str]
+    core: int
+    proc: subprocess.Popen
+    started: float
+    estimate_s: float
+
+
+@dataclass
+class Estimator:
+    """Seconds of a run: startup, then its training agent steps at the measured seconds per agent step of one
+    run among `slots` (adjusted per agent by its update time), and its evaluation steps at that cost less the
+    update's (at least a quarter of it); scaled by what finished runs took against their estimates."""
+    seconds_per_agent_step: float
+    startup_s: float
+    update_s: dict           # agent -> seconds of one update at its batch size
+    reference: str
+    ratios: list = field(default_factory=list)
+
+    def predict(self, cell, cfg) -> float:
+        ar = int(cfg.action_repeat)
+        train_steps = int(cfg.env_steps) // ar
+        evals = int(cfg.env_steps) // int(cfg.train.eval_every_env_steps) + int(cfg.train.eval_at_start)
+        eval_steps = evals * int(cfg.train.eval_episodes) * (EPISODE_ENV_STEPS // ar)
+        updates = max(0, train_steps - int(cfg.train.warmup_agent_steps))
+        ref = self.update_s[self.reference]
+        step = max(self.seconds_per_agent_step, 1e-6)
+        eval_step = max(step - ref, 0.25 * step)
+        delta = self.update_s.get(cell.agent, ref) - ref
+        return self.startup_s + train_steps * step + updates * delta + eval_steps * eval_step
+
+    def estimate(self, cell, cfg) -> float:
+        scale = max(statistics.median(self.ratios), 0.5) if self.ratios else SAFETY
+        return self.predict(cell, cfg) * scale
+
+
+def stop(proc: subprocess.Popen, grace: float = 20.0) -> None:
+    """SIGINT first: ccfdm.train records status interrupted; then kill."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def run_queue(queue, slots: int, cores: list[int], device: str, levers: list[str], estimator: Estimator,
+              stop_at: float, work: Path, log=print) -> dict:
+    from sweeps.common import compose_run, read_run
+
+    pending = list(queue)
+    running: list[Run] = []
+    finished, failed, stopped = [], [], []
+    configs = {}
+
+    def cfg_of(cell):
+        if cell.key not in configs:
+            configs[cell.key] = compose_run(list(cell.overrides))
+        return configs[cell.key]
+
+    free = list(cores[:slots])
+    while pending or running:
+        now = time.time()
+        for r in list(running):
+            if r.proc.poll() is None:
+                continue
+            running.remove(r)
+            free.append(r.core)
+            took = now - r.started
+            run = read_run(Path(r.cell.run_dir))
+            if r.proc.returncode == 0 and run is not None and run.status == "finished":
+                finished.append((r, took))
+                estimator.ratios.append(took / max(estimator.predict(r.cell, cfg_of(r.cell)), 1e-6))
+                log(f"[window] finished {r.cell.run_dir} in {took:.0f} s (estimate {r.estimate_s:.0f} s)")
+            else:
+                failed.append((r, took))
+                log(f"[window] {r.cell.run_dir}: exit {r.proc.returncode}, status {run.status if run else None}")
+        if time.time() >= stop_at:
+            for r in running:
+                stop(r.proc)
+                stopped.append(r.cell.run_dir)
+                log(f"[window] deadline: stopped {r.cell.run_dir}")
+            running.clear()
+            break
+        while free and pending:
+            fits = next((q for q in pending if time.time() + estimator.estimate(q[0], cfg_of(q[0])) <= stop_at), None)
+            if fits is None:
+                break
+            pending.remove(fits)
+            cell, extra = fits
+            core = free.pop(0)
+            estimate_s = estimator.estimate(cell, cfg_of(cell))
+            (work / "logs").mkdir(parents=True, exist_ok=True)
+            proc = start_train([*cell.overrides, f"device={device}", *levers], core, work,
+                               work / "logs" / (cell.run_dir.replace("/", "_") + ".log"))
+            running.append(Run(cell, extra, core, proc, time.time(), estimate_s))
+            log(f"[window] started {cell.run_dir} on core {core} (estimate {estimate_s:.0f} s)")
+        if not running:
+            break  # nothing runs and nothing left fits before the deadline
+        time.sleep(0.5)
+    not_started = [c.run_dir for c, _ in pending]
+    return {"finished": finished, "failed": failed, "stopped": stopped, "not_started": not_started}
+
+
+# ---- 4. pack ---------------------------------------------------------------------------------------
+def record_files(run_dir: Path, target_rel: str, provenance: dict, work: Path) -> dict[str, bytes]:
+    """The run's records as the project will hold them: paths relative to the project (the scratch folder's,
+    e.g. of the conv-compute cache, named as such), the window's provenance in meta.json."""
+    from sweeps.campaign import RECORD_FILES, portable
+
+    files = {}
+    for name in RECORD_FILES:
+        src = run_dir / name
+        if src.exists():
+            text = portable(src.read_text(), run_dir, target_rel).replace(str(work), "<window scratch>")
+            if name == "meta.json":
+                meta = json.loads(text)
+                meta["window"] = provenance
+                text = json.dumps(meta, indent=2, default=str) + "\n"
+            files[f"{target_rel.removeprefix('results/')}/{name}"] = text.encode()
+    return files
+
+
+def _tar_bytes(members: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        for name, data in sorted(members.items()):
+            info = tarfile.TarInfo(name)
+            info.size, info.mtime, info.mode = len(data), int(time.time()), 0o644
+            tar.addfile(info, io.BytesIO(data))
+    return buf.getvalue()
+
+
+def pack(runs: list[dict[str, bytes]], window: dict, out: Path, max_bytes: int = ARCHIVE_MAX_BYTES,
+         max_files: int = ARCHIVE_MAX_FILES) -> list[Path]:
+    """Runs (each a {path: bytes} of its records) into as few tar.gz archives as fit `max_bytes` each, every
+    archive with window.json; raises WindowError when they need more than `max_files` archives."""
+    header = json.dumps(window, indent=1, default=str).encode()
+    groups: list[list[dict]] = []
+    for run in runs:
+        if len(_tar_bytes({"window.json": header, **run})) > max_bytes:
+            raise WindowError(f"pack: the records of {next(iter(run))} alone exceed {max_bytes} bytes")
+        if groups and len(_tar_bytes({"window.json": header, **{k: v for r in groups[-1] + [run] for k, v in r.items()}})) <= max_bytes:
+            groups[-1].append(run)
+        else:
+            groups.append([run])
+    if len(groups) > max_files:
+        raise WindowError(f"pack: {len(runs)} runs need {len(groups)} archives of {max_bytes} bytes, over {max_files}")
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for k, group in enumerate(groups or [[]], 1):
+        path = out / f"records-{k}.tar.gz"
+        path.write_bytes(_tar_bytes({"window.json": header, **{n: d for r in group for n, d in r.items()}}))
+        paths.append(path)
+    (out / "window.json").write_bytes(header)
+    return paths
+
+
+# ---- the window --------------------------------------------------------------------------------------
+def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, work: Path | None = None,
+           log=print) -> dict:
+    start = time.time()
+    deadline = start + minutes * 60
+    pack_reserve = 10 if tiny else 30
+    stop_at = deadline - pack_reserve
+    out = Path(out).resolve()
+    if out.exists() and any(out.iterdir()):
+        raise WindowError(f"--out: {out} is not empty (a window writes its archives into an empty folder)")
+    work = Path(work or tempfile.mkdtemp(prefix="ccfdm-window-")).resolve()
+    if work == out or out in work.parents:
+        raise WindowError("--work: the scratch folder (checkpoints, replay) must lie outside --out")
+    os.environ["CCFDM_CACHE"] = str(work / "cache")  # the bench's conv-compute choices, shared with the runs
+    pre = preflight(device, tiny)
+    queue = window_queue(work / "runs", tiny)
+    if not queue:
+        raise WindowError("queue: every cell of the window's queue already has a finished run in results/runs")
+    log(f"[window] preflight: {pre['device']} {pre['gpu'] or ''} driver {pre['driver']} | GL {pre['gl_renderer']} | "
+        f"torch {pre['versions']['torch']} ({pre['seconds']} s)")
+    import torch
+
+    dev = torch.device(pre["device"])
+    cores = pre["cpu_cores"]
+    if dev.type == "cpu":
+        torch.set_num_threads(1)  # as the runs: one thread each
+    agents = list(dict.fromkeys(c.agent for c, _ in queue))
+    first_cell, first_extra = queue[0]
+    from sweeps.common import compose_run
+
+    first_cfg = compose_run(list(first_cell.overrides))
+    t = time.perf_counter()
+    batch_sizes = [8] if tiny else [128, 512]
+    bench = {"update_s": bench_updates(agents, batch_sizes, dev, repeats=1 if tiny else 5)}
+    from ccfdm.bench import bench_render
+
+    bench["render"] = bench_render(10 if tiny else 200)
+    if dev.type == "cuda":
+        updates_per_run = int(first_cfg.env_steps) // int(first_cfg.action_repeat) - int(first_cfg.train.warmup_agent_steps)
+        levers = try_levers(first_cell.agent, int(first_cfg.agent.batch_size), dev, updates_per_run, repeats=10)
+    else:
+        levers = {name: {"on": False, "tried": False, "why": "CUDA levers: not on a CPU"}
+                  for name in ("tf32", "compile", "cuda_graphs")}
+    overrides = lever_overrides(levers)
+    levels = [n for n in CONCURRENCY_LEVELS if n <= len(cores)]
+    first_overrides = [o for o in first_cell.overrides if not o.startswith("run_dir=")]
+    bench["concurrency"] = bench_concurrency([*first_overrides, f"device={pre['device']}", *overrides],
+                                             levels, cores, work, seconds=4 if tiny else 12,
+                                             startup_limit=120 if tiny else 180)
+    by_level = bench["concurrency"]["levels"]
+    slots = max(by_level, key=lambda n: by_level[n]["env_steps_per_s"])
+    bench["seconds"] = round(time.perf_counter() - t, 1)
+    log(f"[window] bench ({bench['seconds']} s): env steps/s by concurrent runs "
+        f"{ {n: v['env_steps_per_s'] for n, v in by_level.items()} } -> {slots} at once; levers "
+        f"{ {k: v['on'] for k, v in levers.items()} }")
+
+    def agent_update_s(agent):
+        from ccfdm.cfg import compose
+
+        b = int(compose([f"agent={agent}"]).agent.batch_size)
+        nearest = min(batch_sizes, key=lambda x: abs(x - b))
+        return bench["update_s"][f"{agent}@{nearest}"]
+
+    estimator = Estimator(
+        seconds_per_agent_step=int(first_cfg.action_repeat) / max(by_level[slots]["per_run"], 1e-6),
+        startup_s=bench["concurrency"]["startup_s"],
+        update_s={a: agent_update_s(a) for a in agents}, reference=first_cell.agent)
+    outcome = run_queue(queue, slots, cores, pre["device"], overrides, estimator, stop_at, work, log=log)
+
+    provenance = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(start)), "minutes": minutes,
+                  "tiny": tiny, "device": pre["device"], "gpu": pre["gpu"], "driver": pre["driver"],
+                  "cuda": pre["cuda"], "gl_renderer": pre["gl_renderer"], "versions": pre["versions"],
+                  "speed_levers": {k: v["on"] for k, v in levers.items()}, "concurrent_runs": slots}
+    packed = []
+    for r, took in outcome["finished"]:
+        rel = Path(r.cell.run_dir).relative_to(work / "runs")
+        packed.append(record_files(Path(r.cell.run_dir), f"results/runs/{rel}",
+                                   {**provenance, "core": r.core, "extra_overrides": r.extra,
+                                    "run_seconds": round(took, 1)}, work))
+    summary = {**provenance, "preflight": pre, "bench": bench, "levers": levers,
+               "finished": [str(Path(r.cell.run_dir).relative_to(work / "runs")) for r, _ in outcome["finished"]],
+               "failed": [str(Path(r.cell.run_dir).relative_to(work / "runs")) for r, _ in outcome["failed"]],
+               "stopped_at_deadline": [str(Path(p).relative_to(work / "runs")) for p in outcome["stopped"]],
+               "not_started": len(outcome["not_started"]), "work": str(work),
+               "wall_s": round(time.time() - start, 1)}
+    archives = pack(packed, summary, out)
+    summary["archives"] = [p.name for p in archives]
+    (out / "window.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    log(f"[window] {len(packed)} finished runs in {', '.join(str(p) for p in archives)}; "
+        f"{len(outcome['stopped'])} stopped at the deadline, {len(outcome['not_started'])} not started "
+        f"({summary['wall_s']} s of {minutes * 60:.0f})")
+    return summary
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--minutes", type=float, required=True, help="the window's length, everything included")
+    p.add_argument("--out", type=Path, required=True, help="an empty folder for the archives (at most 8 files)")
+    p.add_argument("--device", default="auto", help="auto (the GPU; cpu with --tiny), cuda[:n] or cpu")
+    p.add_argument("--tiny", action="store_true", help="the CPU path end to end: tiny runs, same archives")
+    p.add_argument("--work", type=Path, default=None, help="scratch for the runs' checkpoints (default: a temp dir)")
+    p.add_argument("--keep-work", action="store_true", help="leave the scratch folder (checkpoints, logs) behind")
+    args = p.parse_args(argv)
+    if not args.minutes > 0:
+        print(f"error: --minutes: must be > 0, got {args.minutes}", file=sys.stderr)
+        return 2
+    try:
+        summary = window(args.minutes, args.out, args.device, args.tiny, args.work)
+    except WindowError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not args.keep_work:
+        shutil.rmtree(summary["work"], ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
