@@ -85,6 +85,23 @@ wheelhouse: $(STAMP)
 clean-venv:
 	rm -rf $(VENV)
 
+# ---- GPU windows ----
+# make device-bundle   the offline folder for a GPU machine or cluster node without network (<= 40 MiB, git-ignored):
+#                      Python 3.12 wheels of what a CUDA torch image lacks, the GL loader debs, setup.sh; prints its path last
+# make gpu-window MINUTES=8 OUT=<dir> [TINY=1] [DEVICE=cuda:0] [WORK=<scratch dir>]
+#                      preflight, bench, as many runs at once as the bench found fastest until the deadline, records
+#                      packed into OUT (<= 8 files); then, here: python -m sweeps.import_records OUT/records-*.tar.gz
+.PHONY: device-bundle gpu-window
+device-bundle: $(STAMP)
+	@$(PY) -m sweeps.device_bundle --out device-bundle
+
+# The machine of a window has no .venv: there, the image's python3 with the bundle on PYTHONPATH (setup.sh).
+WINDOW_PYTHON ?= $(if $(wildcard $(PY)),$(PY),python3)
+gpu-window:
+	@test -n "$(MINUTES)" -a -n "$(OUT)" || { echo "usage: make gpu-window MINUTES=<n> OUT=<dir> [TINY=1] [DEVICE=cuda:0] [WORK=dir]" >&2; exit 2; }
+	$(WINDOW_PYTHON) -m sweeps.gpu_window --minutes $(MINUTES) --out '$(OUT)' $(if $(TINY),--tiny) \
+		$(if $(DEVICE),--device $(DEVICE)) $(if $(WORK),--work '$(WORK)')
+
 # ---- sweeps ----
 # make reproduce [TASKS=a,b] [METHODS=ccfdm,curl] [SEEDS=1-5] [BUDGET=500000] [JOBS=2] [LAUNCH_ARGS=...]
 #   runs the cells of sweeps/paper_grid.yaml with no finished run (resuming partial ones), then `make table`.

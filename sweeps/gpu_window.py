@@ -90,16 +90,19 @@ def preflight(device_name: str, tiny: bool) -> dict:
                           "(--tiny runs the CPU path)")
     if device_name == "cpu" and not tiny:
         raise WindowError("--device: no CUDA device here; a window trains on a GPU (--tiny runs the CPU path)")
-    gl = configure_gl()
-    env = DMCEnv("cartpole_swingup", action_repeat=8, seed=0, image_size=84)
-    env.reset()
+    fix = ("unpack the GL loaders first (source device-bundle/setup.sh, or apt-get install libegl1 libglvnd0 "
+           "libopengl0 libgl1 libglx0), export MUJOCO_GL=egl, and where the driver lives in /usr/local/nvidia export "
+           "__EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json")
+    try:
+        gl = configure_gl()
+        env = DMCEnv("cartpole_swingup", action_repeat=8, seed=0, image_size=84)
+        env.reset()
+    except Exception as err:  # noqa: BLE001  (any GL failure is the same advice)
+        raise WindowError(f"preflight: dm_control cannot render ({type(err).__name__}: {str(err)[:200]}); {fix}") from None
     renderer = gl_renderer_string(env.physics)
     if device_name.startswith("cuda") and any(s in renderer.lower() for s in SOFTWARE_RENDERERS):
-        raise WindowError(
-            f"preflight: dm_control renders with {renderer!r} (MUJOCO_GL={gl}), not the NVIDIA driver: unpack the GL "
-            "loaders first (source device-bundle/setup.sh, or apt-get install libegl1 libglvnd0 libopengl0 libgl1 "
-            "libglx0), export MUJOCO_GL=egl, and where the driver lives in /usr/local/nvidia export "
-            "__EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json")
+        raise WindowError(f"preflight: dm_control renders with {renderer!r} (MUJOCO_GL={gl}), not the NVIDIA "
+                          f"driver: {fix}")
     cuda = device_name.startswith("cuda")
     return {"device": device_name, "gpu": torch.cuda.get_device_name(0) if cuda else None,
             "driver": nvidia_driver() if cuda else None, "cuda": torch.version.cuda if cuda else None,
@@ -298,12 +301,15 @@ class Estimator:
         return self.predict(cell, cfg) * scale
 
 
-def stop(proc: subprocess.Popen, grace: float = 20.0) -> None:
-    """SIGINT first: ccfdm.train records status interrupted; then kill."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+def stop_all(procs: list[subprocess.Popen], grace: float = 10.0) -> None:
+    """SIGINT to all first (ccfdm.train records status interrupted), then kill what is left after `grace`."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    end = time.time() + grace
+    for proc in procs:
         try:
-            proc.wait(grace)
+            proc.wait(max(0.0, end - time.time()))
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
@@ -318,51 +324,54 @@ def run_queue(queue, slots: int, cores: list[int], device: str, levers: list[str
     finished, failed, stopped = [], [], []
     configs = {}
 
-    def cfg_of(cell):
-        if cell.key not in configs:
-            configs[cell.key] = compose_run(list(cell.overrides))
-        return configs[cell.key]
+    def cfg_of(cell):  # what an estimate reads is the same for every seed of a task and method
+        if (cell.task, cell.method) not in configs:
+            configs[cell.task, cell.method] = compose_run(list(cell.overrides))
+        return configs[cell.task, cell.method]
 
     free = list(cores[:slots])
-    while pending or running:
-        now = time.time()
-        for r in list(running):
-            if r.proc.poll() is None:
-                continue
-            running.remove(r)
-            free.append(r.core)
-            took = now - r.started
-            run = read_run(Path(r.cell.run_dir))
-            if r.proc.returncode == 0 and run is not None and run.status == "finished":
-                finished.append((r, took))
-                estimator.ratios.append(took / max(estimator.predict(r.cell, cfg_of(r.cell)), 1e-6))
-                log(f"[window] finished {r.cell.run_dir} in {took:.0f} s (estimate {r.estimate_s:.0f} s)")
-            else:
-                failed.append((r, took))
-                log(f"[window] {r.cell.run_dir}: exit {r.proc.returncode}, status {run.status if run else None}")
-        if time.time() >= stop_at:
-            for r in running:
-                stop(r.proc)
-                stopped.append(r.cell.run_dir)
-                log(f"[window] deadline: stopped {r.cell.run_dir}")
-            running.clear()
-            break
-        while free and pending:
-            fits = next((q for q in pending if time.time() + estimator.estimate(q[0], cfg_of(q[0])) <= stop_at), None)
-            if fits is None:
+    try:
+        while pending or running:
+            now = time.time()
+            for r in list(running):
+                if r.proc.poll() is None:
+                    continue
+                running.remove(r)
+                free.append(r.core)
+                took = now - r.started
+                run = read_run(Path(r.cell.run_dir))
+                if r.proc.returncode == 0 and run is not None and run.status == "finished":
+                    finished.append((r, took))
+                    estimator.ratios.append(took / max(estimator.predict(r.cell, cfg_of(r.cell)), 1e-6))
+                    log(f"[window] finished {r.cell.run_dir} in {took:.0f} s (estimate {r.estimate_s:.0f} s)")
+                else:
+                    failed.append((r, took))
+                    log(f"[window] {r.cell.run_dir}: exit {r.proc.returncode}, status {run.status if run else None}")
+            if time.time() >= stop_at:
+                stop_all([r.proc for r in running])
+                for r in running:
+                    stopped.append(r.cell.run_dir)
+                    log(f"[window] deadline: stopped {r.cell.run_dir}")
+                running.clear()
                 break
-            pending.remove(fits)
-            cell, extra = fits
-            core = free.pop(0)
-            estimate_s = estimator.estimate(cell, cfg_of(cell))
-            (work / "logs").mkdir(parents=True, exist_ok=True)
-            proc = start_train([*cell.overrides, f"device={device}", *levers], core, work,
-                               work / "logs" / (cell.run_dir.replace("/", "_") + ".log"))
-            running.append(Run(cell, extra, core, proc, time.time(), estimate_s))
-            log(f"[window] started {cell.run_dir} on core {core} (estimate {estimate_s:.0f} s)")
-        if not running:
-            break  # nothing runs and nothing left fits before the deadline
-        time.sleep(0.5)
+            while free and pending:
+                fits = next((q for q in pending if time.time() + estimator.estimate(q[0], cfg_of(q[0])) <= stop_at), None)
+                if fits is None:
+                    break
+                pending.remove(fits)
+                cell, extra = fits
+                core = free.pop(0)
+                estimate_s = estimator.estimate(cell, cfg_of(cell))
+                (work / "logs").mkdir(parents=True, exist_ok=True)
+                proc = start_train([*cell.overrides, f"device={device}", *levers], core, work,
+                                   work / "logs" / (cell.run_dir.replace("/", "_") + ".log"))
+                running.append(Run(cell, extra, core, proc, time.time(), estimate_s))
+                log(f"[window] started {cell.run_dir} on core {core} (estimate {estimate_s:.0f} s)")
+            if not running:
+                break  # nothing runs and nothing left fits before the deadline
+            time.sleep(0.5)
+    finally:  # an error or ^C of the window stops its runs too
+        stop_all([r.proc for r in running])
     not_started = [c.run_dir for c, _ in pending]
     return {"finished": finished, "failed": failed, "stopped": stopped, "not_started": not_started}
 
@@ -468,7 +477,7 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
     levels = [n for n in CONCURRENCY_LEVELS if n <= len(cores)]
     first_overrides = [o for o in first_cell.overrides if not o.startswith("run_dir=")]
     bench["concurrency"] = bench_concurrency([*first_overrides, f"device={pre['device']}", *overrides],
-                                             levels, cores, work, seconds=4 if tiny else 12,
+                                             levels, cores, work, seconds=4 if tiny else 8,
                                              startup_limit=120 if tiny else 180)
     by_level = bench["concurrency"]["levels"]
     slots = max(by_level, key=lambda n: by_level[n]["env_steps_per_s"])
