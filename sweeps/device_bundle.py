@@ -427,7 +427,7 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 1
     manifest = json.loads((out / "manifest.json").read_text())
-    print(f"{len(manifest['files'])} files, {bundle_size(out) / 2**20:.1f} MiB; tasks kept: {len(manifest['tasks_kept'])}, "
+    print(f"{len(manifest['files']) + 1} files (manifest.json included), {bundle_size(out) / 2**20:.1f} MiB; tasks kept: {len(manifest['tasks_kept'])}, "
           f"left out: {', '.join(manifest['tasks_left_out']) or 'none'}")
     print(out)
     return 0

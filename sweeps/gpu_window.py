@@ -10,8 +10,8 @@
    (real `ccfdm.train` processes, paused and resumed with SIGSTOP / SIGCONT, so they start only once).
 3. Runs from the queue (sweeps/gpu_window.yaml, table order; cells already finished in results/runs are
    skipped) as many at once as the bench found fastest, each a `ccfdm.train` process pinned to its own core
-   with one thread. A run starts only if its estimate ends before the deadline; at the deadline the rest
-   are stopped (they record status interrupted).
+   with one thread. A run starts only if its estimate ends before the deadline (where the next cell in table
+   order would not, a later, shorter one may); at the deadline the rest are stopped (status interrupted).
 4. The finished runs' records (config.yaml, meta.json, eval.csv, train.csv) with the window's provenance,
    paths relative to the project, packed into at most 7 archives of at most 16 MiB each, plus window.json:
    <out>/records-<k>.tar.gz. `python -m sweeps.import_records <archive>` lands them in results/runs.
@@ -173,7 +173,7 @@ def try_levers(agent: str, batch_size: int, device, updates_per_run: int, repeat
     try:
         compiled, compile_s = timed(keep_tf32, True)
         saving = (base - compiled) * updates_per_run
-        out["compile"] = {"on": saving > 1.2 * compile_s, "tried": True, "update_s_off": round(base, 5),
+        out["compile"] = {"on": compiled < 0.95 * base and saving > 1.2 * compile_s, "tried": True, "update_s_off": round(base, 5),
                           "update_s_on": round(compiled, 5), "compile_s": round(compile_s, 1),
                           "saving_per_run_s": round(saving, 1)}
     except Exception as err:  # noqa: BLE001  (a lever that fails is left off, and the window goes on)
@@ -477,7 +477,7 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
     levels = [n for n in CONCURRENCY_LEVELS if n <= len(cores)]
     first_overrides = [o for o in first_cell.overrides if not o.startswith("run_dir=")]
     bench["concurrency"] = bench_concurrency([*first_overrides, f"device={pre['device']}", *overrides],
-                                             levels, cores, work, seconds=4 if tiny else 8,
+                                             levels, cores, work, seconds=3 if tiny else 8,
                                              startup_limit=120 if tiny else 180)
     by_level = bench["concurrency"]["levels"]
     slots = max(by_level, key=lambda n: by_level[n]["env_steps_per_s"])

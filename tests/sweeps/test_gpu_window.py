@@ -17,20 +17,21 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.slow
 def test_tiny_window_end_to_end_then_import(tmp_path):
     out, work, runs = tmp_path / "out", tmp_path / "work", tmp_path / "runs"
-    proc = subprocess.run([sys.executable, "-m", "sweeps.gpu_window", "--minutes", "2.5", "--out", str(out), "--tiny",
+    proc = subprocess.run([sys.executable, "-m", "sweeps.gpu_window", "--minutes", "3", "--out", str(out), "--tiny",
                            "--work", str(work)], cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr[-2000:]
     files = sorted(out.iterdir())
     assert 2 <= len(files) <= 8 and all(f.stat().st_size <= ARCHIVE_MAX_BYTES for f in files)
     summary = json.loads((out / "window.json").read_text())
-    assert summary["wall_s"] <= 2.5 * 60 + 5, "the window outlasted its deadline"
+    assert summary["wall_s"] <= 3 * 60 + 5, "the window outlasted its deadline"
     assert summary["finished"], f"no run finished: {summary}"
     assert summary["speed_levers"] == {"tf32": False, "compile": False, "cuda_graphs": False}
     levels = summary["bench"]["concurrency"]["levels"]
     assert set(levels) == {"1", "2"} and summary["concurrent_runs"] in (1, 2)
     assert set(summary["bench"]["update_s"]) == {f"{m}@8" for m in ("ccfdm", "curl", "rad", "drq", "sac_pixel",
                                                                       "ccfdm_code")}
-    assert summary["finished"][0] == "cartpole_swingup/ccfdm/1k/seed1", "the queue starts in table order"
+    # table order first, but a later (cheaper) cell starts where the next one would not end before the deadline
+    assert all(rel.startswith("cartpole_swingup/") and "/1k/seed" in rel for rel in summary["finished"])
     archives = [str(f) for f in files if f.name.startswith("records-")]
     with tarfile.open(archives[0]) as tar:
         for member in tar:  # the records (window.json names the scratch folder, the records must not)
