@@ -104,7 +104,7 @@ def preflight(device_name: str, tiny: bool) -> dict:
         raise WindowError(f"preflight: dm_control renders with {renderer!r} (MUJOCO_GL={gl}), not the NVIDIA "
                           f"driver: {fix}")
     cuda = device_name.startswith("cuda")
-    return {"device": device_name, "gpu": torch.cuda.get_device_name(0) if cuda else None,
+    return {"device": device_name, "gpu": torch.cuda.get_device_name(torch.device(device_name)) if cuda else None,
             "driver": nvidia_driver() if cuda else None, "cuda": torch.version.cuda if cuda else None,
             "gl_backend": gl, "gl_renderer": renderer, "versions": library_versions(),
             "cpu_cores": sorted(os.sched_getaffinity(0)), "seconds": round(time.perf_counter() - t, 1)}
@@ -457,7 +457,7 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
     if dev.type == "cpu":
         torch.set_num_threads(1)  # as the runs: one thread each
     agents = list(dict.fromkeys(c.agent for c, _ in queue))
-    first_cell, first_extra = queue[0]
+    first_cell = queue[0][0]
     from sweeps.common import compose_run
 
     first_cfg = compose_run(list(first_cell.overrides))
