@@ -60,13 +60,12 @@ test-cluster: $(STAMP)
 	[ $$rc = 0 ] || exit $$rc; \
 	CCFDM_CLUSTER_TESTS=1 $(PY) -m pytest -q tests/sweeps/cluster
 
-# A real short run (sac_pixel, cartpole_swingup, small batch): about 4.5 minutes on 2 CPU cores. It lands
-# outside results/runs/ so that it never enters the table or the curves.
+# A real short run of a pixel agent: sac_pixel on cartpole_swingup under the tiny profile (batch 8, 56-pixel
+# frames), 12k env steps. It lands outside results/runs/ so that it never enters the table or the curves.
 RUN_DIR ?= results/smoke/sac_pixel-cartpole_swingup-$(shell date +%Y%m%d-%H%M%S)
 smoke: $(STAMP)
-	$(PY) -m ccfdm.train agent=sac_pixel task=cartpole_swingup seed=1 env_steps=12000 \
-		agent.batch_size=32 train.warmup_agent_steps=250 train.eval_every_env_steps=4000 \
-		train.eval_episodes=3 train.checkpoint_every_env_steps=4000 train.log_every_updates=100 \
+	$(PY) -m ccfdm.train profile=tiny agent=sac_pixel task=cartpole_swingup seed=1 env_steps=12000 \
+		train.eval_every_env_steps=4000 train.eval_episodes=3 train.checkpoint_every_env_steps=4000 \
 		run_dir=$(RUN_DIR)
 
 # A first real result in a few minutes (2 min 46 s measured on 2 cores): SAC-state learns cartpole swing-up within 10k env steps; the
@@ -152,8 +151,9 @@ tune: $(STAMP)
 # ---- results campaign ----
 # make campaign [STORE=dir]         harvest finished runs, then start (or resume) the background worker
 # make campaign-status [STORE=dir]  per run: status, env step, last evaluation, speed, ETA; machine load
+# make campaign-stop [STORE=dir]    the running run checkpoints at its next episode end, then the worker exits
 # make campaign-harvest [STORE=dir] copy finished runs' records into results/runs, then table and curves
-.PHONY: campaign campaign-status campaign-harvest
+.PHONY: campaign campaign-status campaign-stop campaign-harvest
 CAMPAIGN = $(PY) -m sweeps.campaign $(1) $(if $(STORE),--store '$(STORE)')
 campaign: $(STAMP)
 	@$(MAKE) --no-print-directory campaign-harvest
@@ -161,6 +161,9 @@ campaign: $(STAMP)
 
 campaign-status: $(STAMP)
 	@$(call CAMPAIGN,status)
+
+campaign-stop: $(STAMP)
+	@$(call CAMPAIGN,stop)
 
 campaign-harvest: $(STAMP)
 	$(call CAMPAIGN,harvest)

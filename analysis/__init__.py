@@ -1,10 +1,13 @@
 """Tables and figures regenerated from run records (`make table`, `make curves`).
 
 This package reads only files (run directories, shipped reference CSVs) and never imports torch
-or any agent code, so it runs on any machine with pandas, numpy, scipy and matplotlib.
+or any agent code, so it runs on any machine with pandas, numpy, scipy and matplotlib. From the
+harness it takes the facts it shares with training, all standard-library modules: the protocol's
+tasks and budgets, the agent registry and the run-record reader.
 
 Modules:
     runs      load our run directories into one tidy DataFrame, with validation and skip reasons
+    collect   what the table and the figures read (runs, published curves, the paper's numbers), once
     external  import published learning curves in the DrQ-v2 CSV format
     stats     IQM, stratified bootstrap CIs, probability of improvement (Agarwal et al. 2021)
     table     `python -m analysis.table`: Table 1 (md, tex, csv) and interval estimates
@@ -13,23 +16,18 @@ Modules:
 
 from pathlib import Path
 
-# The paper's Table 1, in the paper's row order.
-TASKS = (
-    "finger_spin",
-    "cartpole_swingup",
-    "reacher_easy",
-    "cheetah_run",
-    "walker_walk",
-    "ball_in_cup_catch",
-)
-# Table 1 shows 500k first, then 100k (as in the paper and in CURL's Table 1).
-BUDGETS = (500_000, 100_000)
+from ccfdm.harness.protocol import PAPER_TASKS, TABLE_BUDGETS
+from ccfdm.harness.registry import FOCUS_AGENT, agent_names
+
+# The paper's six tasks in its row order, and the table's budgets: the protocol's facts.
+TASKS = PAPER_TASKS
+BUDGETS = TABLE_BUDGETS
 
 # Method labels of our harness that always get a column (a column with no run says "no run",
 # which is the point: it shows what is left to reproduce). Labels found in runs are added after.
-DEFAULT_METHODS = ("ccfdm", "ccfdm_code", "curl", "rad", "drq", "sac_pixel", "sac_state")
+DEFAULT_METHODS = tuple(agent_names())  # the registry
 # The method whose probability of improvement over the others is reported.
-FOCUS_METHOD = "ccfdm"
+FOCUS_METHOD = FOCUS_AGENT
 
 # Columns of the paper's own numbers (results/reference/paper_table1.csv), in the paper's order.
 PAPER_METHODS = ("CCFDM", "DrQ", "SAC-CURL", "PlaNet", "SAC-AE", "SLAC", "SAC-Pixel", "SAC-State")
@@ -44,11 +42,6 @@ def reference_dir() -> Path:
     if here.is_dir():
         return here
     return Path(__file__).resolve().parents[1] / "results" / "reference"
-
-
-def budget_label(env_steps: int) -> str:
-    """500000 -> '500k' (0 -> '0')."""
-    return f"{env_steps // 1000}k" if env_steps and env_steps % 1000 == 0 else str(env_steps)
 
 
 def add_input_options(parser, out_help: str) -> None:

@@ -23,11 +23,12 @@ import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from analysis import (BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_options, budget_label,  # noqa: E402
-                      check_input_options, reference_dir)
-from analysis import stats  # noqa: E402
+from analysis import (BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_options,  # noqa: E402
+                      check_input_options)
+from analysis import stats
+from ccfdm.harness.protocol import budget_label  # noqa: E402
 from analysis.runs import curve_points  # noqa: E402
-from analysis.table import collect_and_report  # noqa: E402
+from analysis.collect import collect_and_report  # noqa: E402
 
 PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
 

@@ -9,11 +9,12 @@ Writes results/generalization.md, results/generalization.csv and results/figures
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from ccfdm.harness.records import META_NAME, read_meta
 
 COLUMNS = ["task", "method", "setting", "mean", "std", "n_seeds", "ratio_to_clean", "checkpoint_env_step",
            "suite_version"]
@@ -25,9 +26,8 @@ def load(roots: list[Path]) -> tuple[pd.DataFrame, list[str]]:
     rows, skipped = [], []
     for root in roots:
         for path in sorted(Path(root).rglob("generalization.csv")) if Path(root).is_dir() else []:
-            meta_path = path.with_name("meta.json")
             try:
-                meta = json.loads(meta_path.read_text())
+                meta = read_meta(path.with_name(META_NAME))
                 frame = pd.read_csv(path)
                 frame["mean_return"] = frame["mean_return"].astype(float)
             except (OSError, ValueError, KeyError) as err:

@@ -10,17 +10,14 @@ path and the reason, and the table prints that list.
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-STATUSES = ("running", "finished", "failed", "pruned")
-EVAL_COLUMNS = ("env_step", "agent_step", "mean_return", "std_return", "episode_returns", "wall_time_s")
-NUMERIC_EVAL_COLUMNS = ("env_step", "agent_step", "mean_return", "std_return", "wall_time_s")
+from ccfdm.harness.records import (EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_meta, find_runs,  # noqa: F401
+                                   read_eval, read_meta, training_commits)
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [
@@ -31,10 +28,6 @@ RUN_COLUMNS = [
 EVAL_TIDY_COLUMNS = ["path", "task", "method", "seed", "budget", "status", "env_step", "score"]
 # Columns of the per-run scores used by the table, the intervals and Fig. 3.
 SCORE_COLUMNS = ["source", "method", "task", "seed", "env_steps", "read_at_env_step", "score", "origin"]
-
-
-class EvalFormatError(ValueError):
-    """An eval.csv that cannot be trusted (truncated, missing columns, non-numeric, duplicates)."""
 
 
 @dataclass
@@ -59,72 +52,11 @@ def display_path(path: Path) -> str:
 
 
 def read_eval_csv(path: Path) -> pd.DataFrame:
-    """Parse and validate one eval.csv; raise EvalFormatError naming the problem."""
-    try:
-        df = pd.read_csv(path, dtype={"episode_returns": str})
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
-        raise EvalFormatError(f"eval.csv unreadable: {str(err).strip()}") from None
-    missing = [c for c in EVAL_COLUMNS if c not in df.columns]
-    if missing:
-        raise EvalFormatError(f"eval.csv missing column(s): {', '.join(missing)}")
-    for col in NUMERIC_EVAL_COLUMNS:
-        values = pd.to_numeric(df[col], errors="coerce")
-        bad = values.isna() | ~np.isfinite(values.astype(float))
-        if bad.any():
-            # A truncated last line leaves the trailing columns empty, so it lands here.
-            row = int(np.flatnonzero(bad.to_numpy())[0]) + 2  # +2: header line, 1-based
-            raise EvalFormatError(f"eval.csv column '{col}' empty or non-numeric at line {row} (truncated?)")
-        df[col] = values.astype(float)
-    if (df["env_step"] != df["env_step"].round()).any():
-        raise EvalFormatError("eval.csv column 'env_step' has non-integer values")
+    """One eval.csv, validated by the suite's one reader (EvalFormatError naming the problem), as a DataFrame."""
+    rows = read_eval(path)
+    df = pd.DataFrame(rows, columns=EVAL_FIELDS)
     df["env_step"] = df["env_step"].astype(np.int64)
-    dup = df["env_step"][df["env_step"].duplicated()]
-    if len(dup):
-        raise EvalFormatError(f"eval.csv duplicate env_step rows: {sorted(set(dup.tolist()))}")
-    if not df["env_step"].is_monotonic_increasing:
-        raise EvalFormatError("eval.csv column 'env_step' is not increasing")
-    # The score is the mean over the evaluation episodes; check it agrees with the episodes.
-    for i, (text, mean) in enumerate(zip(df["episode_returns"], df["mean_return"])):
-        if not isinstance(text, str) or not text.strip():
-            raise EvalFormatError(f"eval.csv column 'episode_returns' empty at line {i + 2}")
-        try:
-            episodes = [float(v) for v in text.split(";")]
-        except ValueError:
-            raise EvalFormatError(f"eval.csv column 'episode_returns' non-numeric at line {i + 2}") from None
-        if not math.isclose(np.mean(episodes), mean, abs_tol=max(1.0, 1e-3 * abs(mean))):
-            raise EvalFormatError(
-                f"eval.csv line {i + 2}: mean_return {mean:g} != mean of episode_returns {np.mean(episodes):g}"
-            )
     return df
-
-
-def _read_meta(path: Path) -> dict:
-    """Parse and validate meta.json; raise ValueError naming the field."""
-    try:
-        meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"meta.json is not valid JSON: {err}") from None
-    if not isinstance(meta, dict):
-        raise ValueError("meta.json is not a JSON object")
-    for key, kind in (("task", str), ("method", str), ("seed", int), ("env_steps", int), ("status", str)):
-        if key not in meta or meta[key] is None:
-            raise ValueError(f"meta.json missing field '{key}'")
-        if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
-            raise ValueError(f"meta.json field '{key}' is not {kind.__name__}: {meta[key]!r}")
-    if meta["status"] not in STATUSES:
-        raise ValueError(f"meta.json field 'status' is {meta['status']!r}, expected one of {', '.join(STATUSES)}")
-    if meta["env_steps"] <= 0:
-        raise ValueError(f"meta.json field 'env_steps' must be positive: {meta['env_steps']}")
-    return meta
-
-
-def training_commits(meta: dict) -> str:
-    """The commits a run trained under, in order, ';'-joined (meta.json segments; else its one commit)."""
-    segments = meta.get("segments") or []
-    commits = [str(s.get("commit"))[:10] for s in segments if isinstance(s, dict) and s.get("commit")]
-    if not commits and meta.get("commit"):
-        commits = [str(meta["commit"])[:10]]
-    return ";".join(dict.fromkeys(commits))
 
 
 def load_runs(roots: list[Path]) -> RunSet:
@@ -139,18 +71,17 @@ def load_runs(roots: list[Path]) -> RunSet:
         root = Path(root)
         if not root.is_dir():
             continue
-        for eval_path in sorted(root.rglob("eval.csv")):
-            if not (eval_path.parent / "meta.json").is_file():
+        for eval_path in sorted(root.rglob(EVAL_NAME)):
+            if not (eval_path.parent / META_NAME).is_file():
                 skipped.append(Skipped(display_path(eval_path.parent), "eval.csv without meta.json"))
-        for meta_path in sorted(root.rglob("meta.json")):
-            run_dir = meta_path.parent
+        for run_dir in find_runs(root):
             where = display_path(run_dir)
             try:
-                meta = _read_meta(meta_path)
+                meta = check_meta(read_meta(run_dir / META_NAME))
             except ValueError as err:
                 skipped.append(Skipped(where, str(err)))
                 continue
-            eval_path = run_dir / "eval.csv"
+            eval_path = run_dir / EVAL_NAME
             if eval_path.is_file():
                 try:
                     ev = read_eval_csv(eval_path)

@@ -1,1 +1,1 @@
-"""Baselines, each a small delta on `ccfdm.sac.SACAgent`: SAC-pixel, SAC-state, RAD, CURL, DrQ."""
+"""Baselines, each a small delta on `ccfdm.harness.sac.SACAgent`: SAC-pixel, SAC-state, RAD, CURL, DrQ."""

@@ -10,8 +10,8 @@ the contrastive gradient steps it twice: `double_encoder_step: true` is that fai
 import torch
 import torch.nn as nn
 
-from ccfdm.losses import info_nce
-from ccfdm.sac import SACAgent
+from ccfdm.harness.losses import info_nce
+from ccfdm.harness.sac import SACAgent
 
 
 class CURLAgent(SACAgent):
@@ -32,7 +32,7 @@ class CURLAgent(SACAgent):
         with torch.no_grad():
             keys = self.critic_target.encoder(ctx.extra["obs_pos"])
         loss = info_nce(self.critic.encoder.head(conv), keys, self.W)
-        ctx.metrics["curl_loss"] = loss.detach()
+        ctx.metrics.update(curl_infonce=loss.detach(), aux_loss=loss.detach())  # names shared with CCFDM
         return loss
 
     def extra_state(self):

@@ -7,7 +7,7 @@ shift; tanh at the end of the encoder head; temperature lr 1e-3 with betas (0.9,
 averaging itself lives in the core (`num_target_augs`, `num_q_augs`).
 """
 
-from ccfdm.sac import SACAgent
+from ccfdm.harness.sac import SACAgent
 
 
 class DrQAgent(SACAgent):

@@ -4,7 +4,7 @@ Relative to the SAC core: nothing but the augmentation, an independent random 10
 obs and next_obs per sample (CURL without its contrastive loss). Settings in agent/rad.yaml.
 """
 
-from ccfdm.sac import SACAgent
+from ccfdm.harness.sac import SACAgent
 
 
 class RADAgent(SACAgent):

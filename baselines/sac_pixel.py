@@ -4,7 +4,7 @@ The paper's "SAC-Pixel" column. Relative to the SAC core: nothing but the settin
 `ccfdm/config/agent/sac_pixel.yaml` (84x84 frames rendered directly, augmentation none).
 """
 
-from ccfdm.sac import SACAgent
+from ccfdm.harness.sac import SACAgent
 
 
 class SACPixelAgent(SACAgent):

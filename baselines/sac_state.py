@@ -4,7 +4,7 @@ Relative to the SAC core: state observations (the flattened dm_control observati
 identity encoder and actor head, so both nets are the 1024x2 MLPs alone.
 """
 
-from ccfdm.sac import SACAgent
+from ccfdm.harness.sac import SACAgent
 
 
 class SACStateAgent(SACAgent):

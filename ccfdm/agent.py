@@ -22,9 +22,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ccfdm.losses import info_nce, similarity_logits
-from ccfdm.nets import mlp, weight_init
-from ccfdm.sac import SACAgent, UpdateContext
+from ccfdm.harness.losses import info_nce, similarity_logits
+from ccfdm.harness.nets import mlp, weight_init
+from ccfdm.harness.sac import SACAgent, UpdateContext
 
 SIMILARITIES = ("bilinear", "dot")
 FDM_INITS = ("orthogonal", "torch_default")
@@ -67,17 +67,17 @@ class CCFDMAgent(SACAgent):
         action_shape,
         device,
         *,
-        similarity: str = "bilinear",
-        fdm: bool = True,
-        curiosity: bool = True,
-        intrinsic_weight: float = 0.2,
-        intrinsic_decay: float = 2e-5,
-        curiosity_error: str = "l2",
-        curiosity_query: str = "online",
-        curl_weight: float = 0.0,
-        fdm_hidden_dim: int = 50,
-        fdm_hidden_layers: int = 2,
-        fdm_init: str = "orthogonal",
+        similarity: str,
+        fdm: bool,
+        curiosity: bool,
+        intrinsic_weight: float,
+        intrinsic_decay: float,
+        curiosity_error: str,
+        curiosity_query: str,
+        curl_weight: float,
+        fdm_hidden_dim: int,
+        fdm_hidden_layers: int,
+        fdm_init: str,
         **core,
     ):
         super().__init__(obs_shape, action_shape, device, **core)

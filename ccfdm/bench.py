@@ -21,13 +21,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ccfdm import compute as compute_lib
-from ccfdm.cfg import compose, instantiate_agent
-from ccfdm.nets import ConvCompute, ConvTrunk
-from ccfdm.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
-from ccfdm.replay import Batch, FixedBatchReplay, FrameReplay
+from ccfdm.harness import compute as compute_lib
+from ccfdm.harness.cfg import agent_names, compose, instantiate_agent
+from ccfdm.harness.nets import ConvCompute, ConvTrunk
+from ccfdm.harness.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
+from ccfdm.harness.replay import Batch, FixedBatchReplay, FrameReplay
 
-AGENTS = ["sac_pixel", "rad", "curl", "drq", "ccfdm", "ccfdm_code"]
+
+
+def pixel_agents() -> list[str]:
+    """The registry's agents that learn from pixels (what the update and encoder benches time)."""
+    return [a for a in agent_names() if compose([f"agent={a}"]).agent.obs_type == "pixels"]
 
 
 def sync(device):
@@ -189,7 +193,7 @@ def bench_reference(batch_size, device, n):
 
 
 def bench_render(frames: int):
-    from ccfdm.envs import DMCEnv, configure_gl, gl_renderer_string
+    from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 
     configure_gl()
     out, frames_by_shadow = {}, {}
@@ -242,15 +246,16 @@ def main(argv=None):
     p.add_argument("--device", default="auto")
     p.add_argument("--repeats", type=int, default=3, help="timed updates per measurement (median)")
     p.add_argument("--batch-sizes", default="128,512")
-    p.add_argument("--agents", default=",".join(AGENTS))
+    p.add_argument("--agents", default=None, help="comma-separated (default: every pixel agent of the registry)")
     p.add_argument("--render-frames", type=int, default=60)
     p.add_argument("--bf16", default="ccfdm", help="agents whose update is also timed in bf16 ('' skips)")
     p.add_argument("--e2e-agent-steps", type=int, default=300, help="0 skips the end-to-end run")
     p.add_argument("--out", default="results/bench")
     args = p.parse_args(argv)
-    from ccfdm.envs import configure_gl
-    from ccfdm.records import base_meta, now_iso
-    from ccfdm.train import resolve_device
+    from ccfdm.harness.envs import configure_gl
+    from ccfdm.harness.records import now_iso
+    from ccfdm.harness.runtime import base_meta
+    from ccfdm.harness.runtime import resolve_device
 
     configure_gl()
     device = resolve_device(args.device)
@@ -266,9 +271,10 @@ def main(argv=None):
     for row in result["conv"]["trunk"]:
         print(row, flush=True)
     print({"matmul_fp32_gflops": result["conv"]["matmul_fp32_gflops"]}, flush=True)
+    agents = args.agents.split(",") if args.agents else pixel_agents()
     result["updates"] = []
     for b in batch_sizes:
-        for name in args.agents.split(","):
+        for name in agents:
             row = bench_agent(name, b, device, args.repeats)
             print(row, flush=True)
             result["updates"].append(row)
@@ -276,7 +282,7 @@ def main(argv=None):
     if len(batch_sizes) > 1:
         lo, hi = min(batch_sizes), max(batch_sizes)
         result["update_ratio_batch_%d_over_%d" % (hi, lo)] = {
-            name: round(by[(name, hi)] / by[(name, lo)], 2) for name in args.agents.split(",")}
+            name: round(by[(name, hi)] / by[(name, lo)], 2) for name in agents}
         print(result["update_ratio_batch_%d_over_%d" % (hi, lo)], flush=True)
     if args.bf16:
         result["updates_bf16"] = [bench_agent(name, b, device, args.repeats, precision="bf16")

@@ -31,6 +31,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+
+from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
+from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
+from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run
+from ccfdm.harness.records import GENERALIZATION_NAMES, atomic_write_text, now_iso
+from ccfdm.harness.runtime import base_meta
+from ccfdm.harness.runtime import resolve_device
 
 SUITE_VERSION = 1
 CSV_FIELDS = ["setting", "episodes", "mean_return", "std_return", "episode_returns", "checkpoint_env_step",
@@ -100,7 +109,7 @@ class Perturber:
         return slice(int(m.tex_adr[i]), int(m.tex_adr[i]) + size)
 
     def _upload_textures(self) -> None:
-        import mujoco
+        import mujoco  # lazy: mujoco fixes its GL backend when imported, after configure_gl has chosen it
 
         contexts = self.physics.contexts  # created by the first render
         with contexts.gl.make_current() as ctx:
@@ -158,16 +167,11 @@ def parse_settings(text: str | None) -> list[str]:
 def evaluate(run_dir: Path, checkpoint: Path | None = None, settings: list[str] | None = None,
              episodes: int | None = None, device: str = "auto") -> list[dict]:
     """One row per setting (CSV_FIELDS); the run's own evaluation seeds and episode count by default."""
-    from ccfdm import cfg as config_lib
-    from ccfdm.envs import DMCEnv, configure_gl
-    from ccfdm.protocol import EVAL_SEED_OFFSET
-    from ccfdm.train import evaluate_policy, resolve_device
-    from ccfdm.view import ViewError, env_kwargs, load_run
 
     settings = settings or list(SETTINGS)
     try:
         cfg, state, ckpt, env_step = load_run(run_dir, checkpoint)
-    except ViewError as err:
+    except RunLoadError as err:
         raise GeneralizeError(str(err)) from None
     if cfg.agent.obs_type != "pixels":
         raise GeneralizeError(f"{run_dir}: agent {cfg.agent.name} sees states, not pixels: nothing to perturb")
@@ -194,20 +198,16 @@ def evaluate(run_dir: Path, checkpoint: Path | None = None, settings: list[str] 
 
 
 def write(run_dir: Path, rows: list[dict], checkpoint: Path, device_label: str) -> Path:
-    from ccfdm.records import atomic_write_text, base_meta, now_iso
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
-    path = run_dir / "generalization.csv"
+    path = run_dir / GENERALIZATION_NAMES[0]
     atomic_write_text(path, buf.getvalue())
-    import torch
-
     meta = {**base_meta(torch.device(device_label)), "time": now_iso(), "suite_version": SUITE_VERSION,
             "checkpoint": checkpoint.name, "settings": {r["setting"]: asdict(SETTINGS[r["setting"]]) for r in rows}}
     meta.pop("argv", None)  # absolute paths of this machine; the settings say what ran
-    atomic_write_text(run_dir / "generalization.json", json.dumps(meta, indent=2, default=str) + "\n")
+    atomic_write_text(run_dir / GENERALIZATION_NAMES[1], json.dumps(meta, indent=2, default=str) + "\n")
     return path
 
 
@@ -224,15 +224,11 @@ def main(argv=None) -> int:
         if args.episodes is not None and args.episodes < 1:
             raise GeneralizeError(f"--episodes: must be >= 1, got {args.episodes}")
         settings = parse_settings(args.settings)
-        from ccfdm.view import default_checkpoint
-
         checkpoint = args.checkpoint or default_checkpoint(args.run_dir)
         rows = evaluate(args.run_dir, checkpoint, settings, args.episodes, args.device)
     except GeneralizeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    from ccfdm.train import resolve_device
-
     print(write(args.run_dir, rows, checkpoint, str(resolve_device(args.device))))
     return 0
 

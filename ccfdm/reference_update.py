@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from ccfdm.agent import CCFDMAgent
-from ccfdm.losses import info_nce
+from ccfdm.harness.losses import info_nce
 
 
 def reference_update(agent: CCFDMAgent, ctx) -> None:

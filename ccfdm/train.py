@@ -12,22 +12,30 @@ Re-running the same command with the same run_dir resumes from the last checkpoi
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
 import os
-import random
 import sys
 import time
+from dataclasses import asdict
 from typing import Callable
 
+import hydra
 import numpy as np
 import torch
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+from tqdm import tqdm
 
-from ccfdm import cfg as config_lib
-from ccfdm import compute as compute_lib
-from ccfdm.cfg import ConfigError
-from ccfdm.protocol import EVAL_SEED_OFFSET
-from ccfdm.records import RunRecord, atomic_write_text, base_meta, config_fingerprint, now_iso
+from ccfdm.harness import cfg as config_lib
+from ccfdm.harness import compute as compute_lib
+from ccfdm.harness.cfg import ConfigError
+from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
+from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
+from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
+from ccfdm.harness.records import RunRecord, atomic_write_text, config_fingerprint, now_iso
+from ccfdm.harness.replay import FrameReplay
+from ccfdm.harness.runtime import base_meta, global_rng_state, resolve_device, seed_everything, set_global_rng_state
+from ccfdm.view import record_training_eval  # the viewer loads rerun only when it records
 
 
 class RunFailed(RuntimeError):
@@ -38,46 +46,39 @@ class AlreadyFinished(Exception):
     pass
 
 
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+class RunStopped(Exception):
+    """The run was asked to stop (<run_dir>/STOP) and did, at an episode end, right after a checkpoint:
+    resuming it loses nothing. Its status becomes "interrupted"."""
 
 
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
+class RunPruned(Exception):
+    """Raised by an on_eval callback to stop the run early on its caller's decision (an Optuna pruner):
+    the run's status becomes "pruned", not failed."""
 
 
-def global_rng_state() -> dict:
-    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
+class MetricWindow:
+    """Each update's metrics summed on the device since the last train.csv row, read as means once per row
+    (one host sync per row, none per update). A metric some updates skip (the actor's, every
+    actor_update_freq updates) is averaged over the updates that produced it."""
 
+    def __init__(self):
+        self.sums: dict[str, torch.Tensor] = {}
+        self.counts: dict[str, int] = {}
 
-def set_global_rng_state(state: dict) -> None:
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+    def add(self, metrics: dict[str, torch.Tensor]) -> None:
+        for name, value in metrics.items():
+            value = value.detach().float()
+            self.sums[name] = self.sums[name] + value if name in self.sums else value.clone()
+            self.counts[name] = self.counts.get(name, 0) + 1
 
-
-def evaluate_policy(agent, env, episodes: int, before_episode: Callable[[int], None] | None = None) -> list[float]:
-    """The protocol's evaluation: `episodes` whole episodes of the deterministic policy (tanh of the
-    mean, centre crop), extrinsic returns. `before_episode(i)` runs before episode i's reset."""
-    returns = []
-    for i in range(episodes):
-        if before_episode is not None:
-            before_episode(i)
-        obs, done, total = env.reset(), False, 0.0
-        while not done:
-            obs, reward, done, _ = env.step(agent.act(obs, eval_mode=True))
-            total += reward
-        returns.append(total)
-    return returns
+    def means(self, reset: bool = True) -> dict[str, float]:
+        if not self.sums:
+            return {}
+        names = list(self.sums)
+        values = torch.stack([self.sums[n] / self.counts[n] for n in names]).tolist()
+        if reset:
+            self.sums, self.counts = {}, {}
+        return dict(zip(names, values))
 
 
 class Trainer:
@@ -91,7 +92,6 @@ class Trainer:
         self.fingerprint = config_fingerprint(self.resolved)
         self._check_run_dir()
 
-        from ccfdm.envs import DMCEnv, configure_gl
 
         a = cfg.agent
         if a.obs_type == "pixels":
@@ -103,14 +103,9 @@ class Trainer:
         # many times slower as a run goes on (GPUs flush them already); flushing them to zero is harmless.
         self.flush_denormal = torch.set_flush_denormal(True)
         seed_everything(cfg.seed)
-        env_kwargs = dict(
-            action_repeat=cfg.action_repeat, obs_type=a.obs_type, frame_stack=cfg.env.frame_stack,
-            image_size=a.render_size, camera_id=cfg.env.camera_id, shadow_size=cfg.env.shadow_size,
-        )
-        self.env = DMCEnv(cfg.task, seed=cfg.seed, **env_kwargs)
-        self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **env_kwargs)  # separate RNG stream
+        self.env = DMCEnv(cfg.task, seed=cfg.seed, **env_kwargs(cfg))
+        self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **env_kwargs(cfg))  # separate RNG stream
         spec = self.env.spec
-        from ccfdm.replay import FrameReplay
 
         replay_device = self.device if cfg.train.replay_device == "auto" else torch.device(cfg.train.replay_device)
         self.replay = FrameReplay(
@@ -130,7 +125,7 @@ class Trainer:
         self.episode_return = 0.0
         self.last_train_return = math.nan
         self.last_eval = math.nan
-        self.last_metrics: dict[str, torch.Tensor] = {}
+        self.metrics = MetricWindow()
         self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
         self.last_checkpoint_step = -1
         self.segments: list[dict] = []  # meta.json "segments": commit, host and env-step span of each launch
@@ -157,7 +152,6 @@ class Trainer:
         rerun_rng = self.eval_env.rng_state() if self.cfg.train.get("rerun_eval", False) else None
         returns = self.evaluate()
         if rerun_rng is not None:  # train.rerun_eval: the first episode again, into <run_dir>/rerun/ (ccfdm.view)
-            from ccfdm.view import record_training_eval
 
             record_training_eval(self, rerun_rng)
         self.last_eval = float(np.mean(returns))
@@ -177,7 +171,7 @@ class Trainer:
     def checkpoint(self) -> None:
         self._check_finite()
         self.replay.save_new(self.record.replay_dir)
-        self.record.save_checkpoint({
+        save_checkpoint(self.record, {
             "fingerprint": self.fingerprint,
             "agent": self.agent.state_dict(),
             "replay": self.replay.state_dict(),
@@ -199,7 +193,7 @@ class Trainer:
     def restore(self) -> bool:
         if not self.record.checkpoint_path.exists():
             return False
-        state = self.record.load_checkpoint(map_location=self.device)
+        state = load_checkpoint(self.record, map_location=self.device)
         if state.get("fingerprint") != self.fingerprint:
             raise ValueError(f"checkpoint: {self.record.checkpoint_path} belongs to another config")
         self.agent.load_state_dict(state["agent"])
@@ -216,9 +210,9 @@ class Trainer:
         self.last_checkpoint_step = self.env_step
         return True
 
-    def _check_finite(self) -> None:
-        for name, value in self.last_metrics.items():
-            v = float(value)
+    def _check_finite(self, means: dict[str, float] | None = None) -> None:
+        """A non-finite loss (any update since the last row: NaN and inf survive the sums) fails the run."""
+        for name, v in (self.metrics.means(reset=False) if means is None else means).items():
             if not math.isfinite(v):
                 self.record.write_meta(
                     status="failed", end_time=now_iso(),
@@ -229,10 +223,11 @@ class Trainer:
 
     # ---- the loop ------------------------------------------------------------------------------
     def _log_train(self, steps_per_s: float) -> None:
-        self._check_finite()
+        means = self.metrics.means()
+        self._check_finite(means)
         row = {"env_step": self.env_step, "agent_step": self.agent_step, "update": self.agent.num_updates,
                "episode": self.episode, "episode_return": self.last_train_return, "steps_per_s": round(steps_per_s, 2)}
-        row.update({k: float(v) for k, v in self.last_metrics.items()})
+        row.update(means)  # the means over the updates since the previous row
         self.record.train.write(row)
 
     def train(self, resumed: bool | None = None) -> RunRecord:
@@ -281,7 +276,7 @@ class Trainer:
                 action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
             else:
                 action = self.agent.act(obs, eval_mode=False)
-                self.last_metrics.update(self.agent.update(self.replay, self.env_step))  # latest of each
+                self.metrics.add(self.agent.update(self.replay, self.env_step))
                 if self.agent.num_updates % tc.log_every_updates == 0:
                     self._log_train((self.env_step - seg_step) / max(time.time() - seg_t, 1e-9))
             obs, reward, done, discount = self.env.step(action)
@@ -299,6 +294,12 @@ class Trainer:
                 # Checkpoints land on episode ends: the env needs only its RNG state to resume.
                 if self.env_step - self.last_checkpoint_step >= tc.checkpoint_every_env_steps or self.env_step >= cfg.env_steps:
                     self.checkpoint()
+                if self.record.stop_path.exists() and self.env_step < cfg.env_steps:  # a stop asked for (campaign-stop)
+                    if self.last_checkpoint_step != self.env_step:
+                        self.checkpoint()
+                    self.record.stop_path.unlink(missing_ok=True)
+                    raise RunStopped(f"stopped as asked at env step {self.env_step}, checkpointed: run the same "
+                                     "command to resume")
                 if self.env_step < cfg.env_steps:
                     obs = self.env.reset()
                     self.replay.add_first(self.env.last_frame)
@@ -313,15 +314,12 @@ class Trainer:
     def _gl_renderer(self) -> str | None:
         if self.gl_backend is None:
             return None
-        from ccfdm.envs import gl_renderer_string
 
         self.env.render()
         return gl_renderer_string(self.env.physics)
 
 
 def _progress(cfg, initial: int):
-    from tqdm import tqdm
-
     return tqdm(total=cfg.env_steps, initial=initial, unit="env step", unit_scale=True, dynamic_ncols=True,
                 disable=not cfg.train.progress, mininterval=0.5 if sys.stderr.isatty() else 30.0, desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
 
@@ -351,7 +349,8 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
         raise
     except BaseException as exc:
         if trainer.record.exists() and trainer.record.meta.get("status") == "running":
-            status = getattr(exc, "run_status", "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed")
+            status = ("pruned" if isinstance(exc, RunPruned) else
+                      "interrupted" if isinstance(exc, (KeyboardInterrupt, RunStopped)) else "failed")
             trainer.record.write_meta(status=status, end_time=now_iso(),
                                       failure={"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}"})
         raise
@@ -360,9 +359,6 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
 def check_command_line(args: list[str]) -> str | None:
     """An unknown agent or key as one line (Hydra's own report is several, with exit 1); None if it composes.
     Hydra's flags (--help, -m, ...) and hydra.* overrides are left to Hydra."""
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
     if any(a.startswith("-") or a.lstrip("+~").startswith("hydra") for a in args):
         return None
     try:
@@ -376,8 +372,6 @@ def check_command_line(args: list[str]) -> str | None:
 
 
 def main() -> None:
-    import hydra
-
     problem = check_command_line(sys.argv[1:])
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
@@ -393,6 +387,9 @@ def main() -> None:
         except RunFailed as err:  # a non-finite loss: recorded in meta.json, the last good checkpoint kept
             print(f"error: {err}", file=sys.stderr)
             sys.exit(1)
+        except RunStopped as err:
+            print(f"{cfg.run_dir}: {err}", file=sys.stderr)
+            sys.exit(3)
         print(record.dir)
 
     _main()

@@ -24,7 +24,7 @@ Entity paths:
     frames/render           the newest rendered frame, render_size x render_size (HWC RGB)
     frames/crop             the newest frame of the centre-cropped stack the networks see (pixels only)
     policy/action/<i>       each action dimension
-    policy/entropy          0.5 |A| (1 + log 2 pi) + sum log_std (the pre-tanh Gaussian, as sac.py)
+    policy/entropy          0.5 |A| (1 + log 2 pi) + sum log_std (the pre-tanh Gaussian: nets.gaussian_entropy)
     critic/q1, critic/q2    Q of the chosen action
     reward/extrinsic        the env reward summed over the action repeat
     reward/return           the extrinsic return so far in the episode
@@ -50,8 +50,15 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from ccfdm.protocol import EVAL_SEED_OFFSET
+from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
+from ccfdm.harness.nets import gaussian_entropy
+from ccfdm.generalize import SETTINGS, Perturber, episode_rng
+from ccfdm.harness.protocol import EVAL_SEED_OFFSET
+from ccfdm.harness.checkpoints import RunLoadError, load_run
+from ccfdm.harness.runtime import resolve_device
 
 RERUN_PIN = "rerun-sdk==0.41.*"
 APPLICATION_ID = "ccfdm"
@@ -59,7 +66,7 @@ VIEW_SEED_OFFSET = 2_000_000  # training env: seed, evaluation env: seed + EVAL_
 TRAIN_EVAL_SUBDIR = "rerun"
 
 
-class ViewError(Exception):
+class ViewError(RunLoadError):
     """Bad input: reported as one message, exit code 2."""
 
 
@@ -145,11 +152,6 @@ class Recording:
 
 
 # ---- rollouts --------------------------------------------------------------------------------------
-def policy_entropy(log_std) -> float:
-    """0.5 |A| (1 + log 2 pi) + sum log_std, as the SAC core logs it."""
-    return float(0.5 * log_std.shape[-1] * (1.0 + math.log(2 * math.pi)) + log_std.sum(dim=-1))
-
-
 class RolloutRecorder:
     """Plays deterministic episodes of `agent` in `env` and logs them to a RecordingStream."""
 
@@ -172,21 +174,17 @@ class RolloutRecorder:
             frame = frame.transpose(1, 2, 0)
         self.stream.log("frames/render", rr.Image(np.ascontiguousarray(frame)))
         if self.crop:
-            import torch
-
             x = self.agent._net_input(torch.as_tensor(obs).unsqueeze(0))[0, -3:]
             self.stream.log("frames/crop", rr.Image(np.ascontiguousarray(x.permute(1, 2, 0).cpu().numpy())))
 
     def _act(self, obs):
         """The deterministic action (as agent.act(obs, eval_mode=True)), Q1/Q2 of it, the entropy."""
-        import torch
-
         agent = self.agent
         with torch.no_grad():
             conv = agent.critic.encoder.trunk(agent.one_obs(obs))
             mu, _, _, log_std = agent.actor(conv, sample=False)
             q1, q2 = agent.critic.q_from_conv(conv, mu)
-        return mu[0].cpu().numpy(), float(q1), float(q2), policy_entropy(log_std[0])
+        return mu[0].cpu().numpy(), float(q1), float(q2), float(gaussian_entropy(log_std[0]))
 
     def _set_time(self, episode: int) -> None:
         self.stream.set_time("env_step", sequence=self.env_step)
@@ -250,54 +248,6 @@ def describe(rr, stream, *, cfg, train_env_step: int, checkpoint: str, fingerpri
 
 
 # ---- loading a run ---------------------------------------------------------------------------------
-def default_checkpoint(run_dir: Path) -> Path:
-    """The training checkpoint if there is one, else a finished campaign run's networks."""
-    latest = Path(run_dir) / "checkpoints" / "latest.pt"
-    final = Path(run_dir) / "final_agent.pt"
-    return final if not latest.exists() and final.exists() else latest
-
-
-def load_run(run_dir: Path, checkpoint: Path | None):
-    """The run's resolved config and checkpoint, checked against each other (ViewError otherwise)."""
-    import torch
-    from omegaconf import OmegaConf
-
-    from ccfdm import cfg as config_lib  # registers the resolvers
-    from ccfdm.records import config_fingerprint
-
-    if not run_dir.is_dir():
-        raise ViewError(f"run directory {run_dir} does not exist")
-    config_path = run_dir / "config.yaml"
-    if not config_path.exists():
-        raise ViewError(f"{config_path} is missing: not a run directory of `python -m ccfdm.train`")
-    ckpt = checkpoint or default_checkpoint(run_dir)
-    if not ckpt.exists():
-        raise ViewError(f"no checkpoint at {ckpt}: the run has not saved one yet (train it, or pass --checkpoint PATH)")
-    cfg = OmegaConf.load(config_path)
-    if cfg.get("agent", {}).get("name") not in config_lib.agent_names():
-        raise ViewError(f"{config_path}: unknown agent {cfg.get('agent', {}).get('name')!r}")
-    try:
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)
-        agent_state = state["agent"]
-        counters = state.get("counters") or {"env_step": state["env_step"]}  # final_agent.pt: networks only
-    except Exception as exc:
-        raise ViewError(f"checkpoint {ckpt} is unreadable or not a ccfdm.train checkpoint ({type(exc).__name__}: {exc})")
-    if agent_state.get("name") != cfg.agent.name:
-        raise ViewError(f"checkpoint {ckpt} is of agent {agent_state.get('name')!r}, but {config_path} says "
-                        f"{cfg.agent.name!r}: pass the checkpoint of this run (--checkpoint) or the run directory it belongs to")
-    fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
-    if state.get("fingerprint") != fingerprint:
-        raise ViewError(f"checkpoint {ckpt} belongs to another config (fingerprint {state.get('fingerprint')}, "
-                        f"{config_path} has {fingerprint}: a different task or settings); pass the matching run directory")
-    return cfg, state, ckpt, int(counters["env_step"])
-
-
-def env_kwargs(cfg) -> dict:
-    a = cfg.agent
-    return dict(action_repeat=int(cfg.action_repeat), obs_type=a.obs_type, frame_stack=cfg.env.frame_stack,
-                image_size=a.render_size, camera_id=cfg.env.camera_id, shadow_size=cfg.env.shadow_size)
-
-
 # ---- the command -------------------------------------------------------------------------------------
 def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
@@ -334,7 +284,6 @@ def parse_args(argv):
         p.error("--episodes must be >= 1")
     if args.max_steps is not None and args.max_steps < 1:
         p.error("--max-steps must be >= 1")
-    from ccfdm.generalize import SETTINGS
 
     if args.setting not in SETTINGS:
         p.error(f"--setting {args.setting!r}: not one of {', '.join(SETTINGS)}")
@@ -353,9 +302,6 @@ def view(args) -> Path | None:
         return None
     rr = import_rerun()
 
-    from ccfdm import cfg as config_lib
-    from ccfdm.envs import DMCEnv, configure_gl
-    from ccfdm.train import resolve_device
 
     try:
         configure_gl(None if cfg.env.get("gl", "auto") == "auto" else cfg.env.gl)  # frames for every agent
@@ -377,7 +323,6 @@ def view(args) -> Path | None:
     try:
         describe(rr, rec.stream, cfg=cfg, train_env_step=train_env_step, checkpoint=ckpt,
                  fingerprint=state.get("fingerprint"), agent=agent, view_seed=seed)
-        from ccfdm.generalize import SETTINGS, Perturber, episode_rng
 
         env.render()  # GL contexts exist before a texture upload
         perturber = Perturber(env.physics, int(cfg.env.camera_id))
@@ -413,7 +358,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         path = view(args)
-    except ViewError as err:
+    except RunLoadError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if path is not None:
@@ -431,7 +376,7 @@ def record_training_eval(trainer, rng_state) -> Path | None:
         return None
     try:
         rr = import_rerun()
-    except ViewError as err:
+    except RunLoadError as err:
         print(f"train.rerun_eval: {err}; skipped", file=sys.stderr)
         return None
     env, agent = trainer.eval_env, trainer.agent

@@ -27,19 +27,20 @@ import sys
 import time
 from pathlib import Path
 
-from sweeps.common import eval_rows, flock, is_locked, read_run, run_lock
+from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns
+from sweeps.common import flock, is_locked, lock_held, read_run, run_lock
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORD_FILES = ("config.yaml", "meta.json", "eval.csv", "train.csv", "generalization.csv", "generalization.json")
 # generalization.* exist once ccfdm.generalize evaluated the finished run (the worker does, as each finishes)
-FINAL_AGENT = "final_agent.pt"
+RECORD_FILES = SMALL_RECORDS
+FINAL_AGENT = FINAL_AGENT_NAME
 
 
 def default_store() -> Path:
     """$CCFDM_CAMPAIGN_STORE, else <the suite's cache dir>/campaign (~/.cache/ccfdm/campaign)."""
     if os.environ.get("CCFDM_CAMPAIGN_STORE"):
         return Path(os.environ["CCFDM_CAMPAIGN_STORE"])
-    from ccfdm.compute import cache_dir
+    from ccfdm.harness.compute import cache_dir
 
     return cache_dir() / "campaign"
 
@@ -58,6 +59,34 @@ def queue(store: Path, sweep: str, selection: dict):
 
 def state_path(store: Path) -> Path:
     return store / "campaign.json"
+
+
+def stop_path(store: Path) -> Path:
+    """Present: the worker stops once its current run has (the run checkpoints at its next episode end)."""
+    return store / STOP_NAME
+
+
+def stop(store: Path, timeout: float) -> int:
+    """Ask the worker to stop without losing training: the running run checkpoints at its next episode end
+    and exits, then the worker exits. Waits up to `timeout` seconds, saying what it waits for."""
+    if not lock_held(store / "campaign.lock"):
+        print(f"campaign: no worker running on {store}; nothing to stop")
+        return 0
+    running = [Path(r) for r in json.loads(state_path(store).read_text())["runs"] if is_locked(r)]
+    stop_path(store).write_text(time.strftime("%F %T") + "\n")
+    for run_dir in running:
+        RunRecord(run_dir).stop_path.write_text(time.strftime("%F %T") + "\n")
+    print(f"campaign: asked {', '.join(str(r) for r in running) or 'the worker'} to stop at the next episode end",
+          flush=True)
+    deadline = time.time() + timeout
+    while lock_held(store / "campaign.lock"):
+        if time.time() > deadline:
+            print(f"campaign: the worker is still running after {timeout:.0f} s (it stops at the run's next "
+                  "episode end); `make campaign-status` shows it", file=sys.stderr)
+            return 1
+        time.sleep(2)
+    print("campaign: stopped; `make campaign` resumes from the checkpoint just written")
+    return 0
 
 
 # ---- start / worker --------------------------------------------------------------------------------
@@ -79,6 +108,9 @@ def start(store: Path, sweep: str, selection: dict) -> int:
         if not got:
             print(f"campaign: a worker is already running on {store}; nothing started (make campaign-status)")
             return 0
+    # A stop asked for earlier and never carried out (its worker died first) must not stop this one.
+    for path in [stop_path(store)] + [RunRecord(c.run_dir).stop_path for c in cells]:
+        path.unlink(missing_ok=True)
     log = open(store / "campaign.log", "ab")
     proc = subprocess.Popen(
         [sys.executable, "-m", "sweeps.campaign", "worker", "--store", str(store)],
@@ -128,6 +160,10 @@ def worker(store: Path) -> int:
             if run is not None and run.status == "finished":
                 finalize(Path(cell.run_dir))
                 generalize(Path(cell.run_dir))
+            if stop_path(store).exists():
+                stop_path(store).unlink()
+                print(f"[campaign] {time.strftime('%F %T')} stopped as asked; `make campaign` resumes", flush=True)
+                return 0
         print(f"[campaign] {time.strftime('%F %T')} queue done", flush=True)
     return 0
 
@@ -176,9 +212,7 @@ def status(store: Path) -> int:
         print(f"campaign: no campaign in {store} (make campaign starts one)")
         return 0
     state = json.loads(known.read_text())
-    worker_alive = False
-    with flock(store / "campaign.lock") as got:
-        worker_alive = not got
+    worker_alive = lock_held(store / "campaign.lock")
     load = os.getloadavg()
     print(f"campaign {state['sweep']} in {store}: worker {'running' if worker_alive else 'not running'}; "
           f"machine load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min) on {os.cpu_count()} cores"
@@ -192,7 +226,7 @@ def status(store: Path) -> int:
             continue
         meta = run.meta
         train = last_row(run_dir / "train.csv")
-        evals = eval_rows(run_dir)
+        evals = eval_returns(run_dir)
         step = int(float(train["env_step"])) if train else 0
         if meta.get("status") == "finished":
             step = int(meta.get("env_steps", step))
@@ -257,7 +291,8 @@ def harvest(store: Path, results: Path = ROOT / "results" / "runs") -> list[Path
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("command", choices=("start", "status", "harvest", "worker"))
+    p.add_argument("command", choices=("start", "status", "stop", "harvest", "worker"))
+    p.add_argument("--timeout", type=float, default=900.0, help="stop: seconds to wait for the worker (default 900)")
     p.add_argument("--store", type=Path, default=None, help="run store (default: $CCFDM_CAMPAIGN_STORE or "
                    "~/.cache/ccfdm/campaign)")
     p.add_argument("--sweep", default="cpu_campaign", help="the sweep spec of the queue (sweeps/<name>.yaml)")
@@ -279,6 +314,8 @@ def main(argv=None) -> int:
             return worker(store)
         if args.command == "status":
             return status(store)
+        if args.command == "stop":
+            return stop(store, args.timeout)
         harvest(store)
         return 0
     except ValueError as err:

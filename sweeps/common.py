@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import json
 import os
 import re
 import socket
@@ -13,22 +12,24 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from omegaconf import DictConfig
+from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import HydraException
+from omegaconf.errors import OmegaConfBaseException
+
+from ccfdm.harness.cfg import compose
+from ccfdm.harness.records import META_NAME, EvalFormatError, eval_returns, find_runs, read_meta
 
 SWEEPS_DIR = Path(__file__).resolve().parent
 LOCK_NAME = "checkpoints/.sweep.lock"  # inside the run dir; checkpoints/ is git-ignored
 
 
 def compose_run(overrides: list[str]) -> DictConfig:
-    """`ccfdm.cfg.compose(overrides)`, also from inside a running Hydra app (a sweep job).
+    """`ccfdm.harness.cfg.compose(overrides)`, also from inside a running Hydra app (a sweep job).
 
     Hydra's compose API refuses to initialise while an app holds GlobalHydra, so the app's
     instance is set aside for the call and put back afterwards. Hydra's own override errors
     (an unknown key, a bad value) come back as ValueError."""
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
 
-    from ccfdm.cfg import compose
 
     gh = GlobalHydra.instance()
     saved = gh.hydra
@@ -93,11 +94,6 @@ def parse_budget(text, field: str = "budget") -> int:
     return value
 
 
-def budget_label(env_steps: int) -> str:
-    """500000 -> '500k'; 1000 -> '1k'; 1234 -> '1234'."""
-    return f"{env_steps // 1000}k" if env_steps % 1000 == 0 else str(env_steps)
-
-
 def split_method(method: str) -> tuple[str, str | None]:
     """'ccfdm+no_curiosity' -> ('ccfdm', 'no_curiosity'); 'rad' -> ('rad', None)."""
     agent, _, ablation = method.partition("+")
@@ -133,10 +129,10 @@ def run_lock(run_dir: str | os.PathLike):
         yield got
 
 
-def is_locked(run_dir: str | os.PathLike) -> bool:
-    """True iff a live process holds the run dir's lock (no lock file: False)."""
-    path = Path(run_dir) / LOCK_NAME
-    if not path.exists():
+def lock_held(path: str | os.PathLike) -> bool:
+    """True iff a live process holds an exclusive flock on `path` (no file: False). A probe: a shared
+    lock, released at once, so it never keeps the holder-to-be from taking it."""
+    if not Path(path).exists():
         return False
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -146,6 +142,11 @@ def is_locked(run_dir: str | os.PathLike) -> bool:
     finally:
         os.close(fd)
     return False
+
+
+def is_locked(run_dir: str | os.PathLike) -> bool:
+    """True iff a live process holds the run dir's lock (no lock file: False)."""
+    return lock_held(Path(run_dir) / LOCK_NAME)
 
 
 # ---- existing runs (read only) -----------------------------------------------------------------
@@ -161,47 +162,21 @@ class ExistingRun:
 
 
 def read_run(run_dir: Path) -> ExistingRun | None:
-    meta_path = Path(run_dir) / "meta.json"
-    if not meta_path.is_file():
-        return None
+    """A run's meta.json and evaluation steps; None where it has no readable meta.json. A corrupt eval.csv
+    counts as no evaluation (the trainer refuses to resume it, naming the file)."""
     try:
-        meta = json.loads(meta_path.read_text())
+        meta = read_meta(Path(run_dir) / META_NAME)
     except (OSError, ValueError):
         return None
-    return ExistingRun(Path(run_dir), meta, sorted(eval_rows(Path(run_dir))))
-
-
-def eval_rows(run_dir: Path) -> dict[int, float]:
-    """env_step -> mean_return from eval.csv (unparsable lines ignored)."""
-    import csv
-
-    path = Path(run_dir) / "eval.csv"
-    out: dict[int, float] = {}
-    if not path.is_file():
-        return out
     try:
-        with open(path, newline="") as f:
-            for row in csv.DictReader(f):
-                try:
-                    out[int(float(row["env_step"]))] = float(row["mean_return"])
-                except (KeyError, TypeError, ValueError):
-                    continue
-    except OSError:
-        pass
-    return out
+        steps = sorted(eval_returns(run_dir))
+    except EvalFormatError:
+        steps = []
+    return ExistingRun(Path(run_dir), meta, steps)
 
 
 def scan_runs(root: Path) -> list[ExistingRun]:
-    runs = []
-    root = Path(root)
-    if root.is_dir():
-        for meta_path in sorted(root.rglob("meta.json")):
-            if "checkpoints" in meta_path.parts:
-                continue
-            run = read_run(meta_path.parent)
-            if run is not None:
-                runs.append(run)
-    return runs
+    return [run for run in map(read_run, find_runs(root)) if run is not None]
 
 
 def ignore_dir(path: Path) -> None:

@@ -72,7 +72,7 @@ TRIM_LABEL = "suite"  # the trimmed wheel's local version: dm_control 1.0.52+sui
 
 
 def downloads_dir() -> Path:
-    from ccfdm.compute import cache_dir
+    from ccfdm.harness.compute import cache_dir
 
     return cache_dir() / "bundle-downloads"
 
@@ -166,7 +166,7 @@ def trim_wheel(src: Path, out_dir: Path, drop_prefixes, label: str = TRIM_LABEL)
 
 def suite_tasks() -> list[tuple[str, str]]:
     """Every (domain, task) of dm_control.suite (imported without rendering anything)."""
-    from ccfdm.envs import import_suite
+    from ccfdm.harness.envs import import_suite
 
     return [tuple(t) for t in import_suite().ALL_TASKS]
 
@@ -324,7 +324,8 @@ def build(out: Path) -> Path:
                 stamp.write_text(json.dumps({"spec": spec, "dropped": dropped}) + "\n")
         wheels.append(Path(shutil.copy2(wheel, out / "wheels" / wheel.name)))
     wheels.append(build_project_wheel(out / "wheels"))
-    debs = [Path(shutil.copy2(d, out / "debs" / d.name)) for d in fetch_debs(cache)]
+    for deb in fetch_debs(cache):
+        shutil.copy2(deb, out / "debs" / deb.name)
     problems = check_imports(wheels)
     if problems:
         raise RuntimeError("imports not covered: " + "; ".join(problems))
@@ -376,8 +377,8 @@ def verify(manifest_path: Path) -> dict:
                 report["failed"][name] = f"{type(err).__name__}: {err}"
     from importlib.metadata import version
 
-    from ccfdm.envs import DMCEnv, configure_gl, gl_renderer_string
-    from ccfdm.protocol import PAPER_TASKS, action_repeat_for
+    from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
+    from ccfdm.harness.protocol import PAPER_TASKS, action_repeat_for
 
     report["gl"] = configure_gl()
     report["dm_control"], report["mujoco"] = version("dm-control"), version("mujoco")

@@ -6,7 +6,7 @@
    GPU a software renderer such as llvmpipe stops the window at once, naming the fix), library versions.
 2. Bench: each queued agent's update time at two batch sizes (ccfdm.bench), render frames/s, the speed
    levers of the card (TF32, torch.compile of the conv trunks; channels_last is measured per run by
-   ccfdm.compute) kept where they help, and the total env steps/s of 1, 2, 4, 8 and 12 concurrent runs
+   ccfdm.harness.compute) kept where they help, and the total env steps/s of 1, 2, 4, 8 and 12 concurrent runs
    (real `ccfdm.train` processes, paused and resumed with SIGSTOP / SIGCONT, so they start only once).
 3. Runs from the queue (sweeps/gpu_window.yaml, table order; cells already finished in results/runs are
    skipped) as many at once as the bench found fastest, each a `ccfdm.train` process pinned to its own core
@@ -39,7 +39,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ccfdm.protocol import EPISODE_ENV_STEPS
+from ccfdm.harness.protocol import EPISODE_ENV_STEPS
 
 ROOT = Path(__file__).resolve().parents[1]
 WINDOW_SPEC = "gpu_window"
@@ -47,13 +47,9 @@ CONCURRENCY_LEVELS = (1, 2, 4, 8, 12)
 ARCHIVE_MAX_BYTES = 16 * 2**20
 ARCHIVE_MAX_FILES = 7                    # plus window.json: at most 8 files come back from a window
 SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "unknown")
-# Tiny mode: the queue's first task, two seeds, 1000 env steps per run, small batches and frames.
+# Tiny mode: the queue's first task, two seeds, 1000 env steps per run, the tiny profile (small batches and frames).
 TINY = {"tasks": ["cartpole_swingup"], "seeds": [1, 2], "budget": 1000,
-        "overrides": ["agent.batch_size=8", "train.warmup_agent_steps=40", "train.eval_every_env_steps=1000",
-                      "train.eval_episodes=1", "train.eval_at_start=false", "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20",
-                      "train.replay_capacity=2000", "env.shadow_size=1024"]}
-TINY_FRAMES = {True: ["agent.render_size=64", "agent.crop_size=56"],   # random-crop agents: crop 56 of 64
-               False: ["agent.render_size=56", "agent.crop_size=56"]}  # the others see the rendered frame
+        "overrides": ["profile=tiny", "train.eval_at_start=false"]}
 # Bench processes: the queue's first cell, but no evaluation or checkpoint while they are measured.
 BENCH_RUN_OVERRIDES = ["env_steps=1000000", "train.eval_every_env_steps=1000000", "train.eval_at_start=false",
                        "train.checkpoint_every_env_steps=1000000", "train.warmup_agent_steps=50",
@@ -79,8 +75,8 @@ def preflight(device_name: str, tiny: bool) -> dict:
     """What the window runs on; raises WindowError when it cannot use the GPU it was asked for."""
     import torch
 
-    from ccfdm.envs import DMCEnv, configure_gl, gl_renderer_string
-    from ccfdm.records import library_versions
+    from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
+    from ccfdm.harness.runtime import library_versions
 
     t = time.perf_counter()
     if device_name == "auto":
@@ -112,10 +108,8 @@ def preflight(device_name: str, tiny: bool) -> dict:
 
 # ---- the queue -------------------------------------------------------------------------------------
 def tiny_overrides(agent: str) -> list[str]:
-    from ccfdm.cfg import compose
-
-    crops = compose([f"agent={agent}"]).agent.augmentation == "crop"
-    return TINY["overrides"] + TINY_FRAMES[crops]
+    """What --tiny adds to a cell of `agent` (the same for every agent: the profile sizes frames per agent)."""
+    return list(TINY["overrides"])
 
 
 def window_queue(work_runs: Path, tiny: bool, results_runs: Path = ROOT / "results" / "runs"):
@@ -149,7 +143,7 @@ def bench_updates(agents: list[str], batch_sizes: list[int], device, repeats: in
 def try_levers(agent: str, batch_size: int, device, updates_per_run: int, repeats: int) -> dict:
     """TF32 and torch.compile of the conv trunks, each timed against the plain update in this process;
     a lever is kept when it helps (compile: when its saving over a run pays for its compile time)."""
-    from ccfdm import compute as compute_lib
+    from ccfdm.harness import compute as compute_lib
     from ccfdm.bench import FixedBatchReplay, make_agent, random_batch, time_updates
 
     def timed(tf32: bool, compile_: bool) -> tuple[float, float]:
@@ -487,7 +481,7 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
         f"{ {k: v['on'] for k, v in levers.items()} }")
 
     def agent_update_s(agent):
-        from ccfdm.cfg import compose
+        from ccfdm.harness.cfg import compose
 
         b = int(compose([f"agent={agent}"]).agent.batch_size)
         nearest = min(batch_sizes, key=lambda x: abs(x - b))

@@ -5,5 +5,7 @@ defaults:
   - _self_
 sweep:
   name: gpu_window
+  # the PlaNet / CURL benchmark order: cartpole_swingup first (the CPU campaign's task, so the two compare soonest)
+  tasks: [cartpole_swingup, reacher_easy, cheetah_run, ball_in_cup_catch, finger_spin, walker_walk]
   methods: [ccfdm, curl, rad, drq, sac_pixel, ccfdm_code]
   budget: 100000

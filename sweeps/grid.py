@@ -13,8 +13,9 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from ccfdm.harness.protocol import budget_label
 from sweeps.common import (
-    SWEEPS_DIR, ExistingRun, budget_label, compose_run, is_locked, read_run, scan_runs, split_method,
+    SWEEPS_DIR, ExistingRun, compose_run, is_locked, read_run, scan_runs, split_method,
 )
 
 
@@ -91,8 +92,8 @@ def _agent_section(cfg: DictConfig) -> dict:
 
 def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
     """Every (task, method, seed) of the sweep as a Cell; each (task, method) config is composed
-    through Hydra and validated (ccfdm.cfg.validate) -- bad input fails here, before any run."""
-    from ccfdm import cfg as config_lib
+    through Hydra and validated (ccfdm.harness.cfg.validate) -- bad input fails here, before any run."""
+    from ccfdm.harness import cfg as config_lib
 
     s = spec.sweep
     ablations = spec.get("ablations") or {}

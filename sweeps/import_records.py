@@ -60,7 +60,7 @@ def suite_fingerprint(task: str, method: str, seed: int, env_steps: int, extra_o
     """The config fingerprint of the run the suite builds for this cell (plus the window's extra overrides)."""
     from omegaconf import OmegaConf
 
-    from ccfdm.records import config_fingerprint
+    from ccfdm.harness.records import config_fingerprint
     from sweeps.common import compose_run
     from sweeps.grid import expand, load_spec
 
@@ -75,8 +75,8 @@ def check_run(archive: str, rel: str, files: dict[str, bytes], window: dict, all
     """The run's meta.json when it may be imported; RefusedImport naming the first problem otherwise."""
     from omegaconf import OmegaConf
 
-    from ccfdm.records import config_fingerprint
-    from sweeps.common import budget_label
+    from ccfdm.harness.records import config_fingerprint
+    from ccfdm.harness.protocol import budget_label
 
     where = f"archive {archive}: runs/{rel}"
     for name in ("config.yaml", "meta.json", "eval.csv"):

@@ -17,10 +17,11 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from ccfdm.train import RunFailed, run
+from sweeps.common import compose_run, read_run, run_lock
+
 
 def run_cell(plan_file: str, index: int) -> str:
-    from ccfdm.train import RunFailed, run
-    from sweeps.common import compose_run, read_run, run_lock
 
     with open(plan_file) as f:
         cells = json.load(f)["cells"]

@@ -26,9 +26,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from omegaconf import OmegaConf
 
-from sweeps.common import ignore_dir, parse_budget, parse_list, parse_seeds
+from ccfdm.harness.protocol import action_repeat_for
+from ccfdm.train import Trainer
+from sweeps.common import compose_run, ignore_dir, parse_budget, parse_list, parse_seeds
 from sweeps.grid import Cell, Plan, expand, load_spec, make_plan, sweep_names
 
 
@@ -77,10 +80,7 @@ def _probe_rate(cell: Cell, seconds: float) -> tuple[float, float, str]:
     """Time this machine: (train agent steps/s, eval agent steps/s, description). Builds the run's
     env and agent in a temporary dir, fills the replay with a batch of random steps, then times
     act+update+env step for `seconds`, and act+env step for evaluation."""
-    import numpy as np
 
-    from ccfdm.train import Trainer
-    from sweeps.common import compose_run
 
     with tempfile.TemporaryDirectory() as tmp:
         overrides = [o for o in cell.overrides if not o.startswith("run_dir=")]
@@ -145,7 +145,6 @@ def estimate(plan: Plan, mode: str, probe_seconds: float) -> tuple[float | None,
                 lines.append(f"  {method}: no estimate (probe failed: {type(err).__name__}: {err})")
                 missing = True
                 continue
-            from sweeps.common import compose_run
 
             cfg = compose_run(list(cell.overrides))
             every, episodes = int(cfg.train.eval_every_env_steps), int(cfg.train.eval_episodes)
@@ -168,7 +167,6 @@ def _action_repeat(cell: Cell) -> int:
     for o in cell.overrides:
         if o.startswith("action_repeat="):
             return int(o.split("=", 1)[1])
-    from ccfdm.protocol import action_repeat_for
 
     return action_repeat_for(cell.task)
 

@@ -5,4 +5,4 @@ defaults:
   - _self_
 sweep:
   name: paper_grid
-  methods: [ccfdm, ccfdm_code, curl, rad, drq, sac_pixel, sac_state]
+  methods: ${agent_names:}   # every agent of the registry (ccfdm/config/agent/)

@@ -26,10 +26,9 @@ to the study dir at the end of every call (--summary-only just writes it).
 from __future__ import annotations
 
 import argparse
-import fcntl
+import importlib.util
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -37,7 +36,11 @@ import warnings
 import zlib
 from pathlib import Path
 
-from sweeps.common import (budget_label, compose_run, eval_rows, flock, parse_budget, parse_list, parse_seeds,
+from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.records import RunRecord, eval_returns
+from ccfdm.train import RunFailed, RunPruned, run
+from sweeps.common import (compose_run, flock, lock_held, parse_budget, parse_list, parse_seeds,
                            run_lock)
 
 # The search space: name -> (config key, default low, default high); both log-uniform.
@@ -45,22 +48,16 @@ PARAMS = {
     "C": ("agent.intrinsic_weight", 0.01, 1.0),
     "gamma": ("agent.intrinsic_decay", 1e-6, 1e-4),
 }
-# What --smoke adds: a real but tiny run (the test configuration; not a meaningful score).
-SMOKE_OVERRIDES = [
-    "agent.batch_size=8", "agent.hidden_dim=64", "train.warmup_agent_steps=40", "train.eval_every_env_steps=1000",
-    "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20",
-    "train.replay_capacity=2000", "agent.render_size=64", "agent.crop_size=56", "env.shadow_size=1024",
-]
+# What --smoke adds: a real but tiny run (the tiny profile, smaller nets; not a meaningful score).
+SMOKE_OVERRIDES = ["profile=tiny", "agent.hidden_dim=64"]
 SMOKE_BUDGET = 1000
 # Trials that count towards --trials: complete, pruned, and failed with a non-finite loss (a result
 # about those parameters). Interrupted trials are retried instead; other errors stop the call.
 COUNTED = ("COMPLETE", "PRUNED")
 
 
-class TrialPrunedRun(Exception):
+class TrialPrunedRun(RunPruned):
     """Raised from the training loop's on_eval; run() marks the run "pruned" and re-raises."""
-
-    run_status = "pruned"
 
 
 GAMMA_WARN = 1e-2  # above this upper end of gamma, say what it means
@@ -113,6 +110,9 @@ def parse_args(argv=None):
     return p.parse_args(join_range_values(list(sys.argv[1:] if argv is None else argv)))
 
 
+# Optuna (and SQLAlchemy under it) load only where a study is opened, so --help and bad input answer at once.
+
+
 def parse_range(text: str | None, name: str) -> tuple[float, float]:
     field = f"{name.lower()}_range"
     if text is None:
@@ -154,8 +154,6 @@ def make_pruner(text: str, budget: int, n_seeds: int):
 def rdb_url(spec: str) -> str:
     """SQLAlchemy's URL for an RDB storage: plain postgresql:// means the psycopg (3) driver, the project's
     `postgres` extra, unless psycopg2 is what is installed; explicit drivers (postgresql+psycopg2://) are kept."""
-    import importlib.util
-
     scheme, sep, rest = spec.partition("://")
     if scheme in ("postgresql", "postgres"):
         if importlib.util.find_spec("psycopg") is not None:
@@ -254,8 +252,6 @@ class Tuner:
     @staticmethod
     def check_agent(agent: str) -> None:
         """Only agents with a curiosity weight C and decay gamma (the CCFDM presets) can be tuned."""
-        from ccfdm import cfg as config_lib
-
         tunable = [a for a in config_lib.agent_names()
                    if all(PARAMS[k][0].split(".", 1)[1] in config_lib.compose([f"agent={a}"]).agent for k in PARAMS)]
         if agent not in tunable:
@@ -264,8 +260,6 @@ class Tuner:
 
     def check_config(self) -> None:
         """Compose and validate a run at both corners of the space: bad input stops here."""
-        from ccfdm import cfg as config_lib
-
         if self.args.agent not in config_lib.agent_names():
             raise ValueError(f"agent: unknown agent {self.args.agent!r}; valid agents: {', '.join(config_lib.agent_names())}")
         for corner in (0, 1):
@@ -344,7 +338,7 @@ class Tuner:
         dead = set()
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             lock = self.trial_dir(self.root_of(t)) / ".trial.lock"
-            if lock.exists() and not _lock_held(lock):
+            if lock.exists() and not lock_held(lock):
                 study.tell(t.number, state=TrialState.FAIL)
                 dead.add(t.number)
         latest: dict[int, object] = {}
@@ -372,9 +366,6 @@ class Tuner:
     def objective(self, trial) -> float:
         import optuna
 
-        from ccfdm.records import RunRecord
-        from ccfdm.train import RunFailed, run
-
         params = {k: trial.suggest_float(k, *self.ranges[k], log=True) for k in PARAMS}
         root = self.root_of(trial)
         tdir = self.trial_dir(root)
@@ -395,7 +386,7 @@ class Tuner:
                 for i, seed in enumerate(self.seeds):
                     run_dir = tdir / f"seed{seed}"
                     offset = i * (self.budget + 1)
-                    for step, value in sorted(eval_rows(run_dir).items()):  # an earlier attempt's evals
+                    for step, value in sorted(eval_returns(run_dir).items()):  # an earlier attempt's evals
                         report(offset + step, value)
                     if trial.should_prune():
                         if RunRecord(run_dir).exists() and RunRecord(run_dir).meta.get("status") != "finished":
@@ -442,7 +433,7 @@ class Tuner:
               f"{' -> pruned' if pruned else ''}; study ETA {eta}", flush=True)
 
     def score(self, run_dir: Path) -> float:
-        rows = eval_rows(run_dir)
+        rows = eval_returns(run_dir)
         if self.budget not in rows:
             raise RuntimeError(f"{run_dir}/eval.csv has no evaluation at the budget {self.budget}")
         if self.args.objective == "final":
@@ -454,8 +445,6 @@ class Tuner:
     # -- the loop --------------------------------------------------------------------------------
     def work(self, worker_id: int) -> int:
         import optuna
-
-        from ccfdm.train import RunFailed
 
         study, seed = self.load_study(worker_id)
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # its per-trial INFO lines repeat ours
@@ -485,17 +474,6 @@ def _retry_callback():
     import optuna.storages as st
 
     return getattr(st, "RetryHeartbeatStaleTrialCallback", None) or st.RetryFailedTrialCallback
-
-
-def _lock_held(path: Path) -> bool:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        return False
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
 
 
 

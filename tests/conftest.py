@@ -12,12 +12,12 @@ os.environ.setdefault("CCFDM_CACHE", tempfile.mkdtemp(prefix="ccfdm-test-cache-"
 @pytest.fixture(scope="session", autouse=True)
 def _headless_gl():
     """Pick the GL backend once (EGL, else OSMesa) so each test's env needs no probe."""
-    from ccfdm.envs import configure_gl
+    from ccfdm.harness.envs import configure_gl
 
     configure_gl()
 
 
-from tiny_configs import make_tiny_cfg  # noqa: E402  (tests/ is on sys.path: rootdir conftest)
+from tests.tiny_configs import make_tiny_cfg  # noqa: E402
 
 
 @pytest.fixture

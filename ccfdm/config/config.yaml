@@ -3,6 +3,7 @@
 defaults:
   - agent: sac_pixel
   - _self_
+  - profile: null            # profile=tiny: the small test configuration (config/profile/tiny.yaml)
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
 
@@ -42,7 +43,7 @@ train:
   rerun_eval: false          # record the first episode of each evaluation to <run_dir>/rerun/ (ccfdm.view)
 
 hydra:
-  help:                      # the agents of the registry (ccfdm.cfg.agent_names), not the core file they include
+  help:                      # the agents of the registry (ccfdm.harness.cfg.agent_names), not the core file they include
     template: |-
       python -m ccfdm.train agent=<agent> task=<task> seed=<n> env_steps=<budget> run_dir=<path> [key=value ...]
 

@@ -1,16 +1,12 @@
 """Fixtures: synthetic run directories in the exact format the training harness writes."""
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-# `python -m pytest` from the repo root already finds `analysis`; plain `pytest` may not.
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
 EVAL_HEADER = "env_step,agent_step,mean_return,std_return,episode_returns,wall_time_s"
 
 
@@ -64,7 +60,7 @@ def repo() -> Path:
 
 @pytest.fixture
 def fixture_runs(tmp_path) -> Path:
-    """A small run tree with known answers (see test_analysis_table.py)."""
+    """A small run tree with known answers (see test_table.py)."""
     root = tmp_path / "runs"
     # ccfdm cartpole 100k: finals 700, 800, 900 -> mean 800, sample std 100, n=3.
     for seed, final in zip((1, 2, 3), (700.0, 800.0, 900.0)):

@@ -6,8 +6,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from ccfdm.cfg import compose, instantiate_agent
-from ccfdm.replay import Batch, FixedBatchReplay
+from ccfdm.harness.cfg import compose, instantiate_agent
+from ccfdm.harness.replay import Batch, FixedBatchReplay
 
 OBS = (9, 56, 56)
 
@@ -59,7 +59,7 @@ def test_curl_loss_uses_an_independent_crop_and_trains_W():
     W = agent.W.detach().clone()
 
     metrics = agent.update(FixedBatchReplay(b), 0)
-    assert "curl_loss" in metrics and not torch.equal(W, agent.W)
+    assert "curl_infonce" in metrics and not torch.equal(W, agent.W)
     assert len(agent.aux_opts) == 2, "faithful double encoder step"
     assert len(make("curl", "agent.render_size=64", "agent.double_encoder_step=false").aux_opts) == 1
 
@@ -78,5 +78,5 @@ def test_each_agent_trains_end_to_end_on_real_dm_control(tmp_path, tiny_cfg, age
     meta = json.loads((tmp_path / agent / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["agent"] == agent
     header = (tmp_path / agent / "train.csv").read_text().splitlines()[0]
-    extra = {"curl": "curl_loss", "ccfdm": "intrinsic_reward", "ccfdm_code": "curl_infonce"}.get(agent, "critic_loss")
+    extra = {"curl": "curl_infonce", "ccfdm": "intrinsic_reward", "ccfdm_code": "curl_infonce"}.get(agent, "critic_loss")
     assert extra in header

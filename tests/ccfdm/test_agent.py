@@ -4,15 +4,14 @@ official code's update written out pass by pass."""
 import copy
 import math
 
-import numpy as np
 import pytest
 import torch
 
-from ccfdm.agent import CCFDMAgent, curiosity_reward, fdm_prediction_error
-from ccfdm.cfg import compose
+from ccfdm.agent import curiosity_reward, fdm_prediction_error
+from ccfdm.harness.cfg import compose
 from ccfdm.reference_update import reference_update
-from ccfdm.replay import Batch, FixedBatchReplay
-from ccfdm.sac import UpdateContext
+from ccfdm.harness.replay import Batch, FixedBatchReplay
+from ccfdm.harness.sac import UpdateContext
 
 OBS = (9, 64, 64)
 
@@ -49,7 +48,7 @@ def make(preset, **over):
     cfg = compose([f"agent={preset}", "task=cartpole_swingup", "agent.crop_size=56", "agent.hidden_dim=64",
                    "agent.batch_size=12"] + [f"agent.{k}={v}" for k, v in over.items()])
     torch.manual_seed(0)
-    from ccfdm.cfg import instantiate_agent
+    from ccfdm.harness.cfg import instantiate_agent
 
     return instantiate_agent(cfg, OBS, (1,), "cpu")
 
@@ -135,7 +134,7 @@ def test_similarity_and_fdm_switches():
     metrics = agent.update(FixedBatchReplay(batch()), env_step=0)
     assert "aux_loss" in metrics
     with pytest.raises(ValueError, match="agent.similarity"):
-        from ccfdm.cfg import validate
+        from ccfdm.harness.cfg import validate
 
         validate(compose(["agent=ccfdm", "agent.similarity=cosine"]))
 
@@ -270,7 +269,7 @@ def test_schedules_cost_their_stated_conv_passes():
 
 
 def test_double_encoder_step_needs_a_sequential_schedule():
-    from ccfdm.cfg import validate
+    from ccfdm.harness.cfg import validate
 
     with pytest.raises(ValueError, match="agent.double_encoder_step"):
         validate(compose(["agent=ccfdm_code", "agent.update_schedule=merged"]))

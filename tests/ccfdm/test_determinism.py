@@ -2,7 +2,7 @@
 committed beside this file (`determinism.json`).
 
 Refactors keep this green. A deliberate change of an agent's math regenerates the values in the same
-commit (`.venv/bin/python tests/ccfdm/test_determinism.py`) and says why in the commit message; a
+commit (`.venv/bin/python -m tests.ccfdm.test_determinism`) and says why in the commit message; a
 campaign run resumed across commits is valid only while its agent's values are unchanged.
 
 Each run: cartpole_swingup, seed 7, 1920 env steps (240 agent steps, 200 updates at batch 8 after a
@@ -20,8 +20,7 @@ from pathlib import Path
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tiny_configs import make_tiny_cfg  # noqa: E402
+from tests.tiny_configs import make_tiny_cfg
 
 VALUES = Path(__file__).with_name("determinism.json")
 AGENTS = ("sac_state", "sac_pixel", "rad", "curl", "drq", "ccfdm", "ccfdm_code")
@@ -86,7 +85,7 @@ def test_agent_computes_what_it_computed_when_the_values_were_committed(agent, t
 if __name__ == "__main__":  # regenerate the committed values (a deliberate change of the math)
     import tempfile
 
-    from ccfdm.envs import configure_gl
+    from ccfdm.harness.envs import configure_gl
 
     configure_gl()
     with tempfile.TemporaryDirectory() as tmp:

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from ccfdm.envs import DMCEnv
+from ccfdm.harness.envs import DMCEnv
 from ccfdm.generalize import SETTINGS, Perturber, episode_rng, main
 
 LEVELS = [("color_easy", "color_medium", "color_hard"), ("camera_easy", "camera_hard")]

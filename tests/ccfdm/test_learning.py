@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from ccfdm.cfg import compose, instantiate_agent
-from ccfdm.envs import DMCEnv
-from ccfdm.replay import FixedBatchReplay, FrameReplay
+from ccfdm.harness.cfg import compose, instantiate_agent
+from ccfdm.harness.envs import DMCEnv
+from ccfdm.harness.replay import FixedBatchReplay, FrameReplay
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def make(name, *over):
 # ccfdm_code's h and g keep PyTorch's default init (as the official code): its FDM predictions start near
 # zero, the loss sits at chance (ln 32) for about 25 contrastive steps, then falls (3.57 -> 3.04 by 40).
 @pytest.mark.parametrize("name, loss_key, updates", [("ccfdm", "aux_loss", 24), ("ccfdm_code", "fdm_infonce", 80),
-                                                      ("curl", "curl_loss", 24)])
+                                                      ("curl", "curl_infonce", 24)])
 def test_contrastive_loss_falls_on_real_frames(real_batch, name, loss_key, updates):
     agent = make(name)
     replay = FixedBatchReplay(real_batch)

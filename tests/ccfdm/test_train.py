@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from ccfdm.cfg import compose, validate
+from ccfdm.harness.cfg import compose, validate
 from ccfdm.train import RunFailed, run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -119,12 +119,12 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     ("train.replay_device=gpu", "train.replay_device"),
 ])
 def test_invalid_values_name_the_field_before_any_build(tmp_path, tiny_cfg, override, field, monkeypatch):
-    import ccfdm.envs
+    import ccfdm.harness.envs
 
     def no_env(*a, **k):
         raise AssertionError("an environment was built before validation")
 
-    monkeypatch.setattr(ccfdm.envs, "DMCEnv", no_env)
+    monkeypatch.setattr(ccfdm.harness.envs, "DMCEnv", no_env)
     cfg = tiny_cfg(tmp_path / "bad", override)
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
         run(cfg)
@@ -171,7 +171,7 @@ def test_other_dm_control_task_by_name(tmp_path, tiny_cfg):
 def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, tiny_cfg):
     run_dir = tmp_path / "corrupt"
     cfg = tiny_cfg(run_dir)
-    from ccfdm.records import RunRecord, config_fingerprint
+    from ccfdm.harness.records import RunRecord, config_fingerprint
     from omegaconf import OmegaConf
 
     rec = RunRecord(run_dir)
@@ -184,7 +184,7 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, ti
 
 
 def test_different_config_in_an_existing_run_dir_is_refused(tmp_path, tiny_cfg):
-    from ccfdm.records import RunRecord
+    from ccfdm.harness.records import RunRecord
 
     rec = RunRecord(tmp_path / "taken")
     rec.write_meta(status="running", config_fingerprint="0123456789abcdef")
@@ -194,7 +194,7 @@ def test_different_config_in_an_existing_run_dir_is_refused(tmp_path, tiny_cfg):
 
 @pytest.mark.slow
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, tiny_cfg, monkeypatch):
-    from ccfdm.sac import SACAgent
+    from ccfdm.harness.sac import SACAgent
 
     real_update = SACAgent.update
 
@@ -237,7 +237,7 @@ def test_run_dir_that_is_a_file_is_refused(tmp_path, tiny_cfg):
 
 
 def test_corrupt_meta_or_eval_csv_names_the_file(tmp_path, tiny_cfg):
-    from ccfdm.cfg import ConfigError
+    from ccfdm.harness.cfg import ConfigError
 
     bad_meta = tmp_path / "bad_meta"
     bad_meta.mkdir()
@@ -245,7 +245,7 @@ def test_corrupt_meta_or_eval_csv_names_the_file(tmp_path, tiny_cfg):
     with pytest.raises(ConfigError, match=r"meta\.json: not valid JSON"):
         run(tiny_cfg(bad_meta))
     assert (bad_meta / "meta.json").read_text() == "{not json"
-    from ccfdm.records import CSVLog
+    from ccfdm.harness.records import CSVLog
 
     csv_path = tmp_path / "eval.csv"
     csv_path.write_text("env_step,mean_return\n0,1.0\nabc,2.0\n")
@@ -280,8 +280,8 @@ def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_
 
 
 def test_a_fault_during_training_keeps_its_traceback_and_marks_the_run_failed(tmp_path, tiny_cfg, monkeypatch):
-    from ccfdm.cfg import ConfigError
-    from ccfdm.sac import SACAgent
+    from ccfdm.harness.cfg import ConfigError
+    from ccfdm.harness.sac import SACAgent
 
     def broken(self, replay, env_step):
         raise ValueError("a bug inside the update")
@@ -295,8 +295,43 @@ def test_a_fault_during_training_keeps_its_traceback_and_marks_the_run_failed(tm
 
 
 def test_a_budget_without_updates_says_so(tmp_path, tiny_cfg, capsys):
-    from ccfdm.cfg import warnings_for
+    from ccfdm.harness.cfg import warnings_for
 
     [note] = warnings_for(tiny_cfg(tmp_path / "r", "train.warmup_agent_steps=125"))
     assert "makes no update" in note
     assert warnings_for(tiny_cfg(tmp_path / "r")) == []
+
+
+@pytest.mark.slow
+def test_a_stop_file_checkpoints_at_the_episode_end_and_the_run_resumes_to_the_same_end(tmp_path, tiny_cfg):
+    from ccfdm.train import RunStopped
+
+    ref_dir, stopped_dir = tmp_path / "reference", tmp_path / "stopped"
+    run(tiny_cfg(ref_dir, agent="sac_state", env_steps=3000))
+
+    def ask_to_stop(env_step, _):
+        if env_step == 1000:
+            (stopped_dir / "STOP").write_text("")
+
+    with pytest.raises(RunStopped):
+        run(tiny_cfg(stopped_dir, agent="sac_state", env_steps=3000), on_eval=ask_to_stop)
+    meta = json.loads((stopped_dir / "meta.json").read_text())
+    assert meta["status"] == "interrupted" and not (stopped_dir / "STOP").exists()
+    assert meta["segments"][0]["env_steps"] == [0, 1000], "checkpointed where it stopped: nothing to redo"
+    run(tiny_cfg(stopped_dir, agent="sac_state", env_steps=3000))
+    meta = json.loads((stopped_dir / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["segments"][1]["env_steps"] == [1000, 3000]
+    assert [r["episode_returns"] for r in read_eval(stopped_dir)] == [r["episode_returns"] for r in read_eval(ref_dir)]
+
+
+def test_train_csv_rows_are_means_over_the_logging_window():
+    from ccfdm.train import MetricWindow
+
+    window = MetricWindow()
+    window.add({"critic_loss": torch.tensor(1.0), "actor_loss": torch.tensor(4.0)})
+    window.add({"critic_loss": torch.tensor(3.0)})  # an update without an actor step
+    assert window.means() == {"critic_loss": 2.0, "actor_loss": 4.0}
+    assert window.means() == {}, "each row starts a new window"
+    window.add({"critic_loss": torch.tensor(float("nan"))})
+    window.add({"critic_loss": torch.tensor(1.0)})
+    assert window.means(reset=False)["critic_loss"] != window.means(reset=False)["critic_loss"], "NaN survives"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from tiny_configs import make_tiny_cfg
+from tests.tiny_configs import make_tiny_cfg
 
 ROOT = Path(__file__).resolve().parents[2]
 RERUN_CLI = Path(sys.executable).with_name("rerun")

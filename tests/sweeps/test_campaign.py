@@ -8,10 +8,7 @@ import pytest
 from sweeps import campaign
 from sweeps.common import flock
 
-TINY = ["agent.batch_size=8", "train.warmup_agent_steps=40", "train.eval_every_env_steps=1000",
-        "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20", "train.replay_capacity=2000",
-        "agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024", "compute.conv_chunk=0",
-        "compute.channels_last=false"]
+TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]
 
 
 def test_queue_runs_seed_by_seed_in_the_specs_method_order(tmp_path):
@@ -82,3 +79,31 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
 def test_status_without_a_campaign_says_so(tmp_path, capsys):
     assert campaign.main(["status", "--store", str(tmp_path / "none")]) == 0
     assert "no campaign" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits(tmp_path, capsys):
+    import subprocess
+    import sys
+    import time
+
+    store = tmp_path / "store"
+    selection = {"overrides": ["profile=tiny"], "methods": ["sac_pixel"], "seeds": [1], "budget": 4000}
+    store.mkdir()
+    cells = campaign.queue(store, "cpu_campaign", selection)
+    (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
+                                                     "runs": [c.run_dir for c in cells]}))
+    worker = subprocess.Popen([sys.executable, "-m", "sweeps.campaign", "worker", "--store", str(store)],
+                              cwd=campaign.ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run_dir = Path(cells[0].run_dir)
+    deadline = time.time() + 300
+    while not ((run_dir / "eval.csv").exists() and len((run_dir / "eval.csv").read_text().splitlines()) >= 3):
+        assert time.time() < deadline and worker.poll() is None, "the run never reached its evaluation at 1000"
+        time.sleep(0.5)
+    assert campaign.main(["stop", "--store", str(store), "--timeout", "300"]) == 0
+    assert worker.wait(timeout=30) == 0 and "stopped" in capsys.readouterr().out
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "interrupted"
+    (segment,) = meta["segments"]
+    assert 1000 <= segment["env_steps"][1] < 4000, "checkpointed where it stopped"
+    assert not (store / "STOP").exists() and not (run_dir / "STOP").exists()

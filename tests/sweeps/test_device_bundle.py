@@ -75,7 +75,7 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     assert bundle.bundle_size(out) <= bundle.MAX_BUNDLE_BYTES
     manifest = json.loads((out / "manifest.json").read_text())
     kept, left_out = manifest["tasks_kept"], manifest["tasks_left_out"]
-    from ccfdm.protocol import PAPER_TASKS
+    from ccfdm.harness.protocol import PAPER_TASKS
 
     assert set(PAPER_TASKS) <= set(kept) and left_out == [t for t in left_out if t.startswith("dog_")] and left_out
     assert not any(w.startswith(("torch", "numpy")) for w in os.listdir(out / "wheels"))
@@ -90,8 +90,8 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     assert proc.returncode == 0, report["failed"]
     assert report["python"].startswith("3.12") and report["dm_control"].endswith("+suite")
     assert report["tasks_checked"] == len(kept) and "llvmpipe" in report["gl_renderer"]
-    assert {"ccfdm.envs", "ccfdm.cfg", "sweeps.grid", "analysis.table"} <= set(report["imported"])
+    assert {"ccfdm.harness.envs", "ccfdm.harness.cfg", "sweeps.grid", "analysis.table"} <= set(report["imported"])
     # Without torch here: these import on the GPU image, which has it.
-    assert {"ccfdm.train", "ccfdm.records", "ccfdm.bench"} <= set(report["needs_torch"])
+    assert {"ccfdm.train", "ccfdm.harness.records", "ccfdm.bench"} <= set(report["needs_torch"])
     assert (tmp_path / "gl-root" / "usr" / "lib" / "x86_64-linux-gnu" / "libEGL.so.1").exists()
     shutil.rmtree(tmp_path / "site")

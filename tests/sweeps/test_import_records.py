@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from ccfdm.records import config_fingerprint
+from ccfdm.harness.records import config_fingerprint
 from sweeps.common import compose_run
 from sweeps.gpu_window import pack
 from sweeps.grid import expand, load_spec

@@ -1,6 +1,6 @@
 # The SAC core's constants (CURL / CCFDM code, README "Protocol"). Agents include this file and
 # change only what their paper changes.
-_target_: ccfdm.sac.SACAgent
+_target_: ccfdm.harness.sac.SACAgent
 name: sac_core  # agents override it
 obs_type: pixels
 render_size: 100             # rendered frame size; crop agents train on random 84 crops of it

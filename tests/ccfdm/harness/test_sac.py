@@ -5,10 +5,12 @@ import copy
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
-from ccfdm.nets import soft_update
-from ccfdm.replay import Batch, FixedBatchReplay
-from ccfdm.sac import SACAgent
+from ccfdm.harness.cfg import compose
+from ccfdm.harness.nets import soft_update
+from ccfdm.harness.replay import Batch, FixedBatchReplay
+from ccfdm.harness.sac import SACAgent
 
 OBS = (9, 56, 56)
 
@@ -25,8 +27,11 @@ def fixed_batch(b=16, seed=0):
 
 
 def make_agent(**kw):
+    """The SAC core with its config's settings (ccfdm/config/agent/_sac_core.yaml), small and without augmentation."""
     torch.manual_seed(0)
-    args = dict(crop_size=56, augmentation="none", hidden_dim=64, batch_size=16)
+    args = OmegaConf.to_container(compose(["agent=sac_pixel"]).agent, resolve=True)
+    del args["_target_"]
+    args.update(name="sac", crop_size=56, augmentation="none", hidden_dim=64, batch_size=16)
     args.update(kw)
     return SACAgent(OBS, (1,), "cpu", **args)
 

@@ -63,6 +63,16 @@ def import_suite():
     return suite
 
 
+def split_task(task: str) -> tuple[str, str]:
+    """'ball_in_cup_catch' -> ('ball_in_cup', 'catch'): the domain is the longest known prefix."""
+    suite = import_suite()
+    for domain, task_name in suite.ALL_TASKS:
+        if f"{domain}_{task_name}" == task:
+            return domain, task_name
+    valid = sorted(f"{d}_{t}" for d, t in suite.ALL_TASKS)
+    raise ValueError(f"task: unknown dm_control task {task!r}; valid tasks: {', '.join(valid)}")
+
+
 def gl_renderer_string(physics) -> str:
     """The GL_RENDERER string of the context that rendered (e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)')."""
     try:
@@ -84,6 +94,13 @@ class EnvSpec:
     frame_stack: int
 
 
+def env_kwargs(cfg) -> dict:
+    """DMCEnv's arguments (all but task and seed) for a run's config: training, viewing and generalization alike."""
+    a = cfg.agent
+    return dict(action_repeat=int(cfg.action_repeat), obs_type=a.obs_type, frame_stack=cfg.env.frame_stack,
+                image_size=a.render_size, camera_id=cfg.env.camera_id, shadow_size=cfg.env.shadow_size)
+
+
 class DMCEnv:
     """A dm_control suite task with action repeat and frame stacking.
 
@@ -103,8 +120,6 @@ class DMCEnv:
         camera_id: int = 0,
         shadow_size: int | None = None,
     ):
-        from ccfdm.protocol import split_task
-
         suite = import_suite()
         domain, task_name = split_task(task)
         self.task = task

@@ -2,7 +2,6 @@
 interrupted runs resume, locked runs are left alone, bad input fails before any run."""
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -11,10 +10,7 @@ from sweeps.common import run_lock
 from sweeps.grid import expand, load_spec, make_plan
 from sweeps.launch import main
 
-TINY = ["--set", "agent.batch_size=8", "--set", "agent.hidden_dim=64", "--set", "train.warmup_agent_steps=40",
-        "--set", "train.eval_every_env_steps=1000", "--set", "train.eval_episodes=1", "--set", "train.replay_capacity=2000",
-        "--set", "train.checkpoint_every_env_steps=1000", "--set", "train.log_every_updates=20",
-        "--set", "train.progress=false"]
+TINY = ["--set", "profile=tiny", "--set", "agent.hidden_dim=64", "--set", "train.progress=false"]
 
 
 def tiny_args(tmp_path, *extra, seeds="1,2", budget="1000"):
@@ -153,7 +149,7 @@ def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypat
 
 
 def test_recorded_command_lines_are_relative_to_the_project_root():
-    from ccfdm.records import portable_argv
+    from ccfdm.harness.records import portable_argv
     from sweeps.campaign import ROOT
 
     assert portable_argv([f"{ROOT}/sweeps/job.py", f"plan_file={ROOT}/results/sweeps/x/plan.json", "seed=1"]) == \

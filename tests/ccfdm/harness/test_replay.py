@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from ccfdm.replay import FrameReplay
+from ccfdm.harness.replay import FrameReplay
 
 
 def frame(value):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from ccfdm.nets import ConvCompute, ConvTrunk
+from ccfdm.harness.nets import ConvCompute, ConvTrunk
 
 PRECISIONS = ("fp32", "bf16")
 CHUNK_CANDIDATES = (256, 128, 64)  # samples per pass tried below the batch size (0 = the whole batch)

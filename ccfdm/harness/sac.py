@@ -36,12 +36,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ccfdm.augment import AUGMENTATIONS, center_crop
-from ccfdm.nets import Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, make_encoder, soft_update, weight_init
+from ccfdm.harness.augment import AUGMENTATIONS, center_crop
+from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, gaussian_entropy, make_encoder,
+                                soft_update, weight_init)
+from ccfdm.harness.replay import Batch
 
 # The order of the steps of one update (module docstring); the conv passes each costs are in the README.
 SCHEDULES = ("code", "aux_first", "merged")
-from ccfdm.replay import Batch
 
 
 class Due(NamedTuple):
@@ -86,44 +87,46 @@ class SACAgent:
 
     uses_aux = False  # agents with an auxiliary loss set this
 
+    # Every setting is keyword-only and has no default here: its one definition is the agent's config
+    # (ccfdm/config/agent/_sac_core.yaml and the agent's own file), which hydra passes in whole.
     def __init__(
         self,
         obs_shape,
         action_shape,
         device,
         *,
-        name: str = "sac",
-        obs_type: str = "pixels",
-        render_size: int = 100,
-        crop_size: int = 84,
-        augmentation: str = "crop",
-        crop_offsets: str = "all",
-        conv_init: str = "delta_orthogonal",
-        tanh_log_det: str = "epsilon",
-        batch_size: int = 128,
-        discount: float = 0.99,
-        hidden_dim: int = 1024,
-        feature_dim: int = 50,
-        encoder_tanh: bool = False,
-        actor_lr: float = 1e-3,
-        critic_lr: float = 1e-3,
-        actor_betas=(0.9, 0.999),
-        critic_betas=(0.9, 0.999),
-        alpha_lr: float = 1e-4,
-        alpha_betas=(0.5, 0.999),
-        init_temperature: float = 0.1,
-        actor_log_std_min: float = -10.0,
-        actor_log_std_max: float = 2.0,
-        actor_update_every: int = 2,
-        target_update_every: int = 2,
-        critic_tau: float = 0.01,
-        encoder_tau: float = 0.05,
-        num_target_augs: int = 1,
-        num_q_augs: int = 1,
-        aux_update_every: int = 1,
-        aux_lr: float = 1e-3,
-        update_schedule: str = "code",
-        double_encoder_step: bool = False,
+        name: str,
+        obs_type: str,
+        render_size: int,
+        crop_size: int,
+        augmentation: str,
+        crop_offsets: str,
+        conv_init: str,
+        tanh_log_det: str,
+        batch_size: int,
+        discount: float,
+        hidden_dim: int,
+        feature_dim: int,
+        encoder_tanh: bool,
+        actor_lr: float,
+        critic_lr: float,
+        actor_betas: tuple[float, float],
+        critic_betas: tuple[float, float],
+        alpha_lr: float,
+        alpha_betas: tuple[float, float],
+        init_temperature: float,
+        actor_log_std_min: float,
+        actor_log_std_max: float,
+        actor_update_every: int,
+        target_update_every: int,
+        critic_tau: float,
+        encoder_tau: float,
+        num_target_augs: int,
+        num_q_augs: int,
+        aux_update_every: int,
+        aux_lr: float,
+        update_schedule: str,
+        double_encoder_step: bool,
     ):
         if augmentation not in AUGMENTATIONS:
             raise ValueError(f"agent.augmentation: {augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
@@ -265,7 +268,7 @@ class SACAgent:
             q1, q2 = self.critic.q_from_conv(conv.detach(), pi)
         actor_loss = (self.alpha.detach() * log_pi - torch.min(q1, q2)).mean()
         alpha_loss = (self.alpha * (-log_pi - self.target_entropy).detach()).mean()
-        entropy = 0.5 * log_std.shape[1] * (1.0 + np.log(2 * np.pi)) + log_std.sum(dim=-1)
+        entropy = gaussian_entropy(log_std)
         ctx.metrics.update(
             actor_loss=actor_loss.detach(), alpha_loss=alpha_loss.detach(),
             alpha=self.alpha.detach(), entropy=entropy.mean().detach(),

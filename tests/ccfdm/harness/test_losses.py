@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from ccfdm.losses import info_nce
+from ccfdm.harness.losses import info_nce
 
 
 def test_info_nce_dot_product_by_hand():

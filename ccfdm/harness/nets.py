@@ -172,6 +172,12 @@ class Critic(nn.Module):
 TANH_LOG_DETS = ("epsilon", "exact")
 
 
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    """Entropy of the pre-tanh diagonal Gaussian, per sample: 0.5 |A| (1 + log 2 pi) + sum_i log sigma_i (what
+    train.csv's `entropy` and the viewer's policy/entropy show; the tanh squashing is not counted)."""
+    return 0.5 * log_std.shape[-1] * (1.0 + math.log(2 * math.pi)) + log_std.sum(dim=-1)
+
+
 def squashed_gaussian_log_prob(noise: torch.Tensor, log_std: torch.Tensor, u: torch.Tensor, pi: torch.Tensor,
                                tanh_log_det: str = "epsilon") -> torch.Tensor:
     """log pi(a|s) of a = pi = tanh(u), u = mu + std * noise: the Gaussian log-density minus

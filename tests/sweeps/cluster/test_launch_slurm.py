@@ -9,10 +9,8 @@ from pathlib import Path
 from sweeps.grid import expand, load_spec
 from sweeps.launch import main
 
-# Real runs of the smallest agent (sac_state, small nets and batches, evaluations every 1000 env steps).
-TINY = {"agent.batch_size": 8, "agent.hidden_dim": 64, "train.warmup_agent_steps": 40,
-        "train.eval_every_env_steps": 1000, "train.eval_episodes": 1, "train.replay_capacity": 2000,
-        "train.checkpoint_every_env_steps": 500, "train.log_every_updates": 20, "train.progress": "false"}
+# Real runs of the smallest agent (sac_state, the tiny profile, small nets, checkpoints every 500 env steps).
+TINY = {"profile": "tiny", "agent.hidden_dim": 64, "train.checkpoint_every_env_steps": 500, "train.progress": "false"}
 
 
 def slurm_launch_args(tmp_path: Path, partition: str, seeds: str, budget: int, **launcher) -> list[str]:

@@ -6,7 +6,7 @@ added the failures name exactly the missing agent configs (e.g. `[ccfdm]`, `[cur
 
 import pytest
 
-from ccfdm.protocol import PAPER_TASKS
+from ccfdm.harness.protocol import PAPER_TASKS
 from sweeps.grid import expand, load_spec, load_sweep_config, make_plan, sweep_names
 
 FINAL_AGENTS = ["ccfdm", "ccfdm_code", "curl", "rad", "drq", "sac_pixel", "sac_state"]

@@ -8,7 +8,7 @@ import torch
 from torch.distributions import Normal
 from torch.distributions.transforms import TanhTransform
 
-from ccfdm.nets import ConvCompute, ConvTrunk, squashed_gaussian_log_prob, weight_init
+from ccfdm.harness.nets import ConvCompute, ConvTrunk, squashed_gaussian_log_prob, weight_init
 
 GAIN = math.sqrt(2.0)  # calculate_gain("relu")
 
@@ -47,7 +47,7 @@ def test_orthogonal_init_spans_the_whole_kernel():
 
 
 def test_drq_uses_the_orthogonal_conv_init_and_the_exact_log_det():
-    from ccfdm.cfg import compose, instantiate_agent
+    from ccfdm.harness.cfg import compose, instantiate_agent
 
     cfg = compose(["agent=drq", "agent.hidden_dim=32"])
     torch.manual_seed(0)

@@ -6,8 +6,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from ccfdm import compute
-from ccfdm.nets import ConvCompute, ConvTrunk
+from ccfdm.harness import compute
+from ccfdm.harness.nets import ConvCompute, ConvTrunk
 
 
 def setting(**kw):
@@ -52,7 +52,7 @@ def test_bad_compute_settings_name_their_field(field, value):
 
 
 def test_bf16_runs_carry_their_precision_in_the_method_label():
-    from ccfdm.cfg import compose, method_label
+    from ccfdm.harness.cfg import compose, method_label
 
     assert method_label("ccfdm", None, "bf16") == "ccfdm+bf16"
     assert method_label("ccfdm", "no_fdm", "fp32") == "ccfdm+no_fdm"

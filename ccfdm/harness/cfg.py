@@ -5,14 +5,24 @@ Every invalid value raises ValueError naming its field, before an environment or
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import hydra
+import torch
+from hydra import compose as hydra_compose
+from hydra import initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
-from ccfdm.protocol import action_repeat_for
+from ccfdm.harness import compute as compute_lib
+from ccfdm.harness.augment import AUGMENTATIONS, CROP_OFFSETS
+from ccfdm.harness.envs import configure_gl, split_task
+from ccfdm.harness.nets import CONV_INITS, TANH_LOG_DETS
+from ccfdm.harness.protocol import PAPER_TASKS, action_repeat_for
+from ccfdm.harness.registry import agent_names  # noqa: F401  (cfg.agent_names: the registry)
+from ccfdm.harness.sac import SCHEDULES
 
-CONFIG_DIR = Path(__file__).parent / "config"
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 
 
 class ConfigError(ValueError):
@@ -37,6 +47,9 @@ def register_resolvers() -> None:
         "method_label": method_label,
         "by_task": _by_task,
         "agent_list": lambda: ", ".join(agent_names()),
+        "agent_names": agent_names,            # the registry, as a list (sweeps/paper_grid.yaml)
+        "paper_tasks": lambda: list(PAPER_TASKS),  # the protocol's six tasks (sweeps/_common.yaml)
+        "tiny_render_size": lambda augmentation: 64 if augmentation == "crop" else 56,  # profile=tiny
     }.items():
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)
@@ -45,15 +58,8 @@ def register_resolvers() -> None:
 register_resolvers()
 
 
-def agent_names() -> list[str]:
-    return sorted(p.stem for p in (CONFIG_DIR / "agent").glob("*.yaml") if not p.stem.startswith("_"))
-
-
 def compose(overrides: list[str] | None = None) -> DictConfig:
     """The config `python -m ccfdm.train <overrides>` would run (Hydra's compose API)."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-
     overrides = list(overrides or [])
     for o in overrides:
         if o.startswith("agent=") and o.split("=", 1)[1] not in agent_names():
@@ -72,10 +78,6 @@ def _positive_int(value, field: str, allow_zero: bool = False) -> int:
 
 def check_device(name, field: str) -> None:
     """auto, cpu or cuda[:n], and a CUDA device must exist in this torch build (before anything is built)."""
-    import re
-
-    import torch
-
     name = str(name)
     if name in ("auto", "cpu"):
         return
@@ -103,13 +105,6 @@ def warnings_for(cfg: DictConfig) -> list[str]:
 
 def validate(cfg: DictConfig) -> None:
     """Check every field the run depends on; the first problem raises ValueError naming it."""
-    from ccfdm import compute as compute_lib
-    from ccfdm.augment import AUGMENTATIONS, CROP_OFFSETS
-    from ccfdm.nets import CONV_INITS, TANH_LOG_DETS
-    from ccfdm.sac import SCHEDULES
-    from ccfdm.envs import configure_gl
-    from ccfdm.protocol import split_task
-
     if cfg.env.gl not in ("auto", "egl", "osmesa"):
         raise ValueError(f"env.gl: must be auto, egl or osmesa, got {cfg.env.gl!r}")
     configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl)  # before dm_control is imported

@@ -1,0 +1,91 @@
+"""What the table and the figures read: our runs, the published curves and the paper's Table 1, collected once.
+
+    data = collect(args)   # args: the input options of analysis.table / analysis.curves (analysis.add_input_options)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from analysis import BUDGETS, DEFAULT_METHODS, PAPER_METHODS, reference_dir
+from analysis.external import default_files, external_scores_at_budget, load_external
+from analysis.runs import RunSet, load_runs, scores_at_budget
+
+
+@dataclass
+class Column:
+    label: str  # header shown in the table
+    kind: str  # "ours", "external", "paper"
+    method: str  # method label in the source data
+
+
+def load_paper(path: Path) -> pd.DataFrame:
+    """The paper's Table 1: env_steps, task, method, mean, std (absent rows = '-' in the paper)."""
+    df = pd.read_csv(path)
+    missing = [c for c in ("env_steps", "task", "method", "mean", "std") if c not in df.columns]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {', '.join(missing)}")
+    return df
+
+
+def external_files(args: argparse.Namespace) -> list[Path]:
+    files = [] if args.no_external else default_files(reference_dir())
+    seen = {f.resolve() for f in files}
+    files += [f for f in args.external if f.resolve() not in seen]
+    return files
+
+
+def collect(args) -> dict:
+    """Everything the table and the figures need, from the run roots and the reference files."""
+    runset: RunSet = load_runs(args.runs)
+    ext_files = external_files(args)
+    curves = load_external(ext_files)
+    ours, ext, notes = [], [], []
+    for budget in BUDGETS:
+        scores, budget_notes = scores_at_budget(runset, budget)
+        ours.append(scores)
+        notes += [n for n in budget_notes if n not in notes]
+        ext.append(external_scores_at_budget(curves, budget))
+    ours = pd.concat(ours, ignore_index=True)
+    ext = pd.concat(ext, ignore_index=True)
+
+    # --methods fixes the columns (and only their runs are read); by default the suite's methods, then any
+    # other label found.
+    if args.methods:
+        known = list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
+        unknown = [m for m in args.methods if m not in known]
+        if unknown:
+            raise ValueError(f"--methods: unknown method label(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        ours = ours[ours["method"].isin(args.methods)].reset_index(drop=True)
+    our_labels = list(args.methods) if args.methods else \
+        list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
+    columns = [Column(m, "ours", m) for m in our_labels]
+    for m in sorted(set(ext["method"]) | set(curves["method"])):
+        columns.append(Column(m if m not in our_labels else f"{m} (external)", "external", m))
+    paper = load_paper(args.paper)
+    columns += [Column(f"{m} (paper)", "paper", m) for m in PAPER_METHODS]
+
+    # Per-run scores under their column label, for interval estimates and Fig. 3.
+    label_of = {(c.kind, c.method): c.label for c in columns}
+    run_scores = pd.concat([ours.assign(column=[label_of[("ours", m)] for m in ours["method"]]),
+                            ext.assign(column=[label_of[("external", m)] for m in ext["method"]])],
+                           ignore_index=True)
+    return dict(runset=runset, ext_files=ext_files, curves=curves, ours=ours, ext=ext, notes=notes,
+                columns=columns, paper=paper, run_scores=run_scores)
+
+
+def collect_and_report(args) -> dict | None:
+    """collect(), with bad input and skipped run directories reported on stderr; None on bad input."""
+    try:
+        data = collect(args)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return None
+    for s in data["runset"].skipped:
+        print(f"skipped {s.path}: {s.reason}", file=sys.stderr)
+    return data

@@ -1,0 +1,75 @@
+"""Checkpoints: atomic torch.save / load of a run's training state, and a trained run loaded for
+evaluation (view, generalize) with its config and checkpoint checked against each other."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.records import CHECKPOINT_DIR, CHECKPOINT_NAME, FINAL_AGENT_NAME, RunRecord, config_fingerprint
+
+
+def save_checkpoint(record: RunRecord, state: dict) -> None:
+    """torch.save to a temporary file, fsync, then rename: a kill leaves the old or the new one."""
+    record.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    tmp = record.checkpoint_path.with_name("latest.pt.tmp")
+    with open(tmp, "wb") as f:
+        torch.save(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, record.checkpoint_path)
+
+
+def load_checkpoint(record: RunRecord, map_location=None) -> dict:
+    try:
+        return torch.load(record.checkpoint_path, map_location=map_location, weights_only=False)
+    except Exception as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(
+            f"checkpoint: {record.checkpoint_path} is corrupt or unreadable ({type(exc).__name__}: {reason}). "
+            "Nothing was deleted; move it aside to start the run again, or restore it."
+        ) from None
+
+
+class RunLoadError(ValueError):
+    """A run directory or checkpoint that cannot be evaluated; the message says why in one line."""
+
+
+def default_checkpoint(run_dir: Path) -> Path:
+    """The training checkpoint if there is one, else a finished campaign run's networks."""
+    latest = Path(run_dir) / CHECKPOINT_DIR / CHECKPOINT_NAME
+    final = Path(run_dir) / FINAL_AGENT_NAME
+    return final if not latest.exists() and final.exists() else latest
+
+
+def load_run(run_dir: Path, checkpoint: Path | None):
+    """The run's resolved config and checkpoint, checked against each other (RunLoadError otherwise: one line for the user)."""
+    if not run_dir.is_dir():
+        raise RunLoadError(f"run directory {run_dir} does not exist")
+    config_path = run_dir / "config.yaml"
+    if not config_path.exists():
+        raise RunLoadError(f"{config_path} is missing: not a run directory of `python -m ccfdm.train`")
+    ckpt = checkpoint or default_checkpoint(run_dir)
+    if not ckpt.exists():
+        raise RunLoadError(f"no checkpoint at {ckpt}: the run has not saved one yet (train it, or pass --checkpoint PATH)")
+    cfg = OmegaConf.load(config_path)
+    if cfg.get("agent", {}).get("name") not in config_lib.agent_names():
+        raise RunLoadError(f"{config_path}: unknown agent {cfg.get('agent', {}).get('name')!r}")
+    try:
+        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        agent_state = state["agent"]
+        counters = state.get("counters") or {"env_step": state["env_step"]}  # final_agent.pt: networks only
+    except Exception as exc:
+        raise RunLoadError(f"checkpoint {ckpt} is unreadable or not a ccfdm.train checkpoint ({type(exc).__name__}: {exc})")
+    if agent_state.get("name") != cfg.agent.name:
+        raise RunLoadError(f"checkpoint {ckpt} is of agent {agent_state.get('name')!r}, but {config_path} says "
+                        f"{cfg.agent.name!r}: pass the checkpoint of this run (--checkpoint) or the run directory it belongs to")
+    fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
+    if state.get("fingerprint") != fingerprint:
+        raise RunLoadError(f"checkpoint {ckpt} belongs to another config (fingerprint {state.get('fingerprint')}, "
+                        f"{config_path} has {fingerprint}: a different task or settings); pass the matching run directory")
+    return cfg, state, ckpt, int(counters["env_step"])

@@ -1,0 +1,280 @@
+"""Run records: the layout of a run directory, and the one reader and writer of its small files.
+
+Standard library only, so that the trainer, the sweeps and the analysis share it (checkpoints, which
+need torch, are ccfdm.harness.checkpoints).
+
+    <run_dir>/config.yaml          the resolved config (Hydra/OmegaConf)
+    <run_dir>/meta.json            provenance and status (running / finished / failed / pruned)
+    <run_dir>/eval.csv             env_step, agent_step, mean_return, std_return, episode_returns, wall_time_s
+    <run_dir>/train.csv            losses, temperature, entropy, steps/s, and what an agent adds
+    <run_dir>/checkpoints/         latest.pt + replay chunks (git-ignored; large)
+
+The small records are what gets committed to results/; checkpoints are not.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import hashlib
+import io
+import json
+import math
+import os
+import subprocess
+from pathlib import Path
+
+
+# The project root (the checkout): git provenance and the portable form of recorded paths.
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+# The files of a run directory (see the module docstring) and what they hold.
+CONFIG_NAME, META_NAME, EVAL_NAME, TRAIN_NAME = "config.yaml", "meta.json", "eval.csv", "train.csv"
+CHECKPOINT_DIR, CHECKPOINT_NAME, REPLAY_DIR = "checkpoints", "latest.pt", "replay"
+STOP_NAME = "STOP"  # <run_dir>/STOP: the running trainer checkpoints at its next episode end and exits
+FINAL_AGENT_NAME = "final_agent.pt"  # a finished campaign run's networks (no replay)
+GENERALIZATION_NAMES = ("generalization.csv", "generalization.json")  # written by ccfdm.generalize
+# What results/ commits of a run (never checkpoints or replay).
+SMALL_RECORDS = (CONFIG_NAME, META_NAME, EVAL_NAME, TRAIN_NAME, *GENERALIZATION_NAMES)
+STATUSES = ("running", "finished", "failed", "pruned", "interrupted")  # meta.json "status"
+EVAL_FIELDS = ["env_step", "agent_step", "mean_return", "std_return", "episode_returns", "wall_time_s"]
+NUMERIC_EVAL_FIELDS = ("env_step", "agent_step", "mean_return", "std_return", "wall_time_s")
+# Keys that may differ between two launches of the same run without changing what it computes.
+BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "optuna",
+                    "compute.tf32", "compute.compile")
+
+
+def now_iso() -> str:
+    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def git_state() -> dict:
+    root = PROJECT_ROOT
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10)
+
+    try:
+        commit = git("rev-parse", "HEAD")
+        if commit.returncode != 0:
+            return {"commit": None, "dirty": None}
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+        return {"commit": commit.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def config_fingerprint(cfg_dict: dict) -> str:
+    """Hash of what the run computes: the resolved config without seed and bookkeeping keys."""
+    flat = dict(_flatten(cfg_dict))
+    for key in list(flat):
+        if key == "seed" or any(key == b or key.startswith(b + ".") for b in BOOKKEEPING_KEYS):
+            del flat[key]
+    return hashlib.sha256(json.dumps(flat, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _flatten(d: dict, prefix: str = ""):
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            yield from _flatten(v, key + ".")
+        else:
+            yield key, v
+
+
+class CSVLog:
+    """Append-only CSV with a fixed header; on resume, rows past the checkpoint are dropped
+    (the resumed run recomputes them), so each step appears exactly once."""
+
+    def __init__(self, path: Path, fields: list[str] | None = None):
+        self.path = path
+        self.fields = fields
+
+    def truncate_after(self, env_step: int) -> None:
+        if not self.path.exists():
+            return
+        with open(self.path, newline="") as f:
+            rows = list(csv.DictReader(f))
+            fields = rows[0].keys() if rows else None
+        if fields is None:
+            return
+        self.fields = list(fields)
+        keep = []
+        for line, r in enumerate(rows, 2):
+            try:
+                step = int(float(r["env_step"]))
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(f"{self.path}: line {line} has no numeric env_step ({r.get('env_step')!r}); "
+                                 "the file is corrupt. Nothing was changed: repair or remove the run dir") from None
+            if step <= env_step:
+                keep.append(r)
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=self.fields)
+        writer.writeheader()
+        writer.writerows(keep)
+        atomic_write_text(self.path, buf.getvalue())
+
+    def write(self, row: dict) -> None:
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        if self.fields is None:
+            self.fields = list(row)
+        with open(self.path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+            f.flush()
+
+
+class RunRecord:
+    """The files of one run directory; meta.json is rewritten atomically on every change."""
+
+    def __init__(self, run_dir: str | os.PathLike):
+        self.dir = Path(run_dir)
+        self.meta_path = self.dir / META_NAME
+        self.config_path = self.dir / CONFIG_NAME
+        self.checkpoint_dir = self.dir / CHECKPOINT_DIR
+        self.checkpoint_path = self.checkpoint_dir / CHECKPOINT_NAME
+        self.replay_dir = self.checkpoint_dir / REPLAY_DIR
+        self.eval = CSVLog(self.dir / EVAL_NAME, EVAL_FIELDS)
+        self.train = CSVLog(self.dir / TRAIN_NAME)
+        self.meta: dict = {}
+        if self.meta_path.exists():
+            try:
+                self.meta = read_meta(self.meta_path)
+            except ValueError as err:
+                raise ValueError(f"{self.meta_path}: {err}; nothing was changed: repair or remove the run dir") from None
+
+    def exists(self) -> bool:
+        return self.meta_path.exists()
+
+    @property
+    def stop_path(self) -> Path:
+        return self.dir / STOP_NAME
+
+    def write_meta(self, **updates) -> None:
+        self.meta.update(updates)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.meta_path, json.dumps(self.meta, indent=2, default=str) + "\n")
+
+
+def portable_argv(argv: list[str]) -> list[str]:
+    """The command line with this checkout's absolute paths made relative to the project root."""
+    root = str(PROJECT_ROOT)
+    return [a.replace(root + os.sep, "").replace(root, ".") for a in argv]
+
+
+# ---- reading run records: the trainer, the sweeps and the analysis ------------------------------
+class EvalFormatError(ValueError):
+    """An eval.csv that cannot be trusted (truncated, missing columns, non-numeric, duplicates)."""
+
+
+def read_meta(path: Path) -> dict:
+    """meta.json as a dict; ValueError saying what is wrong with it."""
+    try:
+        meta = json.loads(Path(path).read_text())
+    except (ValueError, UnicodeDecodeError) as err:
+        raise ValueError(f"meta.json is not valid JSON: {err}") from None
+    if not isinstance(meta, dict):
+        raise ValueError("meta.json is not a JSON object")
+    return meta
+
+
+def check_meta(meta: dict) -> dict:
+    """The fields a finished or running run's meta.json must hold to be averaged into a table."""
+    for key, kind in (("task", str), ("method", str), ("seed", int), ("env_steps", int), ("status", str)):
+        if key not in meta or meta[key] is None:
+            raise ValueError(f"meta.json missing field '{key}'")
+        if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
+            raise ValueError(f"meta.json field '{key}' is not {kind.__name__}: {meta[key]!r}")
+    if meta["status"] not in STATUSES:
+        raise ValueError(f"meta.json field 'status' is {meta['status']!r}, expected one of {', '.join(STATUSES)}")
+    if meta["env_steps"] <= 0:
+        raise ValueError(f"meta.json field 'env_steps' must be positive: {meta['env_steps']}")
+    return meta
+
+
+def read_eval(path: Path) -> list[dict]:
+    """eval.csv, validated: one dict per evaluation (numbers as float, env_step and agent_step as int,
+    episode_returns as a list), strictly increasing env_step, each mean the mean of its episodes.
+    EvalFormatError names the first problem."""
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            header = reader.fieldnames or []
+            raw = list(reader)
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise EvalFormatError(f"eval.csv unreadable: {str(err).strip()}") from None
+    missing = [c for c in EVAL_FIELDS if c not in header]
+    if missing:
+        raise EvalFormatError(f"eval.csv missing column(s): {', '.join(missing)}")
+    rows = []
+    for line, r in enumerate(raw, 2):  # line 1 is the header
+        row = {}
+        for col in NUMERIC_EVAL_FIELDS:
+            try:
+                value = float(r[col])
+            except (TypeError, ValueError):
+                value = math.nan
+            if not math.isfinite(value):  # a truncated last line leaves the trailing columns empty
+                raise EvalFormatError(f"eval.csv column '{col}' empty or non-numeric at line {line} (truncated?)")
+            row[col] = value
+        if row["env_step"] != round(row["env_step"]):
+            raise EvalFormatError("eval.csv column 'env_step' has non-integer values")
+        row["env_step"], row["agent_step"] = int(row["env_step"]), int(row["agent_step"])
+        text = r.get("episode_returns")
+        if not isinstance(text, str) or not text.strip():
+            raise EvalFormatError(f"eval.csv column 'episode_returns' empty at line {line}")
+        try:
+            episodes = [float(v) for v in text.split(";")]
+        except ValueError:
+            raise EvalFormatError(f"eval.csv column 'episode_returns' non-numeric at line {line}") from None
+        mean = sum(episodes) / len(episodes)
+        if not math.isclose(mean, row["mean_return"], abs_tol=max(1.0, 1e-3 * abs(row["mean_return"]))):
+            raise EvalFormatError(f"eval.csv line {line}: mean_return {row['mean_return']:g} != mean of "
+                                  f"episode_returns {mean:g}")
+        row["episode_returns"] = episodes
+        rows.append(row)
+    steps = [r["env_step"] for r in rows]
+    duplicates = sorted({s for s in steps if steps.count(s) > 1})
+    if duplicates:
+        raise EvalFormatError(f"eval.csv duplicate env_step rows: {duplicates}")
+    if steps != sorted(steps):
+        raise EvalFormatError("eval.csv column 'env_step' is not increasing")
+    return rows
+
+
+def eval_returns(run_dir: Path) -> dict[int, float]:
+    """env_step -> mean_return of a run's eval.csv ({} where there is none yet)."""
+    path = Path(run_dir) / EVAL_NAME
+    return {r["env_step"]: r["mean_return"] for r in read_eval(path)} if path.is_file() else {}
+
+
+def find_runs(root: Path) -> list[Path]:
+    """Every run directory below `root` (a folder holding meta.json, not inside a checkpoint folder), sorted."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    return sorted(m.parent for m in root.rglob(META_NAME) if CHECKPOINT_DIR not in m.relative_to(root).parts)
+
+
+def training_commits(meta: dict) -> str:
+    """The commits a run trained under, in order, ';'-joined (meta.json segments; else its one commit)."""
+    segments = meta.get("segments") or []
+    commits = [str(s.get("commit"))[:10] for s in segments if isinstance(s, dict) and s.get("commit")]
+    if not commits and meta.get("commit"):
+        commits = [str(meta["commit"])[:10]]
+    return ";".join(dict.fromkeys(commits))

@@ -1,0 +1,99 @@
+"""The import structure: no import circle (function-local imports included), and the rooms kept apart:
+the harness imports no method, a method imports the harness but no other method, analysis reads files
+only (no torch, no trainer)."""
+
+import ast
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ("ccfdm", "baselines", "sweeps", "analysis")
+# The methods: CCFDM (its agent and its official-order reference update) and the baselines.
+METHODS = {"ccfdm.agent": "ccfdm", "ccfdm.reference_update": "ccfdm"}
+TOOLS = {"ccfdm.train", "ccfdm.view", "ccfdm.bench", "ccfdm.generalize"}
+
+
+def project_modules() -> dict[str, Path]:
+    mods = {}
+    for pkg in PACKAGES:
+        for f in (ROOT / pkg).rglob("*.py"):
+            name = ".".join(f.relative_to(ROOT).with_suffix("").parts)
+            mods[name.removesuffix(".__init__")] = f
+    return mods
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the project modules it imports anywhere in its body (top level or inside functions)."""
+    mods = project_modules()
+    graph = {}
+    for name, path in mods.items():
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                targets |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+        graph[name] = {t for t in targets if t in mods and t != name and t not in PACKAGES}
+    return graph
+
+
+def method_of(module: str) -> str | None:
+    if module in METHODS:
+        return METHODS[module]
+    if module.startswith("baselines.") and module != "baselines.__init__":
+        return module
+    return None
+
+
+def test_no_import_circle():
+    graph = import_graph()
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    cycles = []
+
+    def visit(node, path):
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                cycles.append(path[path.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    assert not cycles, "import circles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_harness_imports_no_method_and_a_method_no_other_method():
+    graph = import_graph()
+    for module, targets in graph.items():
+        imported_methods = {method_of(t) for t in targets} - {None}
+        if module.startswith("ccfdm.") and module not in METHODS and module not in TOOLS:
+            assert not imported_methods, f"harness module {module} imports the method(s) {imported_methods}"
+        if method_of(module):
+            assert imported_methods <= {method_of(module)}, f"{module} imports another method: {imported_methods}"
+
+
+# The harness modules with no dependency beyond the standard library: what analysis may share.
+STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.records"}
+
+
+def test_analysis_reads_files_only():
+    """Analysis imports no torch and no trainer: only itself and the standard-library harness modules (the
+    protocol's facts, the agent registry, the run-record reader), which import nothing but the stdlib."""
+    mods = project_modules()
+    graph = import_graph()
+    for module, targets in graph.items():
+        if module.startswith("analysis"):
+            foreign = {t for t in targets if not t.startswith("analysis")} - STDLIB_HARNESS
+            assert not foreign, f"{module} imports {foreign}"
+            assert "import torch" not in mods[module].read_text(), f"{module} imports torch"
+    for module in STDLIB_HARNESS:
+        for node in ast.walk(ast.parse(mods[module].read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            for name in names:
+                top = name.split(".")[0]
+                assert top in sys.stdlib_module_names or top == "__future__" or name in STDLIB_HARNESS, \
+                    f"{module} imports {name}: it must stay standard-library only"
