@@ -46,8 +46,6 @@ def reference_dir() -> Path:
 
 def add_input_options(parser, out_help: str) -> None:
     """The options `analysis.table` and `analysis.curves` share: where runs, the paper and curves are."""
-    from pathlib import Path
-
     parser.add_argument("--runs", nargs="+", type=Path, default=None, metavar="ROOT",
                         help="run roots, searched recursively for meta.json (default: results/runs)")
     parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help=out_help)
@@ -61,8 +59,6 @@ def add_input_options(parser, out_help: str) -> None:
 
 def check_input_options(parser, args) -> None:
     """Defaults and checks of the shared options; errors name the option at fault."""
-    from pathlib import Path
-
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out: {args.out} is a file, not a directory")
     if args.runs is None:

@@ -25,6 +25,7 @@ import pandas as pd
 from analysis import BUDGETS, DEFAULT_METHODS, FOCUS_METHOD, MAX_RETURN, TASKS, add_input_options, check_input_options
 from analysis import stats
 from analysis.collect import Column, collect_and_report
+from analysis.generalization import report
 from ccfdm.harness.protocol import budget_label
 
 TABLE_COLUMNS = ["task", "method", "env_steps", "mean", "std", "n_seeds", "source", "read_at_env_step",
@@ -382,8 +383,6 @@ def main(argv=None) -> int:
     paths["table.tex"].write_text(tex)
     cells.to_csv(paths["table.csv"], index=False)
     intervals.to_csv(paths["table_intervals.csv"], index=False)
-
-    from analysis.generalization import report
 
     gen_paths = report(args.runs, args.out, args.out / "figures")
     used = ours["origin"].nunique()

@@ -14,8 +14,9 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-from dataclasses import asdict
+import tempfile
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,14 @@ import torch
 
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.cfg import agent_names, compose, instantiate_agent
+from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.nets import ConvCompute, ConvTrunk
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
+from ccfdm.harness.records import now_iso
 from ccfdm.harness.replay import Batch, FixedBatchReplay, FrameReplay
+from ccfdm.harness.runtime import base_meta, resolve_device
+from ccfdm.reference_update import reference_update
+from ccfdm.train import run
 
 
 
@@ -159,8 +165,6 @@ def bench_agent(name, batch_size, device, n, precision="fp32"):
 def bench_reference(batch_size, device, n):
     """ccfdm_code optimised vs the official-order reference, and the paper preset, same batch. The
     reference runs the plain trunk (whole batch, NCHW), as the official code does."""
-    from ccfdm.reference_update import reference_update
-
     agent, obs_shape = make_agent("ccfdm_code", batch_size, device)
     replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
     reference = copy.deepcopy(agent)
@@ -193,8 +197,6 @@ def bench_reference(batch_size, device, n):
 
 
 def bench_render(frames: int):
-    from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
-
     configure_gl()
     out, frames_by_shadow = {}, {}
     for shadow in (None, 1024):
@@ -222,10 +224,6 @@ def bench_replay():
 
 
 def bench_end_to_end(agent: str, agent_steps: int, batch_size: int, device) -> dict:
-    import tempfile
-
-    from ccfdm.train import run
-
     with tempfile.TemporaryDirectory() as tmp:
         warmup = 100
         cfg = compose([f"agent={agent}", "task=cartpole_swingup", f"env_steps={8 * agent_steps}",
@@ -252,11 +250,6 @@ def main(argv=None):
     p.add_argument("--e2e-agent-steps", type=int, default=300, help="0 skips the end-to-end run")
     p.add_argument("--out", default="results/bench")
     args = p.parse_args(argv)
-    from ccfdm.harness.envs import configure_gl
-    from ccfdm.harness.records import now_iso
-    from ccfdm.harness.runtime import base_meta
-    from ccfdm.harness.runtime import resolve_device
-
     configure_gl()
     device = resolve_device(args.device)
     torch.set_flush_denormal(True)  # as the training loop does

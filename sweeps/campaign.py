@@ -18,6 +18,7 @@ seed<k> with paths made relative to the project root, and never overwrites a dif
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import shutil
@@ -27,8 +28,12 @@ import sys
 import time
 from pathlib import Path
 
+import torch
+
+from ccfdm.harness.compute import cache_dir
 from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns
-from sweeps.common import flock, is_locked, lock_held, read_run, run_lock
+from sweeps.common import flock, is_locked, lock_held, parse_budget, parse_list, parse_seeds, read_run, run_lock
+from sweeps.grid import expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 # generalization.* exist once ccfdm.generalize evaluated the finished run (the worker does, as each finishes)
@@ -40,16 +45,12 @@ def default_store() -> Path:
     """$CCFDM_CAMPAIGN_STORE, else <the suite's cache dir>/campaign (~/.cache/ccfdm/campaign)."""
     if os.environ.get("CCFDM_CAMPAIGN_STORE"):
         return Path(os.environ["CCFDM_CAMPAIGN_STORE"])
-    from ccfdm.harness.compute import cache_dir
-
     return cache_dir() / "campaign"
 
 
 def queue(store: Path, sweep: str, selection: dict):
     """The campaign's cells in training order: seed by seed, methods in the spec's order.
     `selection`: overrides (extra ccfdm.train overrides), methods, seeds, budget (None: the spec's)."""
-    from sweeps.grid import expand, load_spec
-
     spec = load_spec(sweep, runs_root=str(store / "runs"), extra_overrides=selection.get("overrides"),
                      methods=selection.get("methods"), seeds=selection.get("seeds"), budget=selection.get("budget"))
     methods = [str(m) for m in spec.sweep.methods]
@@ -170,8 +171,6 @@ def worker(store: Path) -> int:
 
 def finalize(run_dir: Path) -> None:
     """Keep a finished run's networks (final_agent.pt), drop its replay and training checkpoint."""
-    import torch
-
     ckpt_dir = run_dir / "checkpoints"
     latest = ckpt_dir / "latest.pt"
     if (run_dir / FINAL_AGENT).exists() or not latest.exists():
@@ -197,8 +196,6 @@ def generalize(run_dir: Path) -> None:
 
 # ---- status ------------------------------------------------------------------------------------------
 def last_row(path: Path) -> dict | None:
-    import csv
-
     if not path.is_file():
         return None
     with open(path, newline="") as f:
@@ -304,8 +301,6 @@ def main(argv=None) -> int:
     store = (args.store or default_store()).resolve()
     try:
         if args.command == "start":
-            from sweeps.common import parse_budget, parse_list, parse_seeds
-
             selection = {"overrides": args.override, "methods": parse_list(args.methods, "--methods"),
                          "seeds": parse_seeds(args.seeds, "--seeds"),
                          "budget": parse_budget(args.budget, "--budget") if args.budget else None}

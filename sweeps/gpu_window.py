@@ -39,7 +39,17 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
+
+from ccfdm.bench import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
+from ccfdm.harness import compute as compute_lib
+from ccfdm.harness.cfg import compose
+from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
+from ccfdm.harness.runtime import library_versions
+from sweeps.campaign import RECORD_FILES, portable
+from sweeps.common import compose_run, read_run
+from sweeps.grid import expand, load_spec, make_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 WINDOW_SPEC = "gpu_window"
@@ -73,11 +83,6 @@ def nvidia_driver() -> str | None:
 
 def preflight(device_name: str, tiny: bool) -> dict:
     """What the window runs on; raises WindowError when it cannot use the GPU it was asked for."""
-    import torch
-
-    from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
-    from ccfdm.harness.runtime import library_versions
-
     t = time.perf_counter()
     if device_name == "auto":
         device_name = "cpu" if tiny or not torch.cuda.is_available() else "cuda"
@@ -115,8 +120,6 @@ def tiny_overrides(agent: str) -> list[str]:
 def window_queue(work_runs: Path, tiny: bool, results_runs: Path = ROOT / "results" / "runs"):
     """The window's cells in table order (task, then method, then seed), each with the extra overrides it
     carries beyond the suite's cell; cells finished (or covered by a longer run) in results/runs are dropped."""
-    from sweeps.grid import expand, load_spec, make_plan
-
     spec = load_spec(WINDOW_SPEC)
     tasks = TINY["tasks"] if tiny else [str(t) for t in spec.sweep.tasks]
     methods = [str(m) for m in spec.sweep.methods]
@@ -135,17 +138,12 @@ def window_queue(work_runs: Path, tiny: bool, results_runs: Path = ROOT / "resul
 
 # ---- 2. bench --------------------------------------------------------------------------------------
 def bench_updates(agents: list[str], batch_sizes: list[int], device, repeats: int) -> dict:
-    from ccfdm.bench import bench_agent
-
     return {f"{a}@{b}": bench_agent(a, b, device, repeats)["update_s"] for a in agents for b in batch_sizes}
 
 
 def try_levers(agent: str, batch_size: int, device, updates_per_run: int, repeats: int) -> dict:
     """TF32 and torch.compile of the conv trunks, each timed against the plain update in this process;
     a lever is kept when it helps (compile: when its saving over a run pays for its compile time)."""
-    from ccfdm.harness import compute as compute_lib
-    from ccfdm.bench import FixedBatchReplay, make_agent, random_batch, time_updates
-
     def timed(tf32: bool, compile_: bool) -> tuple[float, float]:
         compute_lib.set_tf32(tf32)
         ag, obs_shape = make_agent(agent, batch_size, device)
@@ -311,8 +309,6 @@ def stop_all(procs: list[subprocess.Popen], grace: float = 10.0) -> None:
 
 def run_queue(queue, slots: int, cores: list[int], device: str, levers: list[str], estimator: Estimator,
               stop_at: float, work: Path, log=print) -> dict:
-    from sweeps.common import compose_run, read_run
-
     pending = list(queue)
     running: list[Run] = []
     finished, failed, stopped = [], [], []
@@ -374,8 +370,6 @@ def run_queue(queue, slots: int, cores: list[int], device: str, levers: list[str
 def record_files(run_dir: Path, target_rel: str, provenance: dict, work: Path) -> dict[str, bytes]:
     """The run's records as the project will hold them: paths relative to the project (the scratch folder's,
     e.g. of the conv-compute cache, named as such), the window's provenance in meta.json."""
-    from sweeps.campaign import RECORD_FILES, portable
-
     files = {}
     for name in RECORD_FILES:
         src = run_dir / name
@@ -444,7 +438,6 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
         raise WindowError("queue: every cell of the window's queue already has a finished run in results/runs")
     log(f"[window] preflight: {pre['device']} {pre['gpu'] or ''} driver {pre['driver']} | GL {pre['gl_renderer']} | "
         f"torch {pre['versions']['torch']} ({pre['seconds']} s)")
-    import torch
 
     dev = torch.device(pre["device"])
     cores = pre["cpu_cores"]
@@ -452,13 +445,11 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
         torch.set_num_threads(1)  # as the runs: one thread each
     agents = list(dict.fromkeys(c.agent for c, _ in queue))
     first_cell = queue[0][0]
-    from sweeps.common import compose_run
 
     first_cfg = compose_run(list(first_cell.overrides))
     t = time.perf_counter()
     batch_sizes = [8] if tiny else [128, 512]
     bench = {"update_s": bench_updates(agents, batch_sizes, dev, repeats=1 if tiny else 5)}
-    from ccfdm.bench import bench_render
 
     bench["render"] = bench_render(10 if tiny else 200)
     if dev.type == "cuda":
@@ -481,8 +472,6 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
         f"{ {k: v['on'] for k, v in levers.items()} }")
 
     def agent_update_s(agent):
-        from ccfdm.harness.cfg import compose
-
         b = int(compose([f"agent={agent}"]).agent.batch_size)
         nearest = min(batch_sizes, key=lambda x: abs(x - b))
         return bench["update_s"][f"{agent}@{nearest}"]

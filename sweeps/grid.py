@@ -11,8 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
+from ccfdm.harness import cfg as config_lib
 from ccfdm.harness.protocol import budget_label
 from sweeps.common import (
     SWEEPS_DIR, ExistingRun, compose_run, is_locked, read_run, scan_runs, split_method,
@@ -26,11 +31,6 @@ def sweep_names() -> list[str]:
 def load_sweep_config(name: str, hydra_overrides: list[str] | None = None) -> DictConfig:
     """The sweep's Hydra config (as `python -m sweeps.job --config-name <name>` composes it), with
     the hydra node, so launcher overrides are checked too."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
     if name not in sweep_names():
         raise ValueError(f"sweep: unknown sweep {name!r}; valid sweeps: {', '.join(sweep_names())}")
     GlobalHydra.instance().clear()
@@ -93,8 +93,6 @@ def _agent_section(cfg: DictConfig) -> dict:
 def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
     """Every (task, method, seed) of the sweep as a Cell; each (task, method) config is composed
     through Hydra and validated (ccfdm.harness.cfg.validate) -- bad input fails here, before any run."""
-    from ccfdm.harness import cfg as config_lib
-
     s = spec.sweep
     ablations = spec.get("ablations") or {}
     for fld in ("tasks", "methods", "seeds"):

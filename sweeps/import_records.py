@@ -20,6 +20,14 @@ import sys
 import tarfile
 from pathlib import Path, PurePosixPath
 
+from omegaconf import OmegaConf
+
+from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.records import config_fingerprint
+from sweeps.campaign import RECORD_FILES
+from sweeps.common import compose_run
+from sweeps.grid import expand, load_spec
+
 ROOT = Path(__file__).resolve().parents[1]
 GRID_SPEC = "paper_grid"  # the cells of the table; its ablation labels name the other methods
 
@@ -30,8 +38,6 @@ class RefusedImport(ValueError):
 
 def read_archive(path: Path) -> tuple[dict, dict[str, dict[str, bytes]]]:
     """(window.json, {run's relative dir under runs/: {file name: bytes}}); refuses anything but run records."""
-    from sweeps.campaign import RECORD_FILES
-
     if not path.is_file():
         raise RefusedImport(f"archive: {path} is not a file")
     window, runs = None, {}
@@ -58,12 +64,6 @@ def read_archive(path: Path) -> tuple[dict, dict[str, dict[str, bytes]]]:
 
 def suite_fingerprint(task: str, method: str, seed: int, env_steps: int, extra_overrides: list[str]) -> str:
     """The config fingerprint of the run the suite builds for this cell (plus the window's extra overrides)."""
-    from omegaconf import OmegaConf
-
-    from ccfdm.harness.records import config_fingerprint
-    from sweeps.common import compose_run
-    from sweeps.grid import expand, load_spec
-
     spec = load_spec(GRID_SPEC, tasks=[task], methods=[method], seeds=[seed], budget=env_steps,
                      extra_overrides=list(extra_overrides))
     (cell,) = expand(spec)
@@ -73,11 +73,6 @@ def suite_fingerprint(task: str, method: str, seed: int, env_steps: int, extra_o
 
 def check_run(archive: str, rel: str, files: dict[str, bytes], window: dict, allow_overrides: bool) -> dict:
     """The run's meta.json when it may be imported; RefusedImport naming the first problem otherwise."""
-    from omegaconf import OmegaConf
-
-    from ccfdm.harness.records import config_fingerprint
-    from ccfdm.harness.protocol import budget_label
-
     where = f"archive {archive}: runs/{rel}"
     for name in ("config.yaml", "meta.json", "eval.csv"):
         if name not in files:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import platform
 import time
 from pathlib import Path
 
@@ -45,7 +46,6 @@ def _cpu_model() -> str:
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    import platform
 
     return platform.processor() or platform.machine()
 

@@ -156,7 +156,8 @@ class RunRecord:
             try:
                 self.meta = read_meta(self.meta_path)
             except ValueError as err:
-                raise ValueError(f"{self.meta_path}: {err}; nothing was changed: repair or remove the run dir") from None
+                reason = str(err).removeprefix("meta.json is ")  # the path already names the file
+                raise ValueError(f"{self.meta_path}: {reason}; nothing was changed: repair or remove the run dir") from None
 
     def exists(self) -> bool:
         return self.meta_path.exists()

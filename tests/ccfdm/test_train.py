@@ -119,12 +119,12 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     ("train.replay_device=gpu", "train.replay_device"),
 ])
 def test_invalid_values_name_the_field_before_any_build(tmp_path, tiny_cfg, override, field, monkeypatch):
-    import ccfdm.harness.envs
+    import ccfdm.train
 
     def no_env(*a, **k):
         raise AssertionError("an environment was built before validation")
 
-    monkeypatch.setattr(ccfdm.harness.envs, "DMCEnv", no_env)
+    monkeypatch.setattr(ccfdm.train, "DMCEnv", no_env)
     cfg = tiny_cfg(tmp_path / "bad", override)
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
         run(cfg)

@@ -90,8 +90,10 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     assert proc.returncode == 0, report["failed"]
     assert report["python"].startswith("3.12") and report["dm_control"].endswith("+suite")
     assert report["tasks_checked"] == len(kept) and "llvmpipe" in report["gl_renderer"]
-    assert {"ccfdm.harness.envs", "ccfdm.harness.cfg", "sweeps.grid", "analysis.table"} <= set(report["imported"])
-    # Without torch here: these import on the GPU image, which has it.
-    assert {"ccfdm.train", "ccfdm.harness.records", "ccfdm.bench"} <= set(report["needs_torch"])
+    # The standard-library harness modules and the analysis import anywhere; the rest needs torch, which
+    # the GPU image has.
+    assert {"ccfdm.harness.envs", "ccfdm.harness.protocol", "ccfdm.harness.records", "ccfdm.harness.registry",
+            "analysis.table"} <= set(report["imported"])
+    assert {"ccfdm.train", "ccfdm.harness.cfg", "ccfdm.bench", "sweeps.grid"} <= set(report["needs_torch"])
     assert (tmp_path / "gl-root" / "usr" / "lib" / "x86_64-linux-gnu" / "libEGL.so.1").exists()
     shutil.rmtree(tmp_path / "site")

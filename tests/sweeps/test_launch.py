@@ -139,9 +139,9 @@ def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypat
     class Done:
         meta = {"status": "finished"}
 
-    monkeypatch.setattr("ccfdm.train.run", lambda cfg: (tmp_path / "r2" / "meta.json").write_text(
+    monkeypatch.setattr("sweeps.job.run", lambda cfg: (tmp_path / "r2" / "meta.json").write_text(
         json.dumps({"status": "finished"})) and Done())
-    monkeypatch.setattr("sweeps.common.compose_run", lambda overrides: None)
+    monkeypatch.setattr("sweeps.job.compose_run", lambda overrides: None)
     assert job.run_cell(str(plan), 1) == "finished"
     out = capsys.readouterr().out
     assert "[sweep] 2 of 3 started: sac_state cartpole_swingup seed 2" in out
