@@ -27,6 +27,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -202,11 +203,19 @@ def fetch_debs(cache: Path) -> list[Path]:
     return [have[name] for name in GL_DEBS]
 
 
-def build_project_wheel(out_dir: Path) -> Path:
-    """This project as a wheel (built with the setuptools already installed: no download)."""
+def build_project_wheel(out_dir: Path, isolated: bool = False) -> Path:
+    """This project as a wheel, built from a clean copy of its sources (setuptools reuses an in-tree build/
+    folder, which keeps modules since moved or deleted); by default with the setuptools already installed."""
     for old in out_dir.glob("ccfdm_suite-*.whl"):
         old.unlink()
-    built = pip("wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(out_dir), str(ROOT))
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "src"
+        for pkg in PROJECT_PACKAGES:
+            shutil.copytree(ROOT / pkg, src / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        for name in ("pyproject.toml", "README.md", "LICENSE"):
+            shutil.copy2(ROOT / name, src / name)
+        built = pip("wheel", "-q", "--no-deps", *([] if isolated else ["--no-build-isolation"]),
+                    "-w", str(out_dir.resolve()), str(src))
     if built.returncode != 0:
         raise RuntimeError(f"this project's wheel: {(built.stderr.strip().splitlines() or ['?'])[-1]}")
     return next(out_dir.glob("ccfdm_suite-*.whl"))

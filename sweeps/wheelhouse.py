@@ -18,6 +18,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from sweeps.device_bundle import build_project_wheel
+
 SKIP = ("torch", "ccfdm-suite", "ccfdm_suite", "nvidia-", "triton", "pip", "setuptools", "wheel")
 PLATFORMS = ("manylinux2014_x86_64", "manylinux_2_17_x86_64", "manylinux_2_28_x86_64", "manylinux_2_31_x86_64",
              "manylinux_2_35_x86_64", "linux_x86_64", "any")
@@ -54,8 +56,9 @@ def main(argv=None) -> int:
         built_ok = built.returncode == 0 and any(out.glob(f"{req.split('==')[0].replace('-', '_')}*-py3-none-any.whl"))
         if not built_ok:
             failed.append(req)
-    project = pip("wheel", "-q", "--no-deps", "-w", str(out), str(Path(__file__).resolve().parents[1]))
-    if project.returncode != 0:
+    try:
+        build_project_wheel(out, isolated=True)
+    except RuntimeError:
         failed.append("ccfdm-suite (this project)")
     print(f"{len(reqs) - len(failed)} of {len(reqs)} requirements as wheels in {out}")
     if failed:
