@@ -59,16 +59,18 @@ def test_a_sweep_runs_as_one_array_job_and_a_relaunch_submits_nothing(slurm, tmp
 
 def test_a_job_past_its_time_limit_is_requeued_and_resumes_from_its_checkpoint(slurm, tmp_path):
     # One-minute limit, USR2 ten seconds before it: submitit checkpoints (the run's own checkpoint is on disk)
-    # and requeues the array task; the next start resumes the run. 6000 env steps take well over a minute.
-    args = slurm_launch_args(tmp_path, slurm.partition, "1", 6000, timeout_min=1, signal_delay_s=10,
-                             max_num_timeout=6)
+    # and requeues the array task; the next start resumes the run. 8000 env steps take well over a minute
+    # on an idle machine (two or three starts); a loaded one needs more starts, hence the generous requeue cap.
+    budget = 8000
+    args = slurm_launch_args(tmp_path, slurm.partition, "1", budget, timeout_min=1, signal_delay_s=10,
+                             max_num_timeout=30)
     before = slurm.job_ids()
     assert main(args) == 0
     (job,) = slurm.jobs(since=before)
     assert job["JobState"] == "COMPLETED" and int(job["Restarts"]) >= 1, job
-    (run_dir,) = run_dirs(tmp_path, [1], 6000)
+    (run_dir,) = run_dirs(tmp_path, [1], budget)
     meta = json.loads((run_dir / "meta.json").read_text())
     assert meta["status"] == "finished"
     assert len(meta["segments"]) >= 2  # trained over more than one start of the job
     assert meta["segments"][1]["env_steps"][0] > 0  # the second start resumed, it did not start over
-    assert eval_steps(run_dir) == list(range(0, 6001, 1000))  # each evaluation once, in order
+    assert eval_steps(run_dir) == list(range(0, budget + 1, 1000))  # each evaluation once, in order
