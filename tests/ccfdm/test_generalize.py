@@ -71,7 +71,7 @@ def test_draws_repeat_with_the_seed_and_differ_between_episodes():
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory, request):
     """A tiny real run whose only evaluation is of its final agent on the fresh evaluation env."""
-    from tiny_configs import make_tiny_cfg
+    from tests.tiny_configs import make_tiny_cfg
 
     from ccfdm.train import run
 

@@ -255,7 +255,7 @@ def test_corrupt_meta_or_eval_csv_names_the_file(tmp_path, tiny_cfg):
 
 @pytest.mark.slow
 def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_path):
-    from tiny_configs import make_tiny_cfg
+    from tests.tiny_configs import make_tiny_cfg
 
     run_dir = tmp_path / "run"
     run(make_tiny_cfg(run_dir, agent="sac_state"))
