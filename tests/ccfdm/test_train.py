@@ -266,11 +266,8 @@ def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_
     ckpt = run_dir / "checkpoints" / "latest.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])
     before = meta_path.read_text()
-    overrides = [a for a in ("agent=sac_state", "task=cartpole_swingup", "seed=3", "env_steps=1000",
-                             f"run_dir={run_dir}", "agent.batch_size=8", "train.warmup_agent_steps=40",
-                             "train.eval_every_env_steps=1000", "train.eval_episodes=1",
-                             "train.checkpoint_every_env_steps=1000", "train.log_every_updates=20",
-                             "train.replay_capacity=2000", "train.progress=false")]
+    overrides = ["profile=tiny", "agent=sac_state", "task=cartpole_swingup", "seed=3", "env_steps=1000",
+                 f"run_dir={run_dir}", "train.progress=false"]  # make_tiny_cfg's, on the command line
     proc = subprocess.run([sys.executable, "-m", "ccfdm.train", *overrides], capture_output=True, text=True,
                           cwd=Path(__file__).resolve().parents[2], timeout=300)
     assert proc.returncode == 2, proc.stderr
