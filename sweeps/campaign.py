@@ -36,9 +36,6 @@ from sweeps.common import flock, is_locked, lock_held, parse_budget, parse_list,
 from sweeps.grid import expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
-# generalization.* exist once ccfdm.generalize evaluated the finished run (the worker does, as each finishes)
-RECORD_FILES = SMALL_RECORDS
-FINAL_AGENT = FINAL_AGENT_NAME
 
 
 def default_store() -> Path:
@@ -173,13 +170,13 @@ def finalize(run_dir: Path) -> None:
     """Keep a finished run's networks (final_agent.pt), drop its replay and training checkpoint."""
     ckpt_dir = run_dir / "checkpoints"
     latest = ckpt_dir / "latest.pt"
-    if (run_dir / FINAL_AGENT).exists() or not latest.exists():
+    if (run_dir / FINAL_AGENT_NAME).exists() or not latest.exists():
         return
     state = torch.load(latest, map_location="cpu", weights_only=False)
     agent = {k: v for k, v in state["agent"].items() if k != "optimizers"}
-    tmp = run_dir / (FINAL_AGENT + ".tmp")
+    tmp = run_dir / (FINAL_AGENT_NAME + ".tmp")
     torch.save({"fingerprint": state["fingerprint"], "agent": agent, "env_step": state["counters"]["env_step"]}, tmp)
-    os.replace(tmp, run_dir / FINAL_AGENT)
+    os.replace(tmp, run_dir / FINAL_AGENT_NAME)
     for path in ckpt_dir.iterdir():
         if path.name != ".sweep.lock":
             shutil.rmtree(path) if path.is_dir() else path.unlink()
@@ -270,14 +267,14 @@ def harvest(store: Path, results: Path = ROOT / "results" / "runs") -> list[Path
                 print(f"campaign: {target_rel} holds another run; left as it is (not harvested: {run_dir})")
                 continue
             # the same run: only evaluations made after it finished (generalization) can be new
-            for name in RECORD_FILES:
+            for name in SMALL_RECORDS:
                 src, dst = run_dir / name, target / name
                 if src.exists() and (not dst.exists() or dst.read_text() != portable(src.read_text(), run_dir, target_rel)):
                     dst.write_text(portable(src.read_text(), run_dir, target_rel))
                     print(f"campaign: updated {target_rel}/{name}")
             continue
         target.mkdir(parents=True, exist_ok=True)
-        for name in RECORD_FILES:
+        for name in SMALL_RECORDS:
             src = run_dir / name
             if src.exists():
                 (target / name).write_text(portable(src.read_text(), run_dir, target_rel))

@@ -46,8 +46,9 @@ from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.cfg import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
+from ccfdm.harness.records import SMALL_RECORDS
 from ccfdm.harness.runtime import library_versions
-from sweeps.campaign import RECORD_FILES, portable
+from sweeps.campaign import portable
 from sweeps.common import compose_run, read_run
 from sweeps.grid import expand, load_spec, make_plan
 
@@ -112,11 +113,6 @@ def preflight(device_name: str, tiny: bool) -> dict:
 
 
 # ---- the queue -------------------------------------------------------------------------------------
-def tiny_overrides(agent: str) -> list[str]:
-    """What --tiny adds to a cell of `agent` (the same for every agent: the profile sizes frames per agent)."""
-    return list(TINY["overrides"])
-
-
 def window_queue(work_runs: Path, tiny: bool, results_runs: Path = ROOT / "results" / "runs"):
     """The window's cells in table order (task, then method, then seed), each with the extra overrides it
     carries beyond the suite's cell; cells finished (or covered by a longer run) in results/runs are dropped."""
@@ -127,7 +123,7 @@ def window_queue(work_runs: Path, tiny: bool, results_runs: Path = ROOT / "resul
     budget = TINY["budget"] if tiny else int(spec.sweep.budget)
     queued = []
     for method in methods:
-        extra = tiny_overrides(method.partition("+")[0]) if tiny else []
+        extra = list(TINY["overrides"]) if tiny else []  # the profile sizes frames per agent
         cells = expand(load_spec(WINDOW_SPEC, runs_root=str(work_runs), tasks=tasks, methods=[method], seeds=seeds,
                                  budget=budget, extra_overrides=extra))
         # "covered": a finished run of this task, method and seed in results/runs has an evaluation at the budget
@@ -371,7 +367,7 @@ def record_files(run_dir: Path, target_rel: str, provenance: dict, work: Path) -
     """The run's records as the project will hold them: paths relative to the project (the scratch folder's,
     e.g. of the conv-compute cache, named as such), the window's provenance in meta.json."""
     files = {}
-    for name in RECORD_FILES:
+    for name in SMALL_RECORDS:
         src = run_dir / name
         if src.exists():
             text = portable(src.read_text(), run_dir, target_rel).replace(str(work), "<window scratch>")

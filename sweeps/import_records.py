@@ -23,8 +23,7 @@ from pathlib import Path, PurePosixPath
 from omegaconf import OmegaConf
 
 from ccfdm.harness.protocol import budget_label
-from ccfdm.harness.records import config_fingerprint
-from sweeps.campaign import RECORD_FILES
+from ccfdm.harness.records import SMALL_RECORDS, config_fingerprint
 from sweeps.common import compose_run
 from sweeps.grid import expand, load_spec
 
@@ -50,11 +49,11 @@ def read_archive(path: Path) -> tuple[dict, dict[str, dict[str, bytes]]]:
                 data = tar.extractfile(member).read()
                 if str(name) == "window.json":
                     window = json.loads(data)
-                elif len(name.parts) == 6 and name.parts[0] == "runs" and name.name in RECORD_FILES:
+                elif len(name.parts) == 6 and name.parts[0] == "runs" and name.name in SMALL_RECORDS:
                     runs.setdefault(str(name.parent.relative_to("runs")), {})[name.name] = data
                 else:
                     raise RefusedImport(f"archive {path.name}: {member.name!r} is not a run record "
-                                        f"(runs/<task>/<method>/<budget>/seed<k>/<{'|'.join(RECORD_FILES)}>)")
+                                        f"(runs/<task>/<method>/<budget>/seed<k>/<{'|'.join(SMALL_RECORDS)}>)")
     except (tarfile.TarError, OSError, EOFError) as err:
         raise RefusedImport(f"archive {path.name}: not a readable tar.gz ({err})") from None
     if window is None:
