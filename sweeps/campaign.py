@@ -211,12 +211,12 @@ def status(store: Path) -> int:
     print(f"campaign {state['sweep']} in {store}: worker {'running' if worker_alive else 'not running'}; "
           f"machine load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min) on {os.cpu_count()} cores"
           f"{', of which about 1-2 is the campaign' if worker_alive else ''}")
-    print(f"{'run':<52} {'status':<9} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
+    print(f"{'run':<52} {'status':<11} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
     for run_dir in map(Path, state["runs"]):
         run = read_run(run_dir)
         name = str(run_dir.relative_to(store / "runs")) if run_dir.is_relative_to(store / "runs") else str(run_dir)
         if run is None:
-            print(f"{name:<52} {'queued':<9}")
+            print(f"{name:<52} {'queued':<11}")
             continue
         meta = run.meta
         train = last_row(run_dir / "train.csv")
@@ -231,7 +231,7 @@ def status(store: Path) -> int:
         shown = meta.get("status", "?")
         if shown == "running" and not is_locked(run_dir):
             shown = "stopped"  # killed or interrupted: resumes from its checkpoint
-        print(f"{name:<52} {shown:<9} {step:>9} {last_eval:>10} {speed:>9.1f} {eta:>8}")
+        print(f"{name:<52} {shown:<11} {step:>9} {last_eval:>10} {speed:>9.1f} {eta:>8}")
     return 0
 
 
