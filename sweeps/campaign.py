@@ -23,6 +23,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -113,10 +114,30 @@ def start(store: Path, sweep: str, selection: dict) -> int:
     proc = subprocess.Popen(
         [sys.executable, "-m", "sweeps.campaign", "worker", "--store", str(store)],
         cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-        preexec_fn=lambda: os.nice(19))
-    print(f"campaign: worker {proc.pid} started at nice 19 on {store} ({len(cells)} runs in the queue); "
-          f"log {store / 'campaign.log'}")
+        preexec_fn=lowest_priority)
+    print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
+          f"({len(cells)} runs in the queue); log {store / 'campaign.log'}")
     return 0
+
+
+def lowest_priority() -> None:
+    """Nice 19 for this process and, where the kernel groups processes by session for scheduling (Linux
+    autogroup), for its session's group: otherwise a new session competes as an equal with every other
+    one, whatever its processes' nice value."""
+    os.nice(19 - os.nice(0))
+    try:
+        Path("/proc/self/autogroup").write_text("19")
+    except OSError:  # no autogroup scheduling here (or no say in it): `start` reports the group's nice value
+        pass
+
+
+def priority_of(pid: int) -> str:
+    """How a process is ranked by the scheduler, e.g. 'nice 19 (its session's group: nice 19)'."""
+    shown = f"nice {os.getpriority(os.PRIO_PROCESS, pid)}"
+    try:
+        return f"{shown} (its session's group: nice {Path(f'/proc/{pid}/autogroup').read_text().split()[-1]})"
+    except (OSError, IndexError):
+        return shown
 
 
 def worker(store: Path) -> int:
@@ -206,11 +227,15 @@ def status(store: Path) -> int:
         print(f"campaign: no campaign in {store} (make campaign starts one)")
         return 0
     state = json.loads(known.read_text())
-    worker_alive = lock_held(store / "campaign.lock")
+    worker_pid = worker_pid_of(store) if lock_held(store / "campaign.lock") else None
     load = os.getloadavg()
-    print(f"campaign {state['sweep']} in {store}: worker {'running' if worker_alive else 'not running'}; "
-          f"machine load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min) on {os.cpu_count()} cores"
-          f"{', of which about 1-2 is the campaign' if worker_alive else ''}")
+    worker_state = f"running at {priority_of(worker_pid)}" if worker_pid else "not running"
+    print(f"campaign {state['sweep']} in {store}: worker {worker_state}; "
+          f"machine load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min) on {os.cpu_count()} cores")
+    use = cores_in_use(worker_pid) if worker_pid else None
+    if use:
+        print(f"cores busy over the last {use['seconds']:.0f} s: {use['campaign']:.2f} the campaign "
+              f"(worker {worker_pid} and its runs), {use['other']:.2f} other processes")
     print(f"{'run':<52} {'status':<11} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
     for run_dir in map(Path, state["runs"]):
         run = read_run(run_dir)
@@ -233,6 +258,46 @@ def status(store: Path) -> int:
             shown = "stopped"  # killed or interrupted: resumes from its checkpoint
         print(f"{name:<52} {shown:<11} {step:>9} {last_eval:>10} {speed:>9.1f} {eta:>8}")
     return 0
+
+
+def worker_pid_of(store: Path) -> int | None:
+    """The worker's pid as its lock file names it ("<host> <pid>"), if it runs on this host."""
+    try:
+        host, pid = (store / "campaign.lock").read_text().split()
+    except (OSError, ValueError):
+        return None
+    return int(pid) if host == socket.gethostname() and pid.isdigit() else None
+
+
+def cores_in_use(worker_pid: int, seconds: float = 2.0) -> dict | None:
+    """Cores busy over `seconds`, measured from the process table: the campaign's (the worker and every
+    process under it) and all other processes'. None if the worker is gone."""
+    import psutil  # only the status line measures processes
+
+    def campaign_cpu_seconds() -> float:
+        worker = psutil.Process(worker_pid)
+        total = 0.0
+        for proc in [worker, *worker.children(recursive=True)]:
+            try:
+                times = proc.cpu_times()
+                total += times.user + times.system
+            except psutil.NoSuchProcess:  # a child that ended between the listing and the reading
+                pass
+        return total
+
+    def busy_cpu_seconds() -> float:  # all cores; Linux counts guest time inside user and nice already
+        times = psutil.cpu_times()
+        return sum(getattr(times, f, 0.0) for f in ("user", "nice", "system", "irq", "softirq", "steal"))
+
+    try:
+        campaign0, busy0, t0 = campaign_cpu_seconds(), busy_cpu_seconds(), time.monotonic()
+        time.sleep(seconds)
+        campaign1, busy1, t1 = campaign_cpu_seconds(), busy_cpu_seconds(), time.monotonic()
+    except psutil.NoSuchProcess:
+        return None
+    campaign_cores = max(campaign1 - campaign0, 0.0) / (t1 - t0)
+    busy_cores = max(busy1 - busy0, 0.0) / (t1 - t0)
+    return {"seconds": t1 - t0, "campaign": campaign_cores, "other": max(busy_cores - campaign_cores, 0.0)}
 
 
 def _fmt(seconds: float) -> str:

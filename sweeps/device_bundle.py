@@ -57,6 +57,7 @@ UNNEEDED_REQUIREMENTS = {
 # Imports of the project that a window never makes (imported inside the commands that need them).
 NOT_IN_WINDOW = {
     "optuna": "sweeps.tune (make tune)",
+    "psutil": "sweeps.campaign status (make campaign-status)",
     "sqlalchemy": "sweeps.tune (make tune with an RDB storage; Optuna's own dependency)",
     "rerun-sdk": "ccfdm.view (make view, train.rerun_eval)",
     "hydra-joblib-launcher": "make sweep with hydra/launcher=joblib",

@@ -1,8 +1,13 @@
 """The results campaign: queue order, one worker per store, a real tiny run harvested with portable paths."""
 
 import json
+import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from sweeps import campaign
@@ -81,12 +86,43 @@ def test_status_without_a_campaign_says_so(tmp_path, capsys):
     assert "no campaign" in capsys.readouterr().out
 
 
+def test_the_worker_runs_at_the_lowest_priority_in_its_own_session():
+    # As `start` leaves it: a new session (it outlives the shell) at nice 19, its session's scheduling group too.
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True,
+                            preexec_fn=campaign.lowest_priority)
+    try:
+        time.sleep(0.5)
+        assert os.getpriority(os.PRIO_PROCESS, proc.pid) == 19
+        autogroup = Path(f"/proc/{proc.pid}/autogroup")
+        if autogroup.exists():  # Linux with autogroup scheduling: nice alone would rank only inside the session
+            assert autogroup.read_text().split()[-1] == "19", autogroup.read_text()
+            assert autogroup.read_text() != Path("/proc/self/autogroup").read_text()
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="two spinning processes need two cores")
+def test_cores_in_use_tells_the_campaigns_processes_from_the_others():
+    # A sleeping "worker" whose child spins (as the worker and its run), and a spinning process outside it.
+    spin = [sys.executable, "-c", "while True: pass"]
+    worker = subprocess.Popen([sys.executable, "-c", f"import subprocess; subprocess.run({spin!r})"])
+    other = subprocess.Popen(spin)
+    try:
+        time.sleep(1.0)  # the worker's child exists
+        use = campaign.cores_in_use(worker.pid, seconds=2.0)
+    finally:
+        for proc in (worker, other):
+            for child in psutil.Process(proc.pid).children(recursive=True):
+                child.kill()
+            proc.kill()
+            proc.wait()
+    assert use["campaign"] > 0.5 and use["other"] > 0.5, use  # one spinning process each
+    assert campaign.cores_in_use(worker.pid) is None  # the worker is gone
+
+
 @pytest.mark.slow
 def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits(tmp_path, capsys):
-    import subprocess
-    import sys
-    import time
-
     store = tmp_path / "store"
     selection = {"overrides": ["profile=tiny"], "methods": ["sac_pixel"], "seeds": [1], "budget": 4000}
     store.mkdir()
