@@ -4,12 +4,14 @@ The choice changes only the summation order of the convolutions (a test proves t
 within float noise), not the math; `compute.precision=bf16` does change it and is opt-in. The
 measurement times the trunk's forward + backward at the run's batch size for every candidate and keeps
 the fastest; it is cached per device, library version and shape under `cache_dir()`, so every run on
-one machine makes the same choice, and a resumed run reuses the choice recorded in its meta.json.
+one machine makes the same choice (runs starting together wait for the first one's measurement), and a
+resumed run reuses the choice recorded in its meta.json.
 """
 
 from __future__ import annotations
 
 import copy
+import fcntl
 import json
 import os
 import platform
@@ -77,6 +79,11 @@ def candidates(batch_size: int) -> list[ConvCompute]:
     return [ConvCompute(chunk=c, channels_last=cl) for c in chunks for cl in (False, True)]
 
 
+def cache_key(trunk: ConvTrunk, batch_size: int, device: torch.device) -> str:
+    """What a measured choice holds for: the device (with library version and threads), input shape, batch."""
+    return f"{device_key(device)} | in {list(trunk.in_shape)} | batch {batch_size}"
+
+
 def measure(trunk: ConvTrunk, batch_size: int, device: torch.device) -> tuple[ConvCompute, dict[str, float]]:
     """The fastest candidate and every candidate's time (seconds, keyed 'chunk=<n> channels_last=<b>')."""
     times = {c: time_trunk(trunk, c, batch_size, device) for c in candidates(batch_size)}
@@ -99,19 +106,23 @@ def resolve(setting, trunk, batch_size: int, device: torch.device, recorded: dic
     chunk, channels_last = setting.conv_chunk, setting.channels_last
     if chunk != "auto" and channels_last != "auto":
         return ConvCompute(chunk=int(chunk), channels_last=bool(channels_last), autocast=bf16), {"source": "config"}
-    key = f"{device_key(device)} | in {list(trunk.in_shape)} | batch {batch_size}"
+    key = cache_key(trunk, batch_size, device)
     path = cache_dir() / "conv_compute.json"
-    try:
-        cache = json.loads(path.read_text())
-    except (OSError, ValueError):
-        cache = {}
-    if key not in cache:
-        best, times = measure(trunk, batch_size, device)
-        cache[key] = {"chunk": best.chunk, "channels_last": best.channels_last, "seconds": times}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(cache, indent=1, sort_keys=True) + "\n")
-        os.replace(tmp, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # Runs starting together on one machine measure once: the first measures while holding the lock, the
+    # others wait and read its choice (measured under each other's load, they could choose differently).
+    with open(path.with_name(path.name + ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            cache = json.loads(path.read_text())
+        except (OSError, ValueError):
+            cache = {}
+        if key not in cache:
+            best, times = measure(trunk, batch_size, device)
+            cache[key] = {"chunk": best.chunk, "channels_last": best.channels_last, "seconds": times}
+            tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(cache, indent=1, sort_keys=True) + "\n")
+            os.replace(tmp, path)
     entry = cache[key]
     chosen = ConvCompute(
         chunk=entry["chunk"] if chunk == "auto" else int(chunk),

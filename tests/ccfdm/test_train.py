@@ -60,6 +60,9 @@ RESUME_ARGS = [
     "agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024", "train.warmup_agent_steps=40",
     "train.eval_every_env_steps=1000", "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000",
     "train.log_every_updates=25", "train.replay_capacity=2000", "train.progress=false",
+    # Fixed conv compute: the reference and the killed run must sum in the same order (measured choices are
+    # equal per machine, but this test is about resume, not about the measurement).
+    "compute.conv_chunk=0", "compute.channels_last=false",
 ]
 
 

@@ -1,6 +1,8 @@
 """The conv trunk's compute choice: measured once per device and shape, cached, kept across a resume."""
 
+import fcntl
 import json
+import threading
 
 import pytest
 import torch
@@ -30,6 +32,25 @@ def test_auto_measures_once_then_reads_the_cache(tmp_path, monkeypatch):
     calls.clear()
     again, _ = compute.resolve(setting(), trunk, 96, torch.device("cpu"))
     assert again == chosen and calls == [], "the cache answers"
+
+
+def test_runs_starting_together_wait_for_one_measurement(tmp_path, monkeypatch):
+    # While one run measures (it holds the cache's lock), another waits, then reads that run's choice.
+    monkeypatch.setenv("CCFDM_CACHE", str(tmp_path))
+    monkeypatch.setattr(compute, "time_trunk", lambda *a, **k: pytest.fail("must not measure again"))
+    trunk, device = ConvTrunk((9, 32, 32)), torch.device("cpu")
+    result = {}
+    with open(tmp_path / "conv_compute.json.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # the first run, measuring
+        waiting = threading.Thread(target=lambda: result.update(
+            chosen=compute.resolve(setting(), trunk, 96, device)[0]))
+        waiting.start()
+        waiting.join(timeout=1.0)
+        assert waiting.is_alive() and not result, "the second run waits for the lock"
+        entry = {"chunk": 64, "channels_last": True, "seconds": {}}
+        (tmp_path / "conv_compute.json").write_text(json.dumps({compute.cache_key(trunk, 96, device): entry}))
+    waiting.join(timeout=30)
+    assert result["chosen"] == ConvCompute(64, True)
 
 
 def test_recorded_choice_and_explicit_config_win_over_measurement(tmp_path, monkeypatch):
