@@ -4,11 +4,9 @@ time limit that is requeued and resumes from its checkpoint."""
 
 import csv
 import json
-import os
-import signal
+import math
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from ccfdm.harness.records import PROJECT_ROOT
@@ -65,45 +63,33 @@ def test_a_sweep_runs_as_one_array_job_and_a_relaunch_submits_nothing(slurm, tmp
 
 def test_a_job_past_its_time_limit_is_requeued_and_resumes_from_its_checkpoint(slurm, tmp_path):
     # One-minute limit, USR2 ten seconds before it: submitit checkpoints (the run's own checkpoint is on disk)
-    # and requeues the array task; the next start resumes the run. The budget is one no CPU reaches in a
-    # minute, so the requeue happens on any machine; once the resumed start has evaluated, the job is cancelled.
-    budget = 100_000
-    args = slurm_launch_args(tmp_path, slurm.partition, "1", budget, timeout_min=1, signal_delay_s=10)
-    (run_dir,) = run_dirs(tmp_path, [1], budget)
+    # and requeues the array task; the next start resumes the run. The budget is 75 s of this machine's
+    # training (measured just before): more than any one-minute start can train on any machine, and a few
+    # starts finish it (each start also spends seconds importing and, after the first, resuming).
+    budget = max(4000, math.ceil(training_rate(tmp_path / "calibration") * 75 / 1000) * 1000)
+    args = slurm_launch_args(tmp_path, slurm.partition, "1", budget, timeout_min=1, signal_delay_s=10,
+                             max_num_timeout=30)
     before = slurm.job_ids()
-    launch_log = tmp_path / "launch.log"
-    with open(launch_log, "w") as log:
-        launcher = subprocess.Popen([sys.executable, "-m", "sweeps.launch", *args], cwd=PROJECT_ROOT,
-                                    env=dict(os.environ, **slurm.env()), stdout=log, stderr=subprocess.STDOUT,
-                                    start_new_session=True)  # its own group: the launcher starts sweeps.job
-    try:
-        resumed_at = wait_for_resumed_evaluation(slurm, before, run_dir, launch_log, timeout=600)
-        (job,) = slurm.jobs(since=before, timeout=0)
-        assert int(job["Restarts"]) >= 1, job  # Slurm requeued the same job, not a new submission
-    finally:
-        for job_id in slurm.job_ids() - before:
-            subprocess.run(["scancel", str(job_id)], env=dict(os.environ, **slurm.env()), check=False)
-        os.killpg(launcher.pid, signal.SIGKILL)
-        launcher.wait()
-    evals = eval_steps(run_dir)
+    assert main(args) == 0
+    (job,) = slurm.jobs(since=before)
+    assert job["JobState"] == "COMPLETED" and int(job["Restarts"]) >= 1, (budget, job)
+    (run_dir,) = run_dirs(tmp_path, [1], budget)
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "finished"
+    assert len(meta["segments"]) >= 2  # trained over more than one start of the job
+    resumed_at = meta["segments"][1]["env_steps"][0]
     assert resumed_at > 0 and resumed_at % 500 == 0  # from the last checkpoint, not from scratch
-    assert evals == list(range(0, evals[-1] + 1, 1000)) and evals[-1] > resumed_at  # each evaluation once
+    assert eval_steps(run_dir) == list(range(0, budget + 1, 1000))  # each evaluation once, in order
 
 
-def wait_for_resumed_evaluation(slurm, before: set[int], run_dir: Path, launch_log: Path, timeout: float) -> int:
-    """Poll the run's records until a second start of the job has resumed it and evaluated past the
-    resume point; returns the env step that start resumed at."""
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        meta_path = run_dir / "meta.json"
-        if meta_path.exists():
-            segments = json.loads(meta_path.read_text())["segments"]
-            if len(segments) >= 2:
-                resumed_at = segments[1]["env_steps"][0]
-                evals = eval_steps(run_dir)
-                if evals and evals[-1] > resumed_at:
-                    return resumed_at
-        time.sleep(2)
-    meta = (run_dir / "meta.json").read_text() if (run_dir / "meta.json").exists() else None
-    raise AssertionError(f"no resumed evaluation within {timeout:.0f} s; jobs: {slurm.jobs(since=before, timeout=0)}; "
-                         f"meta: {meta}; launcher: {launch_log.read_text()[-2000:]}")
+def training_rate(run_dir: Path) -> float:
+    """Env steps per second of the same tiny run on this machine, with the same environment as the job:
+    a 2000-env-step run, timed from its own eval.csv between the evaluations at 1000 and 2000 (past its
+    warm-up, one evaluation included, as in the job)."""
+    overrides = [f"{k}={v}" for k, v in TINY.items()]
+    subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_state", "task=cartpole_swingup", "seed=1",
+                    "env_steps=2000", f"run_dir={run_dir}", *overrides], cwd=PROJECT_ROOT, check=True,
+                   capture_output=True)
+    with open(run_dir / "eval.csv") as f:
+        wall = {int(row["env_step"]): float(row["wall_time_s"]) for row in csv.DictReader(f)}
+    return 1000 / (wall[2000] - wall[1000])
