@@ -87,9 +87,10 @@ def training_rate(run_dir: Path) -> float:
     a 2000-env-step run, timed from its own eval.csv between the evaluations at 1000 and 2000 (past its
     warm-up, one evaluation included, as in the job)."""
     overrides = [f"{k}={v}" for k, v in TINY.items()]
-    subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_state", "task=cartpole_swingup", "seed=1",
-                    "env_steps=2000", f"run_dir={run_dir}", *overrides], cwd=PROJECT_ROOT, check=True,
-                   capture_output=True)
+    done = subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_state", "task=cartpole_swingup", "seed=1",
+                           "env_steps=2000", f"run_dir={run_dir}", *overrides], cwd=PROJECT_ROOT,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
     with open(run_dir / "eval.csv") as f:
         wall = {int(row["env_step"]): float(row["wall_time_s"]) for row in csv.DictReader(f)}
     return 1000 / (wall[2000] - wall[1000])
