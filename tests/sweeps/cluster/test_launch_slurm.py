@@ -63,9 +63,10 @@ def test_a_sweep_runs_as_one_array_job_and_a_relaunch_submits_nothing(slurm, tmp
 
 def test_a_job_past_its_time_limit_is_requeued_and_resumes_from_its_checkpoint(slurm, tmp_path):
     # One-minute limit, USR2 ten seconds before it: submitit checkpoints (the run's own checkpoint is on disk)
-    # and requeues the array task; the next start resumes the run. The budget is 75 s of this machine's
-    # training (measured just before): more than any one-minute start can train on any machine, and a few
-    # starts finish it (each start also spends seconds importing and, after the first, resuming).
+    # and requeues the array task; the next start resumes the run. Slurm checks limits every 30 s, so USR2
+    # comes 20-50 s into a start (past the run's first 500-step checkpoint). The budget is 75 s of this
+    # machine's training (measured just before): more than any one-minute start can train, and a few starts
+    # finish it.
     budget = max(4000, math.ceil(training_rate(tmp_path / "calibration") * 75 / 1000) * 1000)
     args = slurm_launch_args(tmp_path, slurm.partition, "1", budget, timeout_min=1, signal_delay_s=10,
                              max_num_timeout=30)
