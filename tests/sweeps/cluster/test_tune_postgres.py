@@ -47,12 +47,15 @@ def test_two_workers_share_a_study_and_a_killed_workers_trial_is_retried(postgre
     doomed = start(tune_command(postgres.url, study_dir, 0), logs[0])
     survivor = start(tune_command(postgres.url, study_dir, 1), logs[1])  # at the same time, on an empty database
 
-    # Kill worker 0 once its trial has an evaluation and a checkpoint at 1000 env steps.
+    # Kill worker 0 once its trial has an evaluation and a checkpoint at 1000 env steps (a run also checkpoints
+    # at its start: meta.json's segment, updated after each checkpoint, says which one is on disk).
     def checkpointed_trial():
         for line in logs[0].read_text().splitlines():
             if line.startswith("[tune] trial ") and " seed 1 env step 1000:" in line:
                 number = int(line.split()[2])  # a first attempt: its trial dir is named by its number
-                return number if (study_dir / f"trials/{number:04d}/seed1/checkpoints/latest.pt").exists() else None
+                meta = study_dir / f"trials/{number:04d}/seed1/meta.json"
+                checkpointed_at = json.loads(meta.read_text())["segments"][-1]["env_steps"][1]
+                return number if checkpointed_at >= 1000 else None
         return None
 
     try:
