@@ -23,7 +23,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -33,7 +32,8 @@ import torch
 
 from ccfdm.harness.compute import cache_dir
 from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns
-from sweeps.common import flock, is_locked, lock_held, parse_budget, parse_list, parse_seeds, read_run, run_lock
+from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
+                           read_run, run_lock)
 from sweeps.grid import expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -227,9 +227,10 @@ def status(store: Path) -> int:
         print(f"campaign: no campaign in {store} (make campaign starts one)")
         return 0
     state = json.loads(known.read_text())
-    worker_pid = worker_pid_of(store) if lock_held(store / "campaign.lock") else None
+    worker_alive, worker_pid = lock_held(store / "campaign.lock"), lock_holder_pid(store / "campaign.lock")
     load = os.getloadavg()
-    worker_state = f"running at {priority_of(worker_pid)}" if worker_pid else "not running"
+    worker_state = ("not running" if not worker_alive else f"running at {priority_of(worker_pid)}" if worker_pid
+                    else "running on another host")
     print(f"campaign {state['sweep']} in {store}: worker {worker_state}; "
           f"machine load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min) on {os.cpu_count()} cores")
     use = cores_in_use(worker_pid) if worker_pid else None
@@ -258,15 +259,6 @@ def status(store: Path) -> int:
             shown = "stopped"  # killed or interrupted: resumes from its checkpoint
         print(f"{name:<52} {shown:<11} {step:>9} {last_eval:>10} {speed:>9.1f} {eta:>8}")
     return 0
-
-
-def worker_pid_of(store: Path) -> int | None:
-    """The worker's pid as its lock file names it ("<host> <pid>"), if it runs on this host."""
-    try:
-        host, pid = (store / "campaign.lock").read_text().split()
-    except (OSError, ValueError):
-        return None
-    return int(pid) if host == socket.gethostname() and pid.isdigit() else None
 
 
 def cores_in_use(worker_pid: int, seconds: float = 2.0) -> dict | None:

@@ -129,6 +129,18 @@ def run_lock(run_dir: str | os.PathLike):
         yield got
 
 
+def lock_holder_pid(path: str | os.PathLike) -> int | None:
+    """The pid that `flock(..., owner_note=True)` wrote into `path` ("<host> <pid>"), if that holder runs on
+    this host and still holds the lock; else None."""
+    if not lock_held(path):
+        return None
+    try:
+        host, pid = Path(path).read_text().split()
+    except (OSError, ValueError):
+        return None
+    return int(pid) if host == socket.gethostname() and pid.isdigit() else None
+
+
 def lock_held(path: str | os.PathLike) -> bool:
     """True iff a live process holds an exclusive flock on `path` (no file: False). A probe: a shared
     lock, released at once, so it never keeps the holder-to-be from taking it."""

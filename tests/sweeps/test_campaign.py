@@ -11,7 +11,7 @@ import psutil
 import pytest
 
 from sweeps import campaign
-from sweeps.common import flock
+from sweeps.common import flock, lock_holder_pid
 
 TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]
 
@@ -84,6 +84,14 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
 def test_status_without_a_campaign_says_so(tmp_path, capsys):
     assert campaign.main(["status", "--store", str(tmp_path / "none")]) == 0
     assert "no campaign" in capsys.readouterr().out
+
+
+def test_status_names_the_live_worker_by_the_pid_its_lock_holds(tmp_path):
+    lock = tmp_path / "campaign.lock"
+    assert lock_holder_pid(lock) is None  # no lock file
+    with flock(lock, owner_note=True) as got:
+        assert got and lock_holder_pid(lock) == os.getpid()
+    assert lock_holder_pid(lock) is None  # released: the note left behind names no live holder
 
 
 def test_the_worker_runs_at_the_lowest_priority_in_its_own_session():
