@@ -252,7 +252,7 @@ class Trainer:
         self.segments.append({"commit": process["commit"], "dirty": process["dirty"], "host": process["host"],
                               "start": now_iso(), "end": None, "env_steps": [self.env_step, self.env_step]})
         self.record.write_meta(
-            **process, status="running", segments=self.segments,
+            **process, status="running", failure=None, segments=self.segments,
             gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
             flush_denormal=self.flush_denormal,
             conv_compute=asdict(self.conv_compute), conv_compute_source=self.conv_compute_source,
@@ -350,7 +350,7 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
     except BaseException as exc:
         if trainer.record.exists() and trainer.record.meta.get("status") == "running":
             status = ("pruned" if isinstance(exc, RunPruned) else
-                      "interrupted" if isinstance(exc, (KeyboardInterrupt, RunStopped)) else "failed")
+                      "interrupted" if isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) else "failed")
             trainer.record.write_meta(status=status, end_time=now_iso(),
                                       failure={"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}"})
         raise

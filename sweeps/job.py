@@ -11,6 +11,8 @@ then calls ccfdm.train.run: a finished run is left as it is, an interrupted one 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import sys
 from pathlib import Path
 
@@ -31,6 +33,7 @@ def run_cell(plan_file: str, index: int) -> str:
     with run_lock(cell["run_dir"]) as got:
         if not got:
             print(f"[sweep] {index + 1} of {n} skipped, another process is running {cell['run_dir']}", flush=True)
+            ignore_time_limit_signal()
             return "locked"
         try:
             record = run(compose_run(cell["overrides"]))
@@ -38,9 +41,19 @@ def run_cell(plan_file: str, index: int) -> str:
         except (ValueError, RunFailed) as err:  # recorded in meta.json; the other jobs go on
             print(f"[sweep] {cell['run_dir']}: error: {err}", file=sys.stderr, flush=True)
             status = "failed"
+    ignore_time_limit_signal()
     done = sum((read_run(Path(c["run_dir"])) or _NONE).status == "finished" for c in cells)
     print(f"[sweep] {index + 1} of {n} {status}: {cell['run_dir']} ({done} of {n} finished)", flush=True)
     return status
+
+
+def ignore_time_limit_signal() -> None:
+    """Under Slurm, once this job's run is done there is nothing left to checkpoint. submitit's handler for the
+    time-limit signal (SIGUSR2, `signal_delay_s` before the limit) would still requeue the job if the signal
+    came while the process returns its result or exits, and that start can end FAILED although the run
+    finished. From here on the signal is ignored, so the job ends COMPLETED."""
+    if "SLURM_JOB_ID" in os.environ:
+        signal.signal(signal.SIGUSR2, signal.SIG_IGN)
 
 
 class _NONE:

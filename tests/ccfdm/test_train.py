@@ -294,6 +294,23 @@ def test_a_fault_during_training_keeps_its_traceback_and_marks_the_run_failed(tm
     assert meta["status"] == "failed" and "a bug inside the update" in meta["failure"]["error"]
 
 
+def test_an_exit_asked_from_outside_marks_the_run_interrupted_and_a_resume_clears_it(tmp_path, tiny_cfg):
+    # submitit's time-limit handler calls sys.exit inside whatever the run is doing; the checkpoint on disk
+    # is intact, so the run is interrupted (a re-launch resumes it), not failed (a re-launch leaves it alone)
+    def exit_at_2000(env_step, _):
+        if env_step == 2000:
+            raise SystemExit(-1)
+
+    with pytest.raises(SystemExit):
+        run(tiny_cfg(tmp_path / "r", agent="sac_state", env_steps=3000), on_eval=exit_at_2000)
+    meta = json.loads((tmp_path / "r" / "meta.json").read_text())
+    assert meta["status"] == "interrupted" and meta["failure"]["error"] == "SystemExit: -1"
+    run(tiny_cfg(tmp_path / "r", agent="sac_state", env_steps=3000))
+    meta = json.loads((tmp_path / "r" / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["failure"] is None
+    assert len(meta["segments"]) == 2 and meta["segments"][1]["env_steps"][0] >= 1000, "resumed, not restarted"
+
+
 def test_a_budget_without_updates_says_so(tmp_path, tiny_cfg, capsys):
     from ccfdm.harness.cfg import warnings_for
 

@@ -2,6 +2,8 @@
 interrupted runs resume, locked runs are left alone, bad input fails before any run."""
 
 import json
+import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -154,3 +156,32 @@ def test_recorded_command_lines_are_relative_to_the_project_root():
 
     assert portable_argv([f"{ROOT}/sweeps/job.py", f"plan_file={ROOT}/results/sweeps/x/plan.json", "seed=1"]) == \
         ["sweeps/job.py", "plan_file=results/sweeps/x/plan.json", "seed=1"]
+
+
+def test_a_slurm_job_whose_run_is_done_ignores_the_time_limit_signal(tmp_path, monkeypatch):
+    # submitit checkpoints and requeues on SIGUSR2; once the run is done, a late signal must not requeue the job
+    from sweeps import job
+
+    cells = [{"method": "sac_state", "task": "cartpole_swingup", "seed": 1, "run_dir": str(tmp_path / "r1"),
+              "overrides": []}]
+    plan = tmp_path / "plan.json"
+    plan.write_text(json.dumps({"sweep": "x", "cells": cells}))
+    caught = []
+
+    class Done:
+        meta = {"status": "finished"}
+
+    def training(cfg):
+        os.kill(os.getpid(), signal.SIGUSR2)  # during the run: submitit's handler (here, a stand-in) gets it
+        return Done()
+
+    monkeypatch.setattr("sweeps.job.run", training)
+    monkeypatch.setattr("sweeps.job.compose_run", lambda overrides: None)
+    monkeypatch.setenv("SLURM_JOB_ID", "7")
+    previous = signal.signal(signal.SIGUSR2, lambda *_: caught.append("USR2"))
+    try:
+        assert job.run_cell(str(plan), 0) == "finished"
+        os.kill(os.getpid(), signal.SIGUSR2)  # after it: ignored
+        assert caught == ["USR2"]
+    finally:
+        signal.signal(signal.SIGUSR2, previous)

@@ -66,21 +66,30 @@ def test_a_job_past_its_time_limit_is_requeued_and_resumes_from_its_checkpoint(s
     # and requeues the array task; the next start resumes the run. Slurm checks limits every 30 s, so USR2
     # comes 20-50 s into a start (past the run's first 500-step checkpoint). The budget is 75 s of this
     # machine's training (measured just before): more than any one-minute start can train, and a few starts
-    # finish it.
+    # finish it. The start that finishes it may still be exiting when its USR2 comes: the job ignores it
+    # then, so it ends COMPLETED rather than requeued again.
     budget = max(4000, math.ceil(training_rate(tmp_path / "calibration") * 75 / 1000) * 1000)
     args = slurm_launch_args(tmp_path, slurm.partition, "1", budget, timeout_min=1, signal_delay_s=10,
                              max_num_timeout=30)
     before = slurm.job_ids()
     assert main(args) == 0
     (job,) = slurm.jobs(since=before)
-    assert job["JobState"] == "COMPLETED" and int(job["Restarts"]) >= 1, (budget, job)
+    assert job["JobState"] == "COMPLETED" and int(job["Restarts"]) >= 1, \
+        (budget, {k: job.get(k) for k in ("JobState", "Restarts", "ExitCode", "Reason")}, job_log(tmp_path))
     (run_dir,) = run_dirs(tmp_path, [1], budget)
     meta = json.loads((run_dir / "meta.json").read_text())
-    assert meta["status"] == "finished"
+    assert meta["status"] == "finished" and meta["failure"] is None
     assert len(meta["segments"]) >= 2  # trained over more than one start of the job
     resumed_at = meta["segments"][1]["env_steps"][0]
     assert resumed_at > 0 and resumed_at % 500 == 0  # from the last checkpoint, not from scratch
     assert eval_steps(run_dir) == list(range(0, budget + 1, 1000))  # each evaluation once, in order
+
+
+def job_log(tmp_path: Path) -> str:
+    """What submitit, srun and slurmstepd said over the job's starts (its stderr log), for a failure message."""
+    lines = [line for log in sorted((tmp_path / "sweep" / ".submitit").glob("*/*_log.err"))
+             for line in log.read_text().splitlines() if line.startswith(("submitit", "srun", "slurmstepd", "INFO"))]
+    return "\n".join(lines[-40:])
 
 
 def training_rate(run_dir: Path) -> float:
