@@ -128,21 +128,26 @@ def test_bad_input_fails_before_any_run(tmp_path, capsys, argv, field):
     assert not (tmp_path / "runs").exists()
 
 
-def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypatch):
-    import json
-
-    from sweeps import job
-
+def job_plan(tmp_path: Path, seeds) -> Path:
+    """A plan file of sac_state cells (run dirs r<seed> under tmp_path), as sweeps.launch writes it."""
     cells = [{"method": "sac_state", "task": "cartpole_swingup", "seed": s, "run_dir": str(tmp_path / f"r{s}"),
-              "overrides": ["agent=sac_state", f"seed={s}", f"run_dir={tmp_path / f'r{s}'}"]} for s in (1, 2, 3)]
+              "overrides": ["agent=sac_state", f"seed={s}", f"run_dir={tmp_path / f'r{s}'}"]} for s in seeds]
     plan = tmp_path / "plan.json"
     plan.write_text(json.dumps({"sweep": "x", "cells": cells}))
+    return plan
 
-    class Done:
-        meta = {"status": "finished"}
 
+class FinishedRecord:
+    """What ccfdm.train.run returns for a finished run, as far as sweeps.job reads it."""
+    meta = {"status": "finished"}
+
+
+def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypatch):
+    from sweeps import job
+
+    plan = job_plan(tmp_path, (1, 2, 3))
     monkeypatch.setattr("sweeps.job.run", lambda cfg: (tmp_path / "r2" / "meta.json").write_text(
-        json.dumps({"status": "finished"})) and Done())
+        json.dumps({"status": "finished"})) and FinishedRecord())
     monkeypatch.setattr("sweeps.job.compose_run", lambda overrides: None)
     assert job.run_cell(str(plan), 1) == "finished"
     out = capsys.readouterr().out
@@ -162,18 +167,12 @@ def test_a_slurm_job_whose_run_is_done_ignores_the_time_limit_signal(tmp_path, m
     # submitit checkpoints and requeues on SIGUSR2; once the run is done, a late signal must not requeue the job
     from sweeps import job
 
-    cells = [{"method": "sac_state", "task": "cartpole_swingup", "seed": 1, "run_dir": str(tmp_path / "r1"),
-              "overrides": []}]
-    plan = tmp_path / "plan.json"
-    plan.write_text(json.dumps({"sweep": "x", "cells": cells}))
+    plan = job_plan(tmp_path, (1,))
     caught = []
-
-    class Done:
-        meta = {"status": "finished"}
 
     def training(cfg):
         os.kill(os.getpid(), signal.SIGUSR2)  # during the run: submitit's handler (here, a stand-in) gets it
-        return Done()
+        return FinishedRecord()
 
     monkeypatch.setattr("sweeps.job.run", training)
     monkeypatch.setattr("sweeps.job.compose_run", lambda overrides: None)
