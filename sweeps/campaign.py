@@ -248,6 +248,9 @@ def status(store: Path) -> int:
         train = last_row(run_dir / "train.csv")
         evals = eval_returns(run_dir)
         step = int(float(train["env_step"])) if train else 0
+        segments = meta.get("segments") or []
+        if segments:  # a stopped run's checkpoint is past its last logged training row
+            step = max(step, int(segments[-1]["env_steps"][1]))
         if meta.get("status") == "finished":
             step = int(meta.get("env_steps", step))
         speed = float(train["steps_per_s"]) if train and train.get("steps_per_s") else float("nan")

@@ -150,4 +150,7 @@ def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits
     assert meta["status"] == "interrupted"
     (segment,) = meta["segments"]
     assert 1000 <= segment["env_steps"][1] < 4000, "checkpointed where it stopped"
+    campaign.main(["status", "--store", str(store)])
+    [line] = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("cartpole_swingup/")]
+    assert line.split()[1:3] == ["interrupted", str(segment["env_steps"][1])], "status shows the checkpoint's step"
     assert not (store / "STOP").exists() and not (run_dir / "STOP").exists()
