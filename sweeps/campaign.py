@@ -149,12 +149,12 @@ def worker(store: Path) -> int:
             return 0
         child: list[subprocess.Popen] = []
 
-        def stop(signum, frame):  # the run resumes from its last checkpoint next time
+        def on_sigterm(signum, frame):  # the run resumes from its last checkpoint next time
             for p in child:
                 p.send_signal(signal.SIGTERM)
             raise SystemExit(128 + signum)
 
-        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGTERM, on_sigterm)
         for cell in queue(store, state["sweep"], state["selection"]):
             run = read_run(Path(cell.run_dir))
             if run is not None and run.status == "finished":

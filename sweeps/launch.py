@@ -80,8 +80,6 @@ def _probe_rate(cell: Cell, seconds: float) -> tuple[float, float, str]:
     """Time this machine: (train agent steps/s, eval agent steps/s, description). Builds the run's
     env and agent in a temporary dir, fills the replay with a batch of random steps, then times
     act+update+env step for `seconds`, and act+env step for evaluation."""
-
-
     with tempfile.TemporaryDirectory() as tmp:
         overrides = [o for o in cell.overrides if not o.startswith("run_dir=")]
         cfg = compose_run(overrides + [f"run_dir={tmp}/probe", "train.progress=false"])
