@@ -92,7 +92,6 @@ class Trainer:
         self.fingerprint = config_fingerprint(self.resolved)
         self._check_run_dir()
 
-
         a = cfg.agent
         if a.obs_type == "pixels":
             self.gl_backend = configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl)
@@ -152,7 +151,6 @@ class Trainer:
         rerun_rng = self.eval_env.rng_state() if self.cfg.train.get("rerun_eval", False) else None
         returns = self.evaluate()
         if rerun_rng is not None:  # train.rerun_eval: the first episode again, into <run_dir>/rerun/ (ccfdm.view)
-
             record_training_eval(self, rerun_rng)
         self.last_eval = float(np.mean(returns))
         self.record.eval.write({
@@ -314,14 +312,14 @@ class Trainer:
     def _gl_renderer(self) -> str | None:
         if self.gl_backend is None:
             return None
-
         self.env.render()
         return gl_renderer_string(self.env.physics)
 
 
 def _progress(cfg, initial: int):
     return tqdm(total=cfg.env_steps, initial=initial, unit="env step", unit_scale=True, dynamic_ncols=True,
-                disable=not cfg.train.progress, mininterval=0.5 if sys.stderr.isatty() else 30.0, desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
+                disable=not cfg.train.progress, mininterval=0.5 if sys.stderr.isatty() else 30.0,
+                desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
 
 
 def run(cfg: DictConfig, on_eval=None) -> RunRecord:

@@ -301,8 +301,6 @@ def view(args) -> Path | None:
         print("RERUN=off: Rerun logging is disabled, nothing recorded (unset RERUN to record)", file=sys.stderr)
         return None
     rr = import_rerun()
-
-
     try:
         configure_gl(None if cfg.env.get("gl", "auto") == "auto" else cfg.env.gl)  # frames for every agent
     except RuntimeError as exc:  # no headless GL: the message says what to install

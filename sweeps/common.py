@@ -29,8 +29,6 @@ def compose_run(overrides: list[str]) -> DictConfig:
     Hydra's compose API refuses to initialise while an app holds GlobalHydra, so the app's
     instance is set aside for the call and put back afterwards. Hydra's own override errors
     (an unknown key, a bad value) come back as ValueError."""
-
-
     gh = GlobalHydra.instance()
     saved = gh.hydra
     gh.clear()
