@@ -1,7 +1,7 @@
 """The generalization table and figure (part of `make table`), from the runs' generalization.csv files.
 
-Per task, method and setting: the mean over seeds (± std) of each run's mean return under the setting,
-and the ratio of that mean to the same runs' `clean` mean (1.0: no loss under the change). The settings
+Per task, method and setting: the mean over seeds (± sample std, as in Table 1; n/a for one seed) of each
+run's mean return under the setting, and the ratio of that mean to the same runs' `clean` mean (1.0: no loss under the change). The settings
 are this suite's own (`ccfdm/generalize.py`), not DMControl-GB's.
 
 Writes results/generalization.md, results/generalization.csv and results/figures/generalization.png.
@@ -50,7 +50,8 @@ def summarise(per_run: pd.DataFrame) -> pd.DataFrame:
             s = g[g["setting"] == setting]
             mean = s["mean_return"].mean()
             out.append({"task": task, "method": method, "setting": setting, "mean": mean,
-                        "std": s["mean_return"].std(ddof=0), "n_seeds": s["seed"].nunique(),
+                        "std": s["mean_return"].std(ddof=1),  # sample std; NaN for one seed
+                        "n_seeds": s["seed"].nunique(),
                         "ratio_to_clean": mean / clean if clean else np.nan,
                         "checkpoint_env_step": ";".join(str(x) for x in sorted(set(s["checkpoint_env_step"]))),
                         "suite_version": version})
@@ -61,7 +62,7 @@ def render_md(summary: pd.DataFrame, skipped: list[str]) -> str:
     md = ["# Generalization under visual change", "",
           "Returns of each run's final checkpoint under the visual perturbations of `ccfdm/generalize.py` "
           "(deterministic policy, the runs' evaluation seeds, 10 episodes per setting in the protocol): "
-          "mean ± std over seeds, and the ratio of the mean to the same runs' `clean` mean (1.00: no loss). "
+          "mean ± sample std over seeds ('± n/a': one seed), and the ratio of the mean to the same runs' `clean` mean (1.00: no loss). "
           "The settings are this suite's own, not DMControl-GB's (other colours, videos): the numbers are not "
           "comparable with its published tables.", ""]
     if summary.empty:
@@ -79,7 +80,8 @@ def render_md(summary: pd.DataFrame, skipped: list[str]) -> str:
                     cells.append("no run")
                     continue
                 r = row.iloc[0]
-                cells.append(f"{r['mean']:.1f} ± {r['std']:.1f} ({r['ratio_to_clean']:.2f})")
+                std = "n/a" if pd.isna(r["std"]) else f"{r['std']:.1f}"
+                cells.append(f"{r['mean']:.1f} ± {std} ({r['ratio_to_clean']:.2f})")
             md.append(f"| {method} | {int(m['n_seeds'].max())} | {m['checkpoint_env_step'].iloc[0]} | "
                       + " | ".join(cells) + " |")
         md.append("")

@@ -1,4 +1,4 @@
-"""The generalization table: mean ± std over seeds per setting, the ratio to clean, and a plain 'no results'."""
+"""The generalization table: mean ± sample std over seeds per setting (n/a for one seed), the ratio to clean, and a plain 'no results'."""
 
 import pandas as pd
 
@@ -21,11 +21,11 @@ def test_table_means_over_seeds_and_ratio_to_clean(tmp_path, make_run, eval_grid
     md_path, csv_path, png = report([root], tmp_path, tmp_path / "figures")
     table = pd.read_csv(csv_path)
     curl_hard = table[(table.method == "curl") & (table.setting == "color_hard")].iloc[0]
-    assert curl_hard["mean"] == 300.0 and curl_hard["std"] == 100.0 and curl_hard["n_seeds"] == 2
+    assert curl_hard["mean"] == 300.0 and abs(curl_hard["std"] - 141.4214) < 1e-3 and curl_hard["n_seeds"] == 2
     assert abs(curl_hard["ratio_to_clean"] - 300.0 / 700.0) < 1e-4
     md = md_path.read_text()
-    assert "| curl | 2 | 100000 | 700.0 ± 100.0 (1.00) | 300.0 ± 100.0 (0.43) |" in md
-    assert "| rad | 1 | 100000 | 500.0 ± 0.0 (1.00) | 500.0 ± 0.0 (1.00) |" in md
+    assert "| curl | 2 | 100000 | 700.0 ± 141.4 (1.00) | 300.0 ± 141.4 (0.43) |" in md
+    assert "| rad | 1 | 100000 | 500.0 ± n/a (1.00) | 500.0 ± n/a (1.00) |" in md
     assert "not DMControl-GB's" in md and png.stat().st_size > 0
 
 
