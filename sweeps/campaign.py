@@ -260,7 +260,8 @@ def status(store: Path) -> int:
         shown = meta.get("status", "?")
         if shown == "running" and not is_locked(run_dir):
             shown = "stopped"  # killed or interrupted: resumes from its checkpoint
-        print(f"{name:<52} {shown:<11} {step:>9} {last_eval:>10} {speed:>9.1f} {eta:>8}")
+        shown_speed = f"{speed:.1f}" if speed > 0 else "-"  # no training row yet (the warm-up logs none)
+        print(f"{name:<52} {shown:<11} {step:>9} {last_eval:>10} {shown_speed:>9} {eta:>8}")
     return 0
 
 
