@@ -1,8 +1,8 @@
 """The generalization table and figure (part of `make table`), from the runs' generalization.csv files.
 
 Per task, method and setting: the mean over seeds (± sample std, as in Table 1; n/a for one seed) of each
-run's mean return under the setting, and the ratio of that mean to the same runs' `clean` mean (1.0: no loss under the change). The settings
-are this suite's own (`ccfdm/generalize.py`), not DMControl-GB's.
+run's mean return under the setting, and the ratio of that mean to the same runs' `clean` mean (1.0: no
+loss under the change). The settings are this suite's own (`ccfdm/generalize.py`), not DMControl-GB's.
 
 Writes results/generalization.md, results/generalization.csv and results/figures/generalization.png.
 """
@@ -62,7 +62,8 @@ def render_md(summary: pd.DataFrame, skipped: list[str]) -> str:
     md = ["# Generalization under visual change", "",
           "Returns of each run's final checkpoint under the visual perturbations of `ccfdm/generalize.py` "
           "(deterministic policy, the runs' evaluation seeds, 10 episodes per setting in the protocol): "
-          "mean ± sample std over seeds ('± n/a': one seed), and the ratio of the mean to the same runs' `clean` mean (1.00: no loss). "
+          "mean ± sample std over seeds ('± n/a': one seed), and the ratio of the mean to the same runs' `clean` "
+          "mean (1.00: no loss). "
           "The settings are this suite's own, not DMControl-GB's (other colours, videos): the numbers are not "
           "comparable with its published tables.", ""]
     if summary.empty:

@@ -1,4 +1,5 @@
-"""The generalization table: mean ± sample std over seeds per setting (n/a for one seed), the ratio to clean, and a plain 'no results'."""
+"""The generalization table: mean ± sample std over seeds per setting (n/a for one seed), the ratio to clean,
+and a plain 'no results'."""
 
 import pandas as pd
 
