@@ -138,7 +138,8 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
         for budget in BUDGETS:
             sel = paper[(paper["method"] == method) & (paper["env_steps"] == budget) & paper["task"].isin(TASKS)]
             if 0 < sel["task"].nunique() < len(TASKS):
-                left_out.append(f"{method} (paper) at {budget_label(budget)} ({sel['task'].nunique()}/{len(TASKS)} tasks)")
+                n_tasks = sel["task"].nunique()
+                left_out.append(f"{method} (paper) at {budget_label(budget)} ({n_tasks}/{len(TASKS)} tasks)")
             elif len(sel):
                 series.append((f"{method} (paper)", budget, sel["mean"].mean() / MAX_RETURN, np.nan, np.nan,
                                len(sel), False))

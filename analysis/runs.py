@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ccfdm.harness.records import (EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_meta, find_runs,  # noqa: F401
-                                   read_eval, read_meta, training_commits)
+from ccfdm.harness.records import (  # noqa: F401
+    EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_meta, find_runs, read_eval, read_meta, training_commits)
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [

@@ -11,4 +11,5 @@ class SACPixelAgent(SACAgent):
     @staticmethod
     def validate_config(a) -> None:
         if a.augmentation != "none":
-            raise ValueError(f"agent.augmentation: sac_pixel uses no augmentation, got {a.augmentation!r} (that is RAD/DrQ)")
+            raise ValueError(f"agent.augmentation: sac_pixel uses no augmentation, got {a.augmentation!r} "
+                             "(that is RAD/DrQ)")

@@ -208,7 +208,8 @@ def bench_render(frames: int):
             env.render()
         out[f"render_fps_shadow_{env.shadow_size}"] = round(frames / (time.perf_counter() - t), 1)
         out["gl_renderer"] = gl_renderer_string(env.physics)
-    out["mean_abs_pixel_diff_shadow_1024_vs_model"] = round(float(np.abs(frames_by_shadow[None] - frames_by_shadow[1024]).mean()), 4)
+    pixel_diff = np.abs(frames_by_shadow[None] - frames_by_shadow[1024]).mean()
+    out["mean_abs_pixel_diff_shadow_1024_vs_model"] = round(float(pixel_diff), 4)
     return out
 
 

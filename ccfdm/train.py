@@ -198,7 +198,8 @@ class Trainer:
         self.replay.load_snapshots(self.record.replay_dir, state["replay"])
         c = state["counters"]
         self.env_step, self.agent_step, self.episode = c["env_step"], c["agent_step"], c["episode"]
-        self.last_eval, self.last_train_return, self.wall_offset = c["last_eval"], c["last_train_return"], c["wall_time"]
+        self.last_eval, self.last_train_return = c["last_eval"], c["last_train_return"]
+        self.wall_offset = c["wall_time"]
         set_global_rng_state(state["rng"])
         self.action_rng.bit_generator.state = state["action_rng"]
         for env, s in zip((self.env, self.eval_env), state["env_rng"]):
@@ -290,7 +291,8 @@ class Trainer:
                 self.episode += 1
                 self.last_train_return = self.episode_return
                 # Checkpoints land on episode ends: the env needs only its RNG state to resume.
-                if self.env_step - self.last_checkpoint_step >= tc.checkpoint_every_env_steps or self.env_step >= cfg.env_steps:
+                checkpoint_due = self.env_step - self.last_checkpoint_step >= tc.checkpoint_every_env_steps
+                if checkpoint_due or self.env_step >= cfg.env_steps:
                     self.checkpoint()
                 if self.record.stop_path.exists() and self.env_step < cfg.env_steps:  # a stop asked for (campaign-stop)
                     if self.last_checkpoint_step != self.env_step:

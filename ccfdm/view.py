@@ -268,10 +268,12 @@ def parse_args(argv):
     p.add_argument("run_dir", type=Path)
     p.add_argument("--checkpoint", type=Path, default=None, help="default: <run_dir>/checkpoints/latest.pt")
     p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--max-steps", type=int, default=None, help="agent steps per episode at most (default: the whole episode)")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="agent steps per episode at most (default: the whole episode)")
     p.add_argument("--name", default=None, help="recording name: <run_dir>/rerun/<name>.rrd (default eval-<env_step>)")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda[:n]")
-    p.add_argument("--seed", type=int, default=None, help=f"viewing env seed (default: training seed + {VIEW_SEED_OFFSET})")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"viewing env seed (default: training seed + {VIEW_SEED_OFFSET})")
     p.add_argument("--setting", default="clean", help="a visual perturbation of ccfdm.generalize (e.g. color_hard): "
                    "what the agent sees under it")
     mode = p.add_mutually_exclusive_group()
@@ -287,7 +289,8 @@ def parse_args(argv):
 
     if args.setting not in SETTINGS:
         p.error(f"--setting {args.setting!r}: not one of {', '.join(SETTINGS)}")
-    if args.name is not None and (not args.name or "/" in args.name or os.sep in args.name or args.name.startswith(".")):
+    name = args.name
+    if name is not None and (not name or "/" in name or os.sep in name or name.startswith(".")):
         p.error(f"--name {args.name!r}: a plain file name without directories")
     return args
 
@@ -295,7 +298,8 @@ def parse_args(argv):
 def view(args) -> Path | None:
     if args.spawn and not has_display():
         raise ViewError("--spawn needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); without --spawn the "
-                        "recording is saved to a file: open it where a display exists with `rerun <file>.rrd`, or use --serve")
+                        "recording is saved to a file: open it where a display exists with `rerun <file>.rrd`, "
+                        "or use --serve")
     cfg, state, ckpt, train_env_step = load_run(args.run_dir, args.checkpoint)
     if rerun_disabled():
         print("RERUN=off: Rerun logging is disabled, nothing recorded (unset RERUN to record)", file=sys.stderr)

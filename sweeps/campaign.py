@@ -330,8 +330,11 @@ def harvest(store: Path, results: Path = ROOT / "results" / "runs") -> list[Path
             # the same run: only evaluations made after it finished (generalization) can be new
             for name in SMALL_RECORDS:
                 src, dst = run_dir / name, target / name
-                if src.exists() and (not dst.exists() or dst.read_text() != portable(src.read_text(), run_dir, target_rel)):
-                    dst.write_text(portable(src.read_text(), run_dir, target_rel))
+                if not src.exists():
+                    continue
+                record = portable(src.read_text(), run_dir, target_rel)
+                if not dst.exists() or dst.read_text() != record:
+                    dst.write_text(record)
                     print(f"campaign: updated {target_rel}/{name}")
             continue
         target.mkdir(parents=True, exist_ok=True)

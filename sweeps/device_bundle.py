@@ -298,9 +298,11 @@ if [ "$GL_ROOT" = / ]; then ldconfig; else
   export LD_LIBRARY_PATH="$GL_ROOT/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"; fi
 # The NVIDIA driver's EGL vendor file where glvnd does not look by itself (e.g. a driver mounted at /usr/local/nvidia)
 vendor=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
-if [ -z "$__EGL_VENDOR_LIBRARY_FILENAMES" ] && [ -f "$vendor" ] && [ ! -f /usr/share/glvnd/egl_vendor.d/10_nvidia.json ]; then
+if [ -z "$__EGL_VENDOR_LIBRARY_FILENAMES" ] && [ -f "$vendor" ] \
+    && [ ! -f /usr/share/glvnd/egl_vendor.d/10_nvidia.json ]; then
   export __EGL_VENDOR_LIBRARY_FILENAMES="$vendor"; fi
-"$PYTHON" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target "$SITE" "$BUNDLE"/wheels/*.whl || return 1
+"$PYTHON" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
+    --target "$SITE" "$BUNDLE"/wheels/*.whl || return 1
 export PYTHONPATH="$SITE${PYTHONPATH:+:$PYTHONPATH}"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 echo "device bundle ready: PYTHONPATH=$SITE, MUJOCO_GL=$MUJOCO_GL"
@@ -350,7 +352,8 @@ def build(out: Path) -> Path:
         "left_out_requirements": UNNEEDED_REQUIREMENTS,
         "imports_not_in_a_window": NOT_IN_WINDOW,
         "gl_debs": list(GL_DEBS),
-        "dm_control_trimmed": {p: {"bytes_dropped": dropped.get(p), "domains": list(d)} for p, d in DM_CONTROL_TRIM.items()},
+        "dm_control_trimmed": {p: {"bytes_dropped": dropped.get(p), "domains": list(d)}
+                               for p, d in DM_CONTROL_TRIM.items()},
         "tasks_kept": kept,
         "tasks_left_out": left_out,
         "files": {str(p.relative_to(out)): {"bytes": p.stat().st_size,
@@ -439,8 +442,8 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 1
     manifest = json.loads((out / "manifest.json").read_text())
-    print(f"{len(manifest['files']) + 1} files (manifest.json included), {bundle_size(out) / 2**20:.1f} MiB; tasks kept: {len(manifest['tasks_kept'])}, "
-          f"left out: {', '.join(manifest['tasks_left_out']) or 'none'}")
+    print(f"{len(manifest['files']) + 1} files (manifest.json included), {bundle_size(out) / 2**20:.1f} MiB; "
+          f"tasks kept: {len(manifest['tasks_kept'])}, left out: {', '.join(manifest['tasks_left_out']) or 'none'}")
     print(out)
     return 0
 

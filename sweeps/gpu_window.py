@@ -100,7 +100,8 @@ def preflight(device_name: str, tiny: bool) -> dict:
         env = DMCEnv("cartpole_swingup", action_repeat=8, seed=0, image_size=84)
         env.reset()
     except Exception as err:  # noqa: BLE001  (any GL failure is the same advice)
-        raise WindowError(f"preflight: dm_control cannot render ({type(err).__name__}: {str(err)[:200]}); {fix}") from None
+        raise WindowError(f"preflight: dm_control cannot render ({type(err).__name__}: {str(err)[:200]}); "
+                          f"{fix}") from None
     renderer = gl_renderer_string(env.physics)
     if device_name.startswith("cuda") and any(s in renderer.lower() for s in SOFTWARE_RENDERERS):
         raise WindowError(f"preflight: dm_control renders with {renderer!r} (MUJOCO_GL={gl}), not the NVIDIA "
@@ -161,9 +162,9 @@ def try_levers(agent: str, batch_size: int, device, updates_per_run: int, repeat
     try:
         compiled, compile_s = timed(keep_tf32, True)
         saving = (base - compiled) * updates_per_run
-        out["compile"] = {"on": compiled < 0.95 * base and saving > 1.2 * compile_s, "tried": True, "update_s_off": round(base, 5),
-                          "update_s_on": round(compiled, 5), "compile_s": round(compile_s, 1),
-                          "saving_per_run_s": round(saving, 1)}
+        out["compile"] = {"on": compiled < 0.95 * base and saving > 1.2 * compile_s, "tried": True,
+                          "update_s_off": round(base, 5), "update_s_on": round(compiled, 5),
+                          "compile_s": round(compile_s, 1), "saving_per_run_s": round(saving, 1)}
     except Exception as err:  # noqa: BLE001  (a lever that fails is left off, and the window goes on)
         out["compile"] = {"on": False, "tried": True, "error": f"{type(err).__name__}: {str(err)[:200]}"}
     compute_lib.set_tf32(keep_tf32)
@@ -341,7 +342,8 @@ def run_queue(queue, slots: int, cores: list[int], device: str, levers: list[str
                 running.clear()
                 break
             while free and pending:
-                fits = next((q for q in pending if time.time() + estimator.estimate(q[0], cfg_of(q[0])) <= stop_at), None)
+                fits = next((q for q in pending
+                             if time.time() + estimator.estimate(q[0], cfg_of(q[0])) <= stop_at), None)
                 if fits is None:
                     break
                 pending.remove(fits)
@@ -398,7 +400,8 @@ def pack(runs: list[dict[str, bytes]], window: dict, out: Path, max_bytes: int =
     for run in runs:
         if len(_tar_bytes({"window.json": header, **run})) > max_bytes:
             raise WindowError(f"pack: the records of {next(iter(run))} alone exceed {max_bytes} bytes")
-        if groups and len(_tar_bytes({"window.json": header, **{k: v for r in groups[-1] + [run] for k, v in r.items()}})) <= max_bytes:
+        merged = {k: v for r in groups[-1] + [run] for k, v in r.items()} if groups else {}
+        if groups and len(_tar_bytes({"window.json": header, **merged})) <= max_bytes:
             groups[-1].append(run)
         else:
             groups.append([run])
@@ -449,7 +452,8 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
 
     bench["render"] = bench_render(10 if tiny else 200)
     if dev.type == "cuda":
-        updates_per_run = int(first_cfg.env_steps) // int(first_cfg.action_repeat) - int(first_cfg.train.warmup_agent_steps)
+        agent_steps = int(first_cfg.env_steps) // int(first_cfg.action_repeat)
+        updates_per_run = agent_steps - int(first_cfg.train.warmup_agent_steps)
         levers = try_levers(first_cell.agent, int(first_cfg.agent.batch_size), dev, updates_per_run, repeats=10)
     else:
         levers = {name: {"on": False, "tried": False, "why": "CUDA levers: not on a CPU"}

@@ -78,8 +78,9 @@ def join_range_values(argv: list[str]) -> list[str]:
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(prog="python -m sweeps.tune", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    summary, details = __doc__.split("\n\n", 1)
+    p = argparse.ArgumentParser(prog="python -m sweeps.tune", description=summary, epilog=details,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="cartpole_swingup")
     p.add_argument("--agent", default="ccfdm")
     p.add_argument("--trials", type=int, default=20, help="total finished trials the study should hold (default 20)")
@@ -233,7 +234,8 @@ class Tuner:
         self.pruner_text = args.pruner
         make_pruner(args.pruner, self.budget, len(self.seeds))  # checks the text
         own = {o.split("=", 1)[0] for o in args.set}  # --set wins over --smoke's value of the same key
-        self.extra = [o for o in (SMOKE_OVERRIDES if args.smoke else []) if o.split("=", 1)[0] not in own] + list(args.set)
+        smoke = [o for o in (SMOKE_OVERRIDES if args.smoke else []) if o.split("=", 1)[0] not in own]
+        self.extra = smoke + list(args.set)
         self.study_name = args.study_name or f"{args.agent}-{args.task}-{budget_label(self.budget)}" + (
             "-smoke" if args.smoke else "")
         self.study_dir = Path(args.study_dir or Path("results/optuna") / self.study_name)
@@ -241,7 +243,8 @@ class Tuner:
                      "train.progress=false", *self.extra]
         self.check_config()
         if not 0 < args.heartbeat < args.grace_period:
-            raise ValueError(f"heartbeat: must be > 0 and below --grace-period ({args.grace_period:g}), got {args.heartbeat:g}")
+            raise ValueError(f"heartbeat: must be > 0 and below --grace-period ({args.grace_period:g}), "
+                             f"got {args.heartbeat:g}")
         self.storage = open_storage(args.storage, self.study_dir, args.heartbeat, args.grace_period)
 
     # -- configs ---------------------------------------------------------------------------------
@@ -261,7 +264,8 @@ class Tuner:
     def check_config(self) -> None:
         """Compose and validate a run at both corners of the space: bad input stops here."""
         if self.args.agent not in config_lib.agent_names():
-            raise ValueError(f"agent: unknown agent {self.args.agent!r}; valid agents: {', '.join(config_lib.agent_names())}")
+            raise ValueError(f"agent: unknown agent {self.args.agent!r}; "
+                             f"valid agents: {', '.join(config_lib.agent_names())}")
         for corner in (0, 1):
             params = {k: self.ranges[k][corner] for k in PARAMS}
             config_lib.validate(compose_run(self.run_overrides(params, self.seeds[0], Path("_"), 0)))
@@ -300,7 +304,8 @@ class Tuner:
                                  f"choose another STUDY_DIR (or pass --study-name {owner})")
         else:
             self.study_dir.mkdir(parents=True, exist_ok=True)
-            marker.write_text(json.dumps({"study": self.study_name, "storage": shown_storage(self.args.storage)}) + "\n")
+            marker.write_text(json.dumps({"study": self.study_name,
+                                          "storage": shown_storage(self.args.storage)}) + "\n")
 
     def load_study(self, worker_id: int):
         import optuna

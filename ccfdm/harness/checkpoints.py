@@ -47,7 +47,10 @@ def default_checkpoint(run_dir: Path) -> Path:
 
 
 def load_run(run_dir: Path, checkpoint: Path | None):
-    """The run's resolved config and checkpoint, checked against each other (RunLoadError otherwise: one line for the user)."""
+    """The run's resolved config and checkpoint, checked against each other.
+
+    RunLoadError otherwise, its message one line for the user.
+    """
     if not run_dir.is_dir():
         raise RunLoadError(f"run directory {run_dir} does not exist")
     config_path = run_dir / "config.yaml"
@@ -55,7 +58,8 @@ def load_run(run_dir: Path, checkpoint: Path | None):
         raise RunLoadError(f"{config_path} is missing: not a run directory of `python -m ccfdm.train`")
     ckpt = checkpoint or default_checkpoint(run_dir)
     if not ckpt.exists():
-        raise RunLoadError(f"no checkpoint at {ckpt}: the run has not saved one yet (train it, or pass --checkpoint PATH)")
+        raise RunLoadError(f"no checkpoint at {ckpt}: the run has not saved one yet "
+                           "(train it, or pass --checkpoint PATH)")
     cfg = OmegaConf.load(config_path)
     if cfg.get("agent", {}).get("name") not in config_lib.agent_names():
         raise RunLoadError(f"{config_path}: unknown agent {cfg.get('agent', {}).get('name')!r}")
@@ -64,12 +68,15 @@ def load_run(run_dir: Path, checkpoint: Path | None):
         agent_state = state["agent"]
         counters = state.get("counters") or {"env_step": state["env_step"]}  # final_agent.pt: networks only
     except Exception as exc:
-        raise RunLoadError(f"checkpoint {ckpt} is unreadable or not a ccfdm.train checkpoint ({type(exc).__name__}: {exc})")
+        raise RunLoadError(f"checkpoint {ckpt} is unreadable or not a ccfdm.train checkpoint "
+                           f"({type(exc).__name__}: {exc})")
     if agent_state.get("name") != cfg.agent.name:
         raise RunLoadError(f"checkpoint {ckpt} is of agent {agent_state.get('name')!r}, but {config_path} says "
-                        f"{cfg.agent.name!r}: pass the checkpoint of this run (--checkpoint) or the run directory it belongs to")
+                           f"{cfg.agent.name!r}: pass the checkpoint of this run (--checkpoint) "
+                           "or the run directory it belongs to")
     fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
     if state.get("fingerprint") != fingerprint:
         raise RunLoadError(f"checkpoint {ckpt} belongs to another config (fingerprint {state.get('fingerprint')}, "
-                        f"{config_path} has {fingerprint}: a different task or settings); pass the matching run directory")
+                           f"{config_path} has {fingerprint}: a different task or settings); "
+                           "pass the matching run directory")
     return cfg, state, ckpt, int(counters["env_step"])

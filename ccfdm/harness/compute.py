@@ -52,7 +52,8 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def time_trunk(trunk: ConvTrunk, compute: ConvCompute, batch_size: int, device: torch.device, repeats: int = 2) -> float:
+def time_trunk(trunk: ConvTrunk, compute: ConvCompute, batch_size: int, device: torch.device,
+               repeats: int = 2) -> float:
     """Best seconds of one forward + backward of a copy of `trunk` under `compute` (no global RNG used)."""
     net = copy.deepcopy(trunk).to(device)
     net.set_compute(compute)
@@ -91,7 +92,8 @@ def measure(trunk: ConvTrunk, batch_size: int, device: torch.device) -> tuple[Co
     return best, {f"chunk={c.chunk} channels_last={c.channels_last}": s for c, s in times.items()}
 
 
-def resolve(setting, trunk, batch_size: int, device: torch.device, recorded: dict | None = None) -> tuple[ConvCompute, dict]:
+def resolve(setting, trunk, batch_size: int, device: torch.device,
+            recorded: dict | None = None) -> tuple[ConvCompute, dict]:
     """The ConvCompute of a run from its `compute` config section.
 
     `recorded` (the choice in a resumed run's meta.json) wins over a new measurement, so a run keeps one
@@ -177,5 +179,6 @@ def apply_levers(setting, agent, device: torch.device) -> dict:
     tf32 = bool(setting.get("tf32", False)) and cuda
     set_tf32(tf32)
     compiled = compile_trunks(agent) if cuda and setting.get("compile", False) else 0
-    return {"tf32": tf32, "compile": compiled > 0, "channels_last": bool(agent.critic.encoder.trunk.compute.channels_last)
-            if isinstance(agent.critic.encoder.trunk, ConvTrunk) else False}
+    trunk = agent.critic.encoder.trunk
+    channels_last = bool(trunk.compute.channels_last) if isinstance(trunk, ConvTrunk) else False
+    return {"tf32": tf32, "compile": compiled > 0, "channels_last": channels_last}

@@ -157,7 +157,8 @@ class RunRecord:
                 self.meta = read_meta(self.meta_path)
             except ValueError as err:
                 reason = str(err).removeprefix("meta.json is ")  # the path already names the file
-                raise ValueError(f"{self.meta_path}: {reason}; nothing was changed: repair or remove the run dir") from None
+                raise ValueError(f"{self.meta_path}: {reason}; "
+                                 "nothing was changed: repair or remove the run dir") from None
 
     def exists(self) -> bool:
         return self.meta_path.exists()

@@ -63,7 +63,8 @@ def library_versions() -> dict:
 def device_name(device: torch.device) -> str:
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
-    return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores, {torch.get_num_threads()} threads)"
+    processor = platform.processor() or platform.machine()
+    return f"cpu ({processor}, {os.cpu_count()} cores, {torch.get_num_threads()} threads)"
 
 
 def base_meta(device: torch.device) -> dict:

@@ -167,7 +167,8 @@ class SACAgent:
         self.critic.to(self.device)
         self.critic_target.to(self.device)
         self.actor.to(self.device)
-        self.log_alpha = torch.tensor(np.log(init_temperature), dtype=torch.float32, device=self.device, requires_grad=True)
+        self.log_alpha = torch.tensor(np.log(init_temperature), dtype=torch.float32, device=self.device,
+                                      requires_grad=True)
 
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, betas=tuple(actor_betas))
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr, betas=tuple(critic_betas))

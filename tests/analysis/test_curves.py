@@ -52,7 +52,8 @@ def test_six_task_mean_only_for_methods_with_six_tasks_and_empty_panels_say_so()
 
     fig, ax = plt.subplots()
     curves = pd.DataFrame(columns=["task", "env_step", "label", "seed", "score"])
-    paper = pd.DataFrame([{"task": "finger_spin", "method": "CCFDM", "env_steps": 100_000, "mean": 900.0, "std": 150.0}])
+    paper = pd.DataFrame([{"task": "finger_spin", "method": "CCFDM", "env_steps": 100_000,
+                           "mean": 900.0, "std": 150.0}])
     plot_task(ax, "finger_spin", curves, {}, paper, 500_000, ours_labels=())
     assert "no runs of this suite yet" in [t.get_text() for t in ax.texts]
     assert "paper error bar clipped at 1000" in ax.get_legend_handles_labels()[1]

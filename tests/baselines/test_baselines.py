@@ -74,9 +74,11 @@ def test_cheetah_learning_rate_exception():
 def test_each_agent_trains_end_to_end_on_real_dm_control(tmp_path, tiny_cfg, agent):
     from ccfdm.train import run
 
-    run(tiny_cfg(tmp_path / agent, "train.eval_at_start=false", "train.warmup_agent_steps=100", agent=agent, env_steps=1000))
+    run(tiny_cfg(tmp_path / agent, "train.eval_at_start=false", "train.warmup_agent_steps=100",
+                 agent=agent, env_steps=1000))
     meta = json.loads((tmp_path / agent / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["agent"] == agent
     header = (tmp_path / agent / "train.csv").read_text().splitlines()[0]
-    extra = {"curl": "curl_infonce", "ccfdm": "intrinsic_reward", "ccfdm_code": "curl_infonce"}.get(agent, "critic_loss")
+    own_loss = {"curl": "curl_infonce", "ccfdm": "intrinsic_reward", "ccfdm_code": "curl_infonce"}
+    extra = own_loss.get(agent, "critic_loss")
     assert extra in header

@@ -145,7 +145,8 @@ def test_unknown_agent_lists_valid_agents():
 
 
 def test_unknown_agent_on_the_command_line_lists_valid_agents():
-    out = subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_magic"], cwd=ROOT, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "ccfdm.train", "agent=sac_magic"],
+                         cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 2 and "sac_pixel" in out.stderr and "sac_state" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
 

@@ -57,8 +57,8 @@ def image_python(cache: Path) -> Path:
     if stamp.exists() and stamp.read_text() == wanted:
         return python
     subprocess.run([str(PYTHON312), "-m", "venv", "--clear", str(venv)], check=True)
-    got = subprocess.run([str(python), "-m", "pip", "install", "-q", "-c", str(ROOT / "constraints.txt"), *wanted.split()],
-                         capture_output=True, text=True)
+    got = subprocess.run([str(python), "-m", "pip", "install", "-q", "-c", str(ROOT / "constraints.txt"),
+                          *wanted.split()], capture_output=True, text=True)
     if got.returncode != 0:
         pytest.skip(f"the image's packages for Python 3.12 could not be installed (no network?): {got.stderr[-300:]}")
     stamp.write_text(wanted)

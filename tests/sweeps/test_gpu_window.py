@@ -41,7 +41,8 @@ def test_tiny_window_end_to_end_then_import(tmp_path):
 
     def imported(*extra):
         return subprocess.run([sys.executable, "-m", "sweeps.import_records", *archives, "--runs-root", str(runs),
-                               "--table-out", str(tmp_path / "table"), *extra], cwd=ROOT, capture_output=True, text=True)
+                               "--table-out", str(tmp_path / "table"), *extra],
+                              cwd=ROOT, capture_output=True, text=True)
 
     refused = imported()  # tiny runs are not the suite's configs
     assert refused.returncode == 2 and "--allow-overrides" in refused.stderr and not runs.exists()
@@ -53,7 +54,8 @@ def test_tiny_window_end_to_end_then_import(tmp_path):
         assert meta["window"]["speed_levers"]["tf32"] is False and meta["speed_levers"]["compile"] is False
     assert (tmp_path / "table" / "table.md").exists()
     again = imported("--allow-overrides")
-    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1 and "already holds a run" in again.stderr
+    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
+    assert "already holds a run" in again.stderr
 
 
 def test_pack_splits_into_archives_under_the_limit(tmp_path):

@@ -59,8 +59,8 @@ def test_present_agents_compose():
 
 def test_default_valued_ablation_is_shared(tmp_path):
     """An ablation equal to the agent's defaults is the plain run (not a second copy of it)."""
-    cells = expand(load_spec("paper_grid", methods=["sac_state", "sac_state+batch_size_128", "sac_state+batch_size_256"],
-                             tasks=["cartpole_swingup"], seeds=[1]))
+    methods = ["sac_state", "sac_state+batch_size_128", "sac_state+batch_size_256"]
+    cells = expand(load_spec("paper_grid", methods=methods, tasks=["cartpole_swingup"], seeds=[1]))
     assert [c.method for c in cells] == ["sac_state", "sac_state+batch_size_256"]  # _sac_core's batch is 128
 
 

@@ -17,7 +17,8 @@ def load(study_dir, name):
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
-    return optuna.load_study(study_name=name, storage=JournalStorage(JournalFileBackend(str(study_dir / "journal.log"))))
+    storage = JournalStorage(JournalFileBackend(str(study_dir / "journal.log")))
+    return optuna.load_study(study_name=name, storage=storage)
 
 
 @pytest.mark.slow
@@ -97,7 +98,8 @@ def test_two_workers_never_share_a_trial(tmp_path, monkeypatch):
     (["--trials", "0"], "trials"),
     (["--heartbeat", "0"], "heartbeat"),
     (["--heartbeat", "400", "--grace-period", "300"], "heartbeat"),
-    (["--storage", "postgresql://u:hunter2@127.0.0.1:1/db"], "storage: cannot open 'postgresql://u:***@127.0.0.1:1/db'"),
+    (["--storage", "postgresql://u:hunter2@127.0.0.1:1/db"],
+     "storage: cannot open 'postgresql://u:***@127.0.0.1:1/db'"),
 ])
 def test_bad_input_fails_before_any_run(tmp_path, capsys, monkeypatch, extra, field):
     monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
@@ -158,5 +160,6 @@ def test_agent_without_c_and_gamma_and_negative_ranges_are_one_line(tmp_path, ca
 
 
 def test_a_gamma_range_that_switches_curiosity_off_is_noted(tmp_path, capsys):
-    assert tune.main(["--gamma-range", "1e-5,5e-2", "--smoke", "--create-only", "--study-dir", str(tmp_path / "s")]) == 0
+    argv = ["--gamma-range", "1e-5,5e-2", "--smoke", "--create-only", "--study-dir", str(tmp_path / "s")]
+    assert tune.main(argv) == 0
     assert "note: gamma up to 0.05" in capsys.readouterr().err

@@ -68,7 +68,8 @@ def test_exact_tanh_log_det_equals_torch_distributions_and_epsilon_differs_near_
     exact = squashed_gaussian_log_prob(noise, log_std, u, pi, "exact")
     # DrQ's SquashedNormal: Normal(mu, std) through TanhTransform, log_prob of u's image
     gaussian = Normal(mu, log_std.exp()).log_prob(u).sum(-1, keepdim=True)
-    assert torch.allclose(exact, gaussian - TanhTransform().log_abs_det_jacobian(u, pi).sum(-1, keepdim=True), atol=1e-4)
+    tanh_log_det = TanhTransform().log_abs_det_jacobian(u, pi).sum(-1, keepdim=True)
+    assert torch.allclose(exact, gaussian - tanh_log_det, atol=1e-4)
     eps = squashed_gaussian_log_prob(noise, log_std, u, pi, "epsilon")
     small = torch.abs(u).max(-1).values < 1
     assert torch.allclose(eps[small], exact[small], atol=1e-4), "the two agree away from saturation"

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.sweeps.cluster.cluster_services import missing_programs, start_postgres, start_slurm, stop_postgres, stop_slurm
+from tests.sweeps.cluster.cluster_services import (missing_programs, start_postgres, start_slurm, stop_postgres,
+                                                   stop_slurm)
 
 ENABLED = os.environ.get("CCFDM_CLUSTER_TESTS") == "1"
 
