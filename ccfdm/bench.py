@@ -7,6 +7,10 @@ each agent's update time at batch 128 and 512 (and the ratio) with its conv-enco
 forward/backward passes per update, the optimised CCFDM updates against the official-order
 reference update (same state and batch; the reference runs the plain trunk, as the official code),
 and end-to-end env steps/s. Speeds are compared only as ratios measured in this one run.
+
+`--updates-only` times only the updates; `--malloc default` leaves glibc's malloc as it is (training
+retains freed memory: `retain_freed_memory`), for an A/B of the two in alternating processes. Each file
+records the minor page faults of its updates.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import resource
 import tempfile
 import time
 from dataclasses import asdict
@@ -29,7 +34,7 @@ from ccfdm.harness.nets import ConvCompute, ConvTrunk
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
 from ccfdm.harness.records import now_iso
 from ccfdm.harness.replay import Batch, FixedBatchReplay, FrameReplay
-from ccfdm.harness.runtime import base_meta, resolve_device
+from ccfdm.harness.runtime import base_meta, resolve_device, retain_freed_memory
 from ccfdm.reference_update import reference_update
 from ccfdm.train import run
 
@@ -250,44 +255,54 @@ def main(argv=None):
     p.add_argument("--bf16", default="ccfdm", help="agents whose update is also timed in bf16 ('' skips)")
     p.add_argument("--e2e-agent-steps", type=int, default=300, help="0 skips the end-to-end run")
     p.add_argument("--out", default="results/bench")
+    p.add_argument("--updates-only", action="store_true",
+                   help="time only the updates (no replay, render, conv, bf16, reference or end-to-end)")
+    p.add_argument("--malloc", choices=("retain", "default"), default="retain",
+                   help="retain: glibc keeps freed memory, as training does; default: glibc as it is (for an A/B)")
     args = p.parse_args(argv)
     configure_gl()
     device = resolve_device(args.device)
     torch.set_flush_denormal(True)  # as the training loop does
+    retained = retain_freed_memory() if args.malloc == "retain" else False
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
-    result = {"started": now_iso(), **base_meta(device), "args": vars(args)}
-    replay_facts = bench_replay()
-    result.update(replay_facts)
-    print(json.dumps(replay_facts, indent=1))
-    result.update(bench_render(args.render_frames))
-    print({k: v for k, v in result.items() if k.startswith("render") or k == "gl_renderer"})
-    result["conv"] = bench_conv(batch_sizes, device)
-    for row in result["conv"]["trunk"]:
-        print(row, flush=True)
-    print({"matmul_fp32_gflops": result["conv"]["matmul_fp32_gflops"]}, flush=True)
+    result = {"started": now_iso(), **base_meta(device), "args": vars(args), "malloc_retains_freed": retained}
+    if not args.updates_only:
+        replay_facts = bench_replay()
+        result.update(replay_facts)
+        print(json.dumps(replay_facts, indent=1))
+        result.update(bench_render(args.render_frames))
+        print({k: v for k, v in result.items() if k.startswith("render") or k == "gl_renderer"})
+        result["conv"] = bench_conv(batch_sizes, device)
+        for row in result["conv"]["trunk"]:
+            print(row, flush=True)
+        print({"matmul_fp32_gflops": result["conv"]["matmul_fp32_gflops"]}, flush=True)
     agents = args.agents.split(",") if args.agents else pixel_agents()
     result["updates"] = []
+    faults_before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for b in batch_sizes:
         for name in agents:
             row = bench_agent(name, b, device, args.repeats)
             print(row, flush=True)
             result["updates"].append(row)
+    result["updates_minor_page_faults"] = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults_before
+    print({"malloc_retains_freed": retained, "updates_minor_page_faults": result["updates_minor_page_faults"]})
     by = {(r["agent"], r["batch_size"]): r["update_s"] for r in result["updates"]}
     if len(batch_sizes) > 1:
         lo, hi = min(batch_sizes), max(batch_sizes)
         result["update_ratio_batch_%d_over_%d" % (hi, lo)] = {
             name: round(by[(name, hi)] / by[(name, lo)], 2) for name in agents}
         print(result["update_ratio_batch_%d_over_%d" % (hi, lo)], flush=True)
-    if args.bf16:
-        result["updates_bf16"] = [bench_agent(name, b, device, args.repeats, precision="bf16")
-                                  for b in batch_sizes for name in args.bf16.split(",")]
-        for row in result["updates_bf16"]:
-            print(row, flush=True)
-    result["reference"] = bench_reference(128, device, args.repeats)
-    print(result["reference"], flush=True)
-    if args.e2e_agent_steps:
-        result["end_to_end"] = bench_end_to_end("sac_pixel", args.e2e_agent_steps, 128, str(device))
-        print(result["end_to_end"])
+    if not args.updates_only:
+        if args.bf16:
+            result["updates_bf16"] = [bench_agent(name, b, device, args.repeats, precision="bf16")
+                                      for b in batch_sizes for name in args.bf16.split(",")]
+            for row in result["updates_bf16"]:
+                print(row, flush=True)
+        result["reference"] = bench_reference(128, device, args.repeats)
+        print(result["reference"], flush=True)
+        if args.e2e_agent_steps:
+            result["end_to_end"] = bench_end_to_end("sac_pixel", args.e2e_agent_steps, 128, str(device))
+            print(result["end_to_end"])
     result["finished"] = now_iso()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -34,7 +34,8 @@ from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_str
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.records import RunRecord, atomic_write_text, config_fingerprint, now_iso
 from ccfdm.harness.replay import FrameReplay
-from ccfdm.harness.runtime import base_meta, global_rng_state, resolve_device, seed_everything, set_global_rng_state
+from ccfdm.harness.runtime import (base_meta, global_rng_state, resolve_device, retain_freed_memory, seed_everything,
+                                   set_global_rng_state)
 from ccfdm.view import record_training_eval  # the viewer loads rerun only when it records
 
 
@@ -101,6 +102,7 @@ class Trainer:
         # Adam moments of units with no gradient decay into denormal floats, which make CPU kernels
         # many times slower as a run goes on (GPUs flush them already); flushing them to zero is harmless.
         self.flush_denormal = torch.set_flush_denormal(True)
+        retain_freed_memory()
         seed_everything(cfg.seed)
         self.env = DMCEnv(cfg.task, seed=cfg.seed, **env_kwargs(cfg))
         self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **env_kwargs(cfg))  # separate RNG stream

@@ -3,6 +3,7 @@ state), and the provenance of this process (code, library versions, device, host
 
 from __future__ import annotations
 
+import ctypes
 import os
 import platform
 import random
@@ -26,6 +27,29 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
+
+
+# mallopt(3) parameters and the values set: the largest mmap threshold glibc accepts on 64-bit (HEAP_MAX_SIZE / 2),
+# a trim threshold no run reaches, and a top pad that grows the heap in large steps.
+MALLOPT_SETTINGS = {  # name: (its number in malloc.h, value)
+    "M_MMAP_THRESHOLD": (-3, 32 << 20), "M_TRIM_THRESHOLD": (-1, 2**31 - 1), "M_TOP_PAD": (-2, 512 << 20)}
+
+
+def retain_freed_memory() -> bool:
+    """Have glibc's malloc keep freed blocks for reuse instead of handing them back to the kernel.
+
+    An update frees and re-allocates the same activation sizes every step. By default glibc unmaps blocks
+    above its (dynamic) mmap threshold and trims the heap top, so each update faults those pages in again, zeroed
+    by the kernel: measured on curl's batch-128 update on a 2-core CPU, 12x more page faults and 7-8% more CPU time.
+    The numbers computed are unchanged. Returns whether every setting took (False off glibc, e.g. macOS or musl).
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return all(mallopt(param, value) == 1 for param, value in MALLOPT_SETTINGS.values())
 
 
 def global_rng_state() -> dict:
