@@ -10,7 +10,7 @@ and end-to-end env steps/s. Speeds are compared only as ratios measured in this 
 
 `--updates-only` times only the updates; `--malloc default` leaves glibc's malloc as it is (training
 retains freed memory: `retain_freed_memory`), for an A/B of the two in alternating processes. Each file
-records the minor page faults of its updates.
+records the minor page faults and CPU seconds (user, system) of its updates.
 """
 
 from __future__ import annotations
@@ -278,14 +278,17 @@ def main(argv=None):
         print({"matmul_fp32_gflops": result["conv"]["matmul_fp32_gflops"]}, flush=True)
     agents = args.agents.split(",") if args.agents else pixel_agents()
     result["updates"] = []
-    faults_before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    usage_before = resource.getrusage(resource.RUSAGE_SELF)
     for b in batch_sizes:
         for name in agents:
             row = bench_agent(name, b, device, args.repeats)
             print(row, flush=True)
             result["updates"].append(row)
-    result["updates_minor_page_faults"] = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults_before
-    print({"malloc_retains_freed": retained, "updates_minor_page_faults": result["updates_minor_page_faults"]})
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    result["updates_usage"] = {"minor_page_faults": usage.ru_minflt - usage_before.ru_minflt,
+                               "user_cpu_s": round(usage.ru_utime - usage_before.ru_utime, 2),
+                               "system_cpu_s": round(usage.ru_stime - usage_before.ru_stime, 2)}
+    print({"malloc_retains_freed": retained, **result["updates_usage"]})
     by = {(r["agent"], r["batch_size"]): r["update_s"] for r in result["updates"]}
     if len(batch_sizes) > 1:
         lo, hi = min(batch_sizes), max(batch_sizes)
