@@ -40,8 +40,9 @@ def retain_freed_memory() -> bool:
 
     An update frees and re-allocates the same activation sizes every step. By default glibc unmaps blocks
     above its (dynamic) mmap threshold and trims the heap top, so each update faults those pages in again, zeroed
-    by the kernel: measured on curl's batch-128 update on a 2-core CPU, 12x more page faults and 7-8% more CPU time.
-    The numbers computed are unchanged. Returns whether every setting took (False off glibc, e.g. macOS or musl).
+    by the kernel: on curl's batch-128 CPU update 14x more page faults and 10x more system CPU time (`make bench`
+    with `--malloc default`). The numbers computed are unchanged. Returns whether every setting took (False off
+    glibc, e.g. macOS or musl).
     """
     if not sys.platform.startswith("linux"):
         return False
