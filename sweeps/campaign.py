@@ -12,7 +12,9 @@ says so. A finished run keeps its networks (`final_agent.pt`, no optimizers, no 
 later evaluations; its replay and training checkpoint are deleted, and it is evaluated under the visual
 perturbations of `ccfdm.generalize` (generalization.csv beside its records). `harvest` copies the small records of
 finished runs (config.yaml, meta.json, eval.csv, train.csv) into results/runs/<task>/<method>/<budget>/
-seed<k> with paths made relative to the project root, and never overwrites a different run there.
+seed<k> with paths made relative to the project root, and never overwrites a different run there. A run
+whose finished records of the same config are already committed there (harvested by an earlier store, e.g.
+on another machine) is not trained again.
 """
 
 from __future__ import annotations
@@ -31,12 +33,16 @@ from pathlib import Path
 import torch
 
 from ccfdm.harness.compute import cache_dir
-from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns
-from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
-                           read_run, run_lock)
+from omegaconf import OmegaConf
+
+from ccfdm.harness.records import (FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, config_fingerprint,
+                                   eval_returns, read_meta)
+from sweeps.common import (compose_run, flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list,
+                           parse_seeds, read_run, run_lock)
 from sweeps.grid import expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results" / "runs"  # where finished runs' records are committed
 
 
 def default_store() -> Path:
@@ -54,6 +60,18 @@ def queue(store: Path, sweep: str, selection: dict):
     methods = [str(m) for m in spec.sweep.methods]
     cells = expand(spec)
     return sorted(cells, key=lambda c: (c.seed, methods.index(c.method) if c.method in methods else len(methods)))
+
+
+def committed(cell, store: Path, results: Path = RESULTS) -> dict | None:
+    """The meta.json of this cell's run if its finished records, of the same config, are committed in
+    `results` (its place there mirrors the store's); None otherwise."""
+    target = results / Path(cell.run_dir).relative_to(store / "runs")
+    meta = read_meta(target / "meta.json") if (target / "meta.json").is_file() else None
+    if not meta or meta.get("status") != "finished":
+        return None
+    cfg = compose_run(list(cell.overrides))
+    return meta if meta.get("config_fingerprint") == config_fingerprint(OmegaConf.to_container(cfg, resolve=True)) \
+        else None
 
 
 def state_path(store: Path) -> Path:
@@ -94,7 +112,8 @@ def start(store: Path, sweep: str, selection: dict) -> int:
     store.mkdir(parents=True, exist_ok=True)
     known = state_path(store)
     if not (store / "runs").is_dir():
-        print(f"campaign: no run store at {store} (a new machine or a first start): starting the queue from the top")
+        print(f"campaign: no run store at {store} (a new machine or a first start): starting the queue from the top "
+              f"(runs committed in results/runs already are not trained again)")
     if known.exists():
         old = json.loads(known.read_text())
         if old.get("sweep") != sweep or old.get("selection") != selection:
@@ -140,8 +159,9 @@ def priority_of(pid: int) -> str:
         return shown
 
 
-def worker(store: Path) -> int:
-    """Train the queue recorded in the store, one run at a time (the process `start` leaves behind)."""
+def worker(store: Path, results: Path = RESULTS) -> int:
+    """Train the queue recorded in the store, one run at a time (the process `start` leaves behind), skipping
+    runs whose finished records are committed in `results` already."""
     state = json.loads(state_path(store).read_text())
     with flock(store / "campaign.lock", owner_note=True) as got:
         if not got:
@@ -163,6 +183,10 @@ def worker(store: Path) -> int:
                 continue
             if run is not None and run.status == "failed":
                 print(f"[campaign] {cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped", flush=True)
+                continue
+            if run is None and (done := committed(cell, store, results)):
+                print(f"[campaign] {cell.run_dir}: finished and committed already (final eval "
+                      f"{done.get('final_eval'):.1f}, trained {done.get('start_time')}); skipped", flush=True)
                 continue
             with run_lock(cell.run_dir) as mine:
                 if not mine:
@@ -221,7 +245,7 @@ def last_row(path: Path) -> dict | None:
     return rows[-1] if rows else None
 
 
-def status(store: Path) -> int:
+def status(store: Path, results: Path = RESULTS) -> int:
     known = state_path(store)
     if not known.exists():
         print(f"campaign: no campaign in {store} (make campaign starts one)")
@@ -238,11 +262,16 @@ def status(store: Path) -> int:
         print(f"cores busy over the last {use['seconds']:.0f} s: {use['campaign']:.2f} the campaign "
               f"(worker {worker_pid} and its runs), {use['other']:.2f} other processes")
     print(f"{'run':<52} {'status':<11} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
+    cells = {c.run_dir: c for c in queue(store, state["sweep"], state["selection"])}
     for run_dir in map(Path, state["runs"]):
         run = read_run(run_dir)
         name = str(run_dir.relative_to(store / "runs")) if run_dir.is_relative_to(store / "runs") else str(run_dir)
         if run is None:
-            print(f"{name:<52} {'queued':<11}")
+            done = committed(cells[str(run_dir)], store, results) if str(run_dir) in cells else None
+            if done:
+                print(f"{name:<52} {'committed':<11} {done.get('env_steps', 0):>9} {done['final_eval']:>10.1f}")
+            else:
+                print(f"{name:<52} {'queued':<11}")
             continue
         meta = run.meta
         train = last_row(run_dir / "train.csv")
@@ -307,7 +336,7 @@ def portable(text: str, run_dir: Path, target_rel: str) -> str:
     return text.replace(str(run_dir), target_rel).replace(str(ROOT) + "/", "")
 
 
-def harvest(store: Path, results: Path = ROOT / "results" / "runs") -> list[Path]:
+def harvest(store: Path, results: Path = RESULTS) -> list[Path]:
     """Copy each finished run's records into results/runs (same layout as the store); returns the new ones."""
     known = state_path(store)
     if not known.exists():

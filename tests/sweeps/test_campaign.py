@@ -46,6 +46,41 @@ def test_bad_selection_is_refused_before_anything_is_written(tmp_path, capsys):
     assert "sweep.methods" in capsys.readouterr().err and not store.exists()
 
 
+def test_runs_committed_in_results_already_are_not_trained_again(tmp_path, monkeypatch, capsys):
+    store, results = tmp_path / "store", tmp_path / "results_runs"
+    selection = {"overrides": TINY, "methods": ["sac_pixel", "rad"], "seeds": [1], "budget": 1000}
+    store.mkdir()
+    cells = campaign.queue(store, "cpu_campaign", selection)
+    (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
+                                                     "runs": [c.run_dir for c in cells]}))
+    fingerprint = {c.method: campaign.config_fingerprint(campaign.OmegaConf.to_container(
+        campaign.compose_run(list(c.overrides)), resolve=True)) for c in cells}
+    for cell, recorded in zip(cells, (fingerprint["sac_pixel"], "another config")):
+        target = results / Path(cell.run_dir).relative_to(store / "runs")
+        target.mkdir(parents=True)
+        (target / "meta.json").write_text(json.dumps({"status": "finished", "config_fingerprint": recorded,
+                                                      "env_steps": 1000, "final_eval": 12.5}))
+    trained = []
+
+    class Trained:  # stands in for the ccfdm.train process
+        def __init__(self, argv, **kw):
+            trained.append(next(a for a in argv if a.startswith("agent=")))
+
+        def wait(self):
+            return 0
+
+    monkeypatch.setattr(campaign.subprocess, "Popen", Trained)
+    assert [c.method for c in cells] == ["sac_pixel", "rad"]
+    assert campaign.worker(store, results) == 0
+    assert trained == ["agent=rad"], "the committed run of the same config is skipped; another config's is not"
+    assert "finished and committed already (final eval 12.5" in capsys.readouterr().out
+    campaign.status(store, results)
+    rows = {line.split()[0]: line.split()[1:] for line in capsys.readouterr().out.splitlines()
+            if line.startswith("cartpole_swingup/")}
+    assert rows["cartpole_swingup/sac_pixel/1k/seed1"][:3] == ["committed", "1000", "12.5"]
+    assert rows["cartpole_swingup/rad/1k/seed1"] == ["queued"]
+
+
 @pytest.mark.slow
 def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records(tmp_path, capsys):
     store, results = tmp_path / "store", tmp_path / "results_runs"
