@@ -91,7 +91,7 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     cells = campaign.queue(store, "cpu_campaign", selection)
     (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
                                                      "runs": [c.run_dir for c in cells]}))
-    assert campaign.worker(store) == 0
+    assert campaign.worker(store, results) == 0
     run_dir = Path(cells[0].run_dir)
     assert (run_dir / "final_agent.pt").exists()
     rows = (run_dir / "generalization.csv").read_text().splitlines()
