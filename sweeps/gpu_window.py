@@ -396,12 +396,15 @@ def pack(runs: list[dict[str, bytes]], window: dict, out: Path, max_bytes: int =
     """Runs (each a {path: bytes} of its records) into as few tar.gz archives as fit `max_bytes` each, every
     archive with window.json; raises WindowError when they need more than `max_files` archives."""
     header = json.dumps(window, indent=1, default=str).encode()
+
+    def archive_bytes(group: list[dict]) -> int:
+        return len(_tar_bytes({"window.json": header, **{k: v for r in group for k, v in r.items()}}))
+
     groups: list[list[dict]] = []
     for run in runs:
-        if len(_tar_bytes({"window.json": header, **run})) > max_bytes:
+        if archive_bytes([run]) > max_bytes:
             raise WindowError(f"pack: the records of {next(iter(run))} alone exceed {max_bytes} bytes")
-        merged = {k: v for r in groups[-1] + [run] for k, v in r.items()} if groups else {}
-        if groups and len(_tar_bytes({"window.json": header, **merged})) <= max_bytes:
+        if groups and archive_bytes(groups[-1] + [run]) <= max_bytes:
             groups[-1].append(run)
         else:
             groups.append([run])
