@@ -33,12 +33,9 @@ from pathlib import Path
 import torch
 
 from ccfdm.harness.compute import cache_dir
-from omegaconf import OmegaConf
-
-from ccfdm.harness.records import (FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, config_fingerprint,
-                                   eval_returns, read_meta)
-from sweeps.common import (compose_run, flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list,
-                           parse_seeds, read_run, run_lock)
+from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns, read_meta
+from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
+                           read_run, run_lock)
 from sweeps.grid import expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,9 +66,7 @@ def committed(cell, store: Path, results: Path = RESULTS) -> dict | None:
     meta = read_meta(target / "meta.json") if (target / "meta.json").is_file() else None
     if not meta or meta.get("status") != "finished":
         return None
-    cfg = compose_run(list(cell.overrides))
-    return meta if meta.get("config_fingerprint") == config_fingerprint(OmegaConf.to_container(cfg, resolve=True)) \
-        else None
+    return meta if meta.get("config_fingerprint") == cell.fingerprint() else None
 
 
 def state_path(store: Path) -> Path:

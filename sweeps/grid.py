@@ -19,6 +19,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.records import config_fingerprint
 from sweeps.common import (
     SWEEPS_DIR, ExistingRun, compose_run, is_locked, read_run, scan_runs, split_method,
 )
@@ -80,6 +81,10 @@ class Cell:
 
     def command(self) -> str:
         return "python -m ccfdm.train " + " ".join(self.overrides)
+
+    def fingerprint(self) -> str:
+        """The config fingerprint (meta.json's) of the run this cell's command trains."""
+        return config_fingerprint(OmegaConf.to_container(compose_run(list(self.overrides)), resolve=True))
 
 
 def run_dir_for(runs_root: str, task: str, method: str, budget: int, seed: int) -> str:

@@ -24,7 +24,6 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.records import SMALL_RECORDS, config_fingerprint
-from sweeps.common import compose_run
 from sweeps.grid import expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,8 +65,7 @@ def suite_fingerprint(task: str, method: str, seed: int, env_steps: int, extra_o
     spec = load_spec(GRID_SPEC, tasks=[task], methods=[method], seeds=[seed], budget=env_steps,
                      extra_overrides=list(extra_overrides))
     (cell,) = expand(spec)
-    cfg = compose_run([o for o in cell.overrides if not o.startswith("run_dir=")] + ["run_dir=_"])
-    return config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
+    return cell.fingerprint()
 
 
 def check_run(archive: str, rel: str, files: dict[str, bytes], window: dict, allow_overrides: bool) -> dict:

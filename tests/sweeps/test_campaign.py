@@ -53,9 +53,7 @@ def test_runs_committed_in_results_already_are_not_trained_again(tmp_path, monke
     cells = campaign.queue(store, "cpu_campaign", selection)
     (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
                                                      "runs": [c.run_dir for c in cells]}))
-    fingerprint = {c.method: campaign.config_fingerprint(campaign.OmegaConf.to_container(
-        campaign.compose_run(list(c.overrides)), resolve=True)) for c in cells}
-    for cell, recorded in zip(cells, (fingerprint["sac_pixel"], "another config")):
+    for cell, recorded in zip(cells, (cells[0].fingerprint(), "another config")):
         target = results / Path(cell.run_dir).relative_to(store / "runs")
         target.mkdir(parents=True)
         (target / "meta.json").write_text(json.dumps({"status": "finished", "config_fingerprint": recorded,
@@ -108,6 +106,7 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
         assert str(tmp_path) not in text and str(campaign.ROOT) not in text, f"{name} has absolute paths"
     meta = json.loads((target / "meta.json").read_text())
     assert meta["status"] == "finished" and len(meta["segments"]) == 1
+    assert meta["config_fingerprint"] == cells[0].fingerprint(), "the cell names the fingerprint its run records"
     assert campaign.harvest(store, results) == [], "harvested once"
     # the final networks load into a fresh agent of the same config
     import torch
