@@ -3,7 +3,7 @@
 The choice changes only the summation order of the convolutions (a test proves the parameters equal
 within float noise), not the math; `compute.precision=bf16` does change it and is opt-in. The
 measurement times the trunk's forward + backward at the run's batch size for every candidate and keeps
-the fastest; it is cached per device, library version and shape under `cache_dir()`, so every run on
+the plain pass unless another is clearly faster (`choose`); it is cached per device, library version and shape under `cache_dir()`, so every run on
 one machine makes the same choice (runs starting together wait for the first one's measurement), and a
 resumed run reuses the choice recorded in its meta.json.
 """
@@ -24,6 +24,8 @@ from ccfdm.harness.nets import ConvCompute, ConvTrunk
 
 PRECISIONS = ("fp32", "bf16")
 CHUNK_CANDIDATES = (256, 128, 64)  # samples per pass tried below the batch size (0 = the whole batch)
+PLAIN = ConvCompute()  # the whole batch in one NCHW pass
+CLEARLY_FASTER = 0.10  # the fraction of the plain pass's time another candidate must save to be chosen
 
 
 def cache_dir() -> Path:
@@ -88,8 +90,16 @@ def cache_key(trunk: ConvTrunk, batch_size: int, device: torch.device) -> str:
 def measure(trunk: ConvTrunk, batch_size: int, device: torch.device) -> tuple[ConvCompute, dict[str, float]]:
     """The fastest candidate and every candidate's time (seconds, keyed 'chunk=<n> channels_last=<b>')."""
     times = {c: time_trunk(trunk, c, batch_size, device) for c in candidates(batch_size)}
+    return choose(times), {f"chunk={c.chunk} channels_last={c.channels_last}": s for c, s in times.items()}
+
+
+def choose(times: dict[ConvCompute, float]) -> ConvCompute:
+    """The fastest candidate if it saves more than CLEARLY_FASTER of the plain pass's time, else the plain
+    pass. Any other choice changes a run's numbers (the summation order), and inside that band the gain can
+    be timing noise (the four candidates at batch 128 measured 0.419-0.463 s on the 2-core CPU machine, best
+    of two each); a fixed default lets a rerun of a seed on a like machine repeat its numbers."""
     best = min(times, key=times.get)
-    return best, {f"chunk={c.chunk} channels_last={c.channels_last}": s for c, s in times.items()}
+    return best if times[best] < (1 - CLEARLY_FASTER) * times[PLAIN] else PLAIN
 
 
 def resolve(setting, trunk, batch_size: int, device: torch.device,

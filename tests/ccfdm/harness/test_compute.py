@@ -78,3 +78,10 @@ def test_bf16_runs_carry_their_precision_in_the_method_label():
     assert method_label("ccfdm", None, "bf16") == "ccfdm+bf16"
     assert method_label("ccfdm", "no_fdm", "fp32") == "ccfdm+no_fdm"
     assert "/ccfdm+bf16/" in compose(["agent=ccfdm", "compute.precision=bf16"]).run_dir
+
+
+def test_the_plain_pass_is_kept_unless_another_is_clearly_faster():
+    plain, nhwc, chunked = ConvCompute(), ConvCompute(channels_last=True), ConvCompute(chunk=64)
+    assert compute.choose({plain: 1.0, nhwc: 0.95, chunked: 0.92}) == plain, "within the noise band"
+    assert compute.choose({plain: 1.0, nhwc: 0.95, chunked: 0.8}) == chunked
+    assert compute.choose({plain: 0.9, nhwc: 1.0, chunked: 1.2}) == plain
