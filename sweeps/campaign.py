@@ -257,11 +257,13 @@ def status(store: Path, results: Path = RESULTS) -> int:
         print(f"cores busy over the last {use['seconds']:.0f} s: {use['campaign']:.2f} the campaign "
               f"(worker {worker_pid} and its runs), {use['other']:.2f} other processes")
     print(f"{'run':<52} {'status':<11} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
-    cells = {c.run_dir: c for c in queue(store, state["sweep"], state["selection"])}
+    cells: dict[str, object] = {}  # composed only if a queued run may be committed already (seconds per cell)
     for run_dir in map(Path, state["runs"]):
         run = read_run(run_dir)
         name = str(run_dir.relative_to(store / "runs")) if run_dir.is_relative_to(store / "runs") else str(run_dir)
         if run is None:
+            if not cells and (results / name / "meta.json").is_file():
+                cells = {c.run_dir: c for c in queue(store, state["sweep"], state["selection"])}
             done = committed(cells[str(run_dir)], store, results) if str(run_dir) in cells else None
             if done:
                 print(f"{name:<52} {'committed':<11} {done.get('env_steps', 0):>9} {done['final_eval']:>10.1f}")
