@@ -232,12 +232,25 @@ def generalize(run_dir: Path) -> None:
 
 
 # ---- status ------------------------------------------------------------------------------------------
-def last_row(path: Path) -> dict | None:
+def read_rows(path: Path) -> list[dict]:
     if not path.is_file():
-        return None
+        return []
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return rows[-1] if rows else None
+        return list(csv.DictReader(f))
+
+
+def recent_speed(rows: list[dict], segment_start: int, window: int = 5) -> float:
+    """Env steps per second over the last `window` training rows of the current segment (NaN if under two).
+
+    A row's steps_per_s counts from the segment's start, warm-up (random actions, no updates) and
+    evaluations included, so early in a run it overstates the pace of what is left; each row's seconds
+    into the segment follow from it, and their differences give the recent pace."""
+    points = [(int(float(r["env_step"])), float(r["steps_per_s"])) for r in rows
+              if r.get("steps_per_s") and float(r["steps_per_s"]) > 0 and int(float(r["env_step"])) > segment_start]
+    points = [(step, (step - segment_start) / pace) for step, pace in points[-window:]]
+    if len(points) < 2 or points[-1][1] <= points[0][1]:
+        return float("nan")
+    return (points[-1][0] - points[0][0]) / (points[-1][1] - points[0][1])
 
 
 def status(store: Path, results: Path = RESULTS) -> int:
@@ -271,7 +284,8 @@ def status(store: Path, results: Path = RESULTS) -> int:
                 print(f"{name:<52} {'queued':<11}")
             continue
         meta = run.meta
-        train = last_row(run_dir / "train.csv")
+        rows = read_rows(run_dir / "train.csv")
+        train = rows[-1] if rows else None
         evals = eval_returns(run_dir)
         step = int(float(train["env_step"])) if train else 0
         segments = meta.get("segments") or []
@@ -279,7 +293,7 @@ def status(store: Path, results: Path = RESULTS) -> int:
             step = max(step, int(segments[-1]["env_steps"][1]))
         if meta.get("status") == "finished":
             step = int(meta.get("env_steps", step))
-        speed = float(train["steps_per_s"]) if train and train.get("steps_per_s") else float("nan")
+        speed = recent_speed(rows, int(meta.get("resumed_at_env_step") or 0))
         last_eval = f"{evals[max(evals)]:.1f}" if evals else "-"
         remaining = int(meta.get("env_steps", 0)) - step
         eta = "-" if meta.get("status") == "finished" or not speed > 0 else _fmt(remaining / speed)

@@ -188,3 +188,17 @@ def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits
     [line] = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("cartpole_swingup/")]
     assert line.split()[1:3] == ["interrupted", str(segment["env_steps"][1])], "status shows the checkpoint's step"
     assert not (store / "STOP").exists() and not (run_dir / "STOP").exists()
+
+
+def test_eta_pace_is_the_recent_one_not_the_segments_average_with_its_warm_up():
+    # warm-up: 8000 env steps in 100 s; then 2000 env steps per 400 s (5 env steps/s)
+    rows, t = [], 100.0
+    for step in range(10000, 20001, 2000):
+        t += 400.0
+        rows.append({"env_step": str(step), "steps_per_s": str(round(step / t, 2))})
+    assert float(rows[-1]["steps_per_s"]) == 8.0, "the segment's average includes the fast warm-up"
+    assert campaign.recent_speed(rows, 0) == pytest.approx(5.0, rel=1e-3)
+    # after a resume at 14000, only the rows of the new segment count
+    resumed = [{"env_step": "16000", "steps_per_s": "4.0"}, {"env_step": "18000", "steps_per_s": "4.0"}]
+    assert campaign.recent_speed(rows[:3] + resumed, 14000) == pytest.approx(4.0)
+    assert campaign.recent_speed(resumed[:1], 14000) != campaign.recent_speed(resumed[:1], 14000), "NaN: one row"
