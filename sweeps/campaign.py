@@ -36,7 +36,7 @@ from ccfdm.harness.compute import cache_dir
 from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns, read_meta
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
-from sweeps.grid import expand, load_spec
+from sweeps.grid import Cell, expand, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "runs"  # where finished runs' records are committed
@@ -59,7 +59,7 @@ def queue(store: Path, sweep: str, selection: dict):
     return sorted(cells, key=lambda c: (c.seed, methods.index(c.method) if c.method in methods else len(methods)))
 
 
-def committed(cell, store: Path, results: Path = RESULTS) -> dict | None:
+def committed(cell: Cell, store: Path, results: Path = RESULTS) -> dict | None:
     """The meta.json of this cell's run if its finished records, of the same config, are committed in
     `results` (its place there mirrors the store's); None otherwise."""
     target = results / Path(cell.run_dir).relative_to(store / "runs")
@@ -270,7 +270,7 @@ def status(store: Path, results: Path = RESULTS) -> int:
         print(f"cores busy over the last {use['seconds']:.0f} s: {use['campaign']:.2f} the campaign "
               f"(worker {worker_pid} and its runs), {use['other']:.2f} other processes")
     print(f"{'run':<52} {'status':<11} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
-    cells: dict[str, object] = {}  # composed only if a queued run may be committed already (seconds per cell)
+    cells: dict[str, Cell] = {}  # composed only if a queued run may be committed already (seconds per cell)
     for run_dir in map(Path, state["runs"]):
         run = read_run(run_dir)
         name = str(run_dir.relative_to(store / "runs")) if run_dir.is_relative_to(store / "runs") else str(run_dir)
