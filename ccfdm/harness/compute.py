@@ -3,9 +3,9 @@
 The choice changes only the summation order of the convolutions (a test proves the parameters equal
 within float noise), not the math; `compute.precision=bf16` does change it and is opt-in. The
 measurement times the trunk's forward + backward at the run's batch size for every candidate and keeps
-the plain pass unless another is clearly faster (`choose`); it is cached per device, library version and shape under `cache_dir()`, so every run on
-one machine makes the same choice (runs starting together wait for the first one's measurement), and a
-resumed run reuses the choice recorded in its meta.json.
+the plain pass unless another is clearly faster (`choose`); it is cached per device, library version and
+shape under `cache_dir()`, so every run on one machine makes the same choice (runs starting together wait
+for the first one's measurement), and a resumed run reuses the choice recorded in its meta.json.
 """
 
 from __future__ import annotations
