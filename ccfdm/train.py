@@ -32,7 +32,7 @@ from ccfdm.harness.cfg import ConfigError
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
-from ccfdm.harness.records import RunRecord, atomic_write_text, config_fingerprint, now_iso
+from ccfdm.harness.records import RunRecord, atomic_write_text, config_fingerprint, now_iso, run_threads
 from ccfdm.harness.replay import FrameReplay
 from ccfdm.harness.runtime import (base_meta, global_rng_state, resolve_device, retain_freed_memory, seed_everything,
                                    set_global_rng_state)
@@ -99,6 +99,9 @@ class Trainer:
         else:
             self.gl_backend = None
         self.device = resolve_device(cfg.device)
+        recorded_threads = run_threads(self.record.meta) if self.record.exists() else None
+        self.threads = compute_lib.resolve_threads(cfg.compute, recorded_threads)
+        torch.set_num_threads(self.threads)  # before anything is computed
         # Adam moments of units with no gradient decay into denormal floats, which make CPU kernels
         # many times slower as a run goes on (GPUs flush them already); flushing them to zero is harmless.
         self.flush_denormal = torch.set_flush_denormal(True)
@@ -251,11 +254,12 @@ class Trainer:
         if resumed:  # the launches whose work the checkpoint kept
             self.segments = [s for s in self.record.meta.get("segments", []) if s["env_steps"][0] < self.env_step]
         self.segments.append({"commit": process["commit"], "dirty": process["dirty"], "host": process["host"],
+                              "cpu_platform": process["cpu_platform"], "threads": self.threads,
                               "start": now_iso(), "end": None, "env_steps": [self.env_step, self.env_step]})
         self.record.write_meta(
             **process, status="running", failure=None, segments=self.segments,
             gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
-            flush_denormal=self.flush_denormal,
+            flush_denormal=self.flush_denormal, threads=self.threads,
             conv_compute=asdict(self.conv_compute), conv_compute_source=self.conv_compute_source,
             speed_levers=self.speed_levers,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,

@@ -23,6 +23,8 @@ compute:                     # how the conv trunk runs (README "Speed"); meta.js
   # on. Like `device`, they change how the same config runs, not the config (no part of its fingerprint).
   tf32: false                # TF32 matmuls and convolutions (false: exact fp32, also for cuDNN's convolutions)
   compile: false             # torch.compile of the conv trunks (critic and target)
+  threads: auto              # CPU threads of torch ops: auto = torch's default (one per core). Recorded in meta.json
+                             # and kept on resume (it changes the floating-point path); not part of the fingerprint
 
 env:
   frame_stack: 3

@@ -153,9 +153,25 @@ def validate(setting) -> None:
         raise ValueError(f"compute.channels_last: must be auto, true or false, got {setting.channels_last!r}")
     if setting.precision not in PRECISIONS:
         raise ValueError(f"compute.precision: {setting.precision!r} is not one of {', '.join(PRECISIONS)}")
+    threads = setting.get("threads", "auto")
+    if threads != "auto" and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ValueError(f"compute.threads: must be auto or an integer >= 1, got {threads!r}")
     for lever in LEVERS:
         if not isinstance(setting.get(lever, False), bool):
             raise ValueError(f"compute.{lever}: must be true or false, got {setting.get(lever)!r}")
+
+
+def resolve_threads(setting, recorded: int | None) -> int:
+    """The CPU threads of a run's torch ops: `compute.threads` (auto: torch's default, one per core) for a new
+    run; a resumed run keeps the count recorded at its start, since the thread count changes how CPU kernels
+    split their sums (the floating-point path). An explicit count that differs from the recorded one is refused."""
+    threads = setting.get("threads", "auto")
+    if recorded is not None:
+        if threads != "auto" and int(threads) != int(recorded):
+            raise ValueError(f"compute.threads: {threads} asked for, but the run in run_dir trained at {recorded} "
+                             "threads, which a resume keeps (set auto or the recorded count)")
+        return int(recorded)
+    return torch.get_num_threads() if threads == "auto" else int(threads)
 
 
 # ---- speed levers of a CUDA device ----------------------------------------------------------------

@@ -21,6 +21,7 @@ import io
 import json
 import math
 import os
+import re
 import subprocess
 from pathlib import Path
 
@@ -41,7 +42,7 @@ EVAL_FIELDS = ["env_step", "agent_step", "mean_return", "std_return", "episode_r
 NUMERIC_EVAL_FIELDS = ("env_step", "agent_step", "mean_return", "std_return", "wall_time_s")
 # Keys that may differ between two launches of the same run without changing what it computes.
 BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "optuna",
-                    "compute.tf32", "compute.compile")
+                    "compute.tf32", "compute.compile", "compute.threads")
 
 
 def now_iso() -> str:
@@ -271,6 +272,15 @@ def find_runs(root: Path) -> list[Path]:
     if not root.is_dir():
         return []
     return sorted(m.parent for m in root.rglob(META_NAME) if CHECKPOINT_DIR not in m.relative_to(root).parts)
+
+
+def run_threads(meta: dict) -> int | None:
+    """The CPU thread count a run trained at: meta.json's `threads`, else the count its `device` names
+    ("cpu (x86_64, 2 cores, 2 threads)", runs recorded before the field); None for GPU runs or unknown."""
+    if isinstance(meta.get("threads"), int):
+        return meta["threads"]
+    found = re.search(r"(\d+) threads\)", str(meta.get("device") or ""))
+    return int(found.group(1)) if found else None
 
 
 def training_commits(meta: dict) -> str:

@@ -85,6 +85,21 @@ def library_versions() -> dict:
     }
 
 
+def cpu_platform() -> str:
+    """What the CPU kernels' floating-point sums depend on besides the thread count: the CPU vendor, ATen's
+    vector ISA and the torch build, e.g. 'AuthenticAMD AVX2 torch 2.13.0+cpu'. Two machines of one platform
+    repeat a run exactly; an AVX2 AMD EPYC and an AVX-512 Xeon part after the first update."""
+    vendor = platform.machine()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("vendor_id"):
+                vendor = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{vendor} {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
+
+
 def device_name(device: torch.device) -> str:
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
@@ -98,6 +113,7 @@ def base_meta(device: torch.device) -> dict:
         **git_state(),
         "versions": library_versions(),
         "device": device_name(device),
+        "cpu_platform": cpu_platform(),
         "host": socket.gethostname(),
         "argv": portable_argv(sys.argv),
     }

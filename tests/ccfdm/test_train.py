@@ -36,6 +36,7 @@ def test_short_real_run_writes_all_records(tmp_path, tiny_cfg):
     assert set(meta["conv_compute"]) == {"chunk", "channels_last", "autocast"} and meta["conv_compute_source"]
     [segment] = meta["segments"]
     assert segment["commit"] == meta["commit"] and segment["env_steps"] == [0, 2000] and segment["end"]
+    assert meta["threads"] == segment["threads"] == torch.get_num_threads() and segment["cpu_platform"]
     rows = read_eval(run_dir)
     assert [int(r["env_step"]) for r in rows] == [0, 1000, 2000]
     assert [int(r["agent_step"]) for r in rows] == [0, 125, 250]

@@ -85,3 +85,22 @@ def test_the_plain_pass_is_kept_unless_another_is_clearly_faster():
     assert compute.choose({plain: 1.0, nhwc: 0.95, chunked: 0.92}) == plain, "within the noise band"
     assert compute.choose({plain: 1.0, nhwc: 0.95, chunked: 0.8}) == chunked
     assert compute.choose({plain: 0.9, nhwc: 1.0, chunked: 1.2}) == plain
+
+
+def test_a_run_keeps_its_thread_count_on_resume_and_an_explicit_other_count_is_refused():
+    from ccfdm.harness.records import run_threads
+
+    auto, one, two = (OmegaConf.create({"threads": t}) for t in ("auto", 1, 2))
+    assert compute.resolve_threads(one, None) == 1
+    assert compute.resolve_threads(auto, None) == torch.get_num_threads()
+    assert compute.resolve_threads(auto, 2) == 2, "a resumed run keeps the count it started with"
+    assert compute.resolve_threads(two, 2) == 2
+    with pytest.raises(ValueError, match=r"^compute\.threads: 1 asked for, but the run in run_dir trained at 2"):
+        compute.resolve_threads(one, 2)
+    with pytest.raises(ValueError, match=r"^compute\.threads"):
+        compute.validate(OmegaConf.create({"conv_chunk": "auto", "channels_last": "auto", "precision": "fp32",
+                                           "threads": 0}))
+    # runs recorded before the field: the count their device string names
+    assert run_threads({"device": "cpu (x86_64, 2 cores, 2 threads)"}) == 2
+    assert run_threads({"threads": 1, "device": "cpu (x86_64, 2 cores, 2 threads)"}) == 1
+    assert run_threads({"device": "NVIDIA H100"}) is None
