@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.runs import run_label
 from ccfdm.harness.records import META_NAME, read_meta
 
 COLUMNS = ["task", "method", "setting", "mean", "std", "n_seeds", "ratio_to_clean", "checkpoint_env_step",
@@ -28,13 +29,16 @@ def load(roots: list[Path]) -> tuple[pd.DataFrame, list[str]]:
         for path in sorted(Path(root).rglob("generalization.csv")) if Path(root).is_dir() else []:
             try:
                 meta = read_meta(path.with_name(META_NAME))
+                method, refused = run_label(path.parent, meta)
+                if refused:
+                    raise ValueError(refused)
                 frame = pd.read_csv(path)
                 frame["mean_return"] = frame["mean_return"].astype(float)
             except (OSError, ValueError, KeyError) as err:
                 skipped.append(f"`{path}`: {type(err).__name__}: {err}")
                 continue
             for r in frame.itertuples():
-                rows.append({"task": meta.get("task"), "method": meta.get("method"), "seed": meta.get("seed"),
+                rows.append({"task": meta.get("task"), "method": method, "seed": meta.get("seed"),
                              "setting": r.setting, "mean_return": r.mean_return,
                              "checkpoint_env_step": int(r.checkpoint_env_step), "suite_version": int(r.suite_version)})
     return pd.DataFrame(rows, columns=["task", "method", "seed", "setting", "mean_return", "checkpoint_env_step",

@@ -16,13 +16,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from omegaconf import OmegaConf
+
+from ccfdm.harness.presets import config_label
 from ccfdm.harness.records import (  # noqa: F401
-    EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_meta, find_runs, read_eval, read_meta, training_commits)
+    CONFIG_NAME, EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_meta, find_runs, read_eval, read_meta,
+    run_threads, training_commits)
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [
     "path", "task", "method", "seed", "budget", "status", "config_fingerprint",
-    "start_time", "end_time", "n_evals", "last_env_step", "commits",
+    "start_time", "end_time", "n_evals", "last_env_step", "commits", "threads", "recorded_method",
 ]
 # Columns of `RunSet.evals` (one row per run and evaluation).
 EVAL_TIDY_COLUMNS = ["path", "task", "method", "seed", "budget", "status", "env_step", "score"]
@@ -51,6 +55,18 @@ def display_path(path: Path) -> str:
         return str(path)
 
 
+def run_label(run_dir: Path, meta: dict) -> tuple[str | None, str | None]:
+    """The label a run is grouped by: the one its config.yaml earns today (ccfdm.harness.presets.config_label),
+    so a run trained under a preset's earlier default is relabelled or refused, never averaged with the new
+    preset's runs. (label, None), or (None, the reason it is refused)."""
+    path = Path(run_dir) / CONFIG_NAME
+    try:
+        config = OmegaConf.to_container(OmegaConf.load(path)) if path.is_file() else None
+    except Exception as err:  # noqa: BLE001  (any YAML error: the record cannot be trusted)
+        return None, f"config.yaml unreadable: {str(err).splitlines()[0]}"
+    return config_label(meta, config if isinstance(config, dict) else None)
+
+
 def read_eval_csv(path: Path) -> pd.DataFrame:
     """One eval.csv, validated by the suite's one reader (EvalFormatError naming the problem), as a DataFrame."""
     rows = read_eval(path)
@@ -63,8 +79,10 @@ def load_runs(roots: list[Path]) -> RunSet:
     """Every run below `roots` (found by meta.json, recursively), validated.
 
     Skipped (reported, never averaged in): unreadable meta.json, malformed eval.csv, an eval.csv
-    with no meta.json beside it, a finished run with no eval.csv, and every finished run of a
-    task/method/budget group whose runs have different config fingerprints (mixed configs).
+    with no meta.json beside it, a finished run with no eval.csv, a run whose config matches no preset
+    today (`run_label`), and every finished run of a task/method/budget group whose runs have different
+    config fingerprints (mixed configs). A run's `method` is the label its config earns (`run_label`);
+    `recorded_method` is meta.json's.
     """
     runs, evals, skipped = [], [], []
     for root in roots:
@@ -81,6 +99,10 @@ def load_runs(roots: list[Path]) -> RunSet:
             except ValueError as err:
                 skipped.append(Skipped(where, str(err)))
                 continue
+            method, refused = run_label(run_dir, meta)
+            if refused:
+                skipped.append(Skipped(where, refused))
+                continue
             eval_path = run_dir / EVAL_NAME
             if eval_path.is_file():
                 try:
@@ -96,7 +118,7 @@ def load_runs(roots: list[Path]) -> RunSet:
             runs.append({
                 "path": where,
                 "task": meta["task"],
-                "method": meta["method"],
+                "method": method,
                 "seed": meta["seed"],
                 "budget": meta["env_steps"],
                 "status": meta["status"],
@@ -106,9 +128,11 @@ def load_runs(roots: list[Path]) -> RunSet:
                 "n_evals": len(ev),
                 "last_env_step": int(ev["env_step"].iloc[-1]) if len(ev) else None,
                 "commits": training_commits(meta),
+                "threads": run_threads(meta),
+                "recorded_method": meta["method"],
             })
             for step, score in zip(ev["env_step"], ev["mean_return"]):
-                evals.append((where, meta["task"], meta["method"], meta["seed"], meta["env_steps"],
+                evals.append((where, meta["task"], method, meta["seed"], meta["env_steps"],
                               meta["status"], int(step), float(score)))
 
     runs_df = pd.DataFrame(runs, columns=RUN_COLUMNS)

@@ -216,6 +216,10 @@ def rules(focus: str | None) -> list[str]:
         "'no run': no finished run of that method at that budget. '-': the source does not report that cell "
         "(a '-' in the paper's Table 1, or no published curve for that task).",
         "'(paper)' columns: numbers as printed in the paper's Table 1 (results/reference/paper_table1.csv).",
+        "SAC-Pixel (paper): the CCFDM paper's SAC-pixel column copies CURL's Table 1, whose pixel-SAC means are the "
+        "same at 100k and 500k on all six tasks and come with no stated protocol (network, batch, augmentation, "
+        "evaluation); our `sac_pixel` follows this suite's protocol, so a gap to that column is not a measured "
+        "shortfall of either.",
         "External columns (published curves in the DrQ-v2 format; the shipped DrQ-v2 curves are included by "
         "default, `--no-external` leaves them out): per seed, the last evaluation at or before the row's env "
         "step (frames, action repeat included); seeds whose curve ends before that step are left out; † marks "
@@ -265,6 +269,19 @@ def interval_rows(intervals: pd.DataFrame, focus: str | None):
     return iv_rows, poi_header, poi_rows
 
 
+def thread_notes(runs: pd.DataFrame) -> list[str]:
+    """One line per task/method/budget whose finished seeds trained at more than one CPU thread count."""
+    out = []
+    finished = runs[(runs["status"] == "finished") & runs["threads"].notna()]
+    for (task, method, budget), g in finished.groupby(["task", "method", "budget"], sort=True):
+        if g["threads"].nunique() < 2:
+            continue
+        parts = [f"seed{'s' if len(s) > 1 else ''} {', '.join(str(x) for x in sorted(s['seed']))} at {int(t)} "
+                 f"thread{'s' if t > 1 else ''}" for t, s in g.groupby("threads", sort=True)]
+        out.append(f"{task} / {method} ({budget_label(budget)}): " + "; ".join(parts))
+    return out
+
+
 def render_md(columns, cells, intervals, interval_notes, runset, notes, missing, focus, no_runs, ext_files) -> str:
     """results/table.md: Table 1, the interval estimates, the rules, and every run left out and why."""
     md = ["# Table 1: DMC scores at 100k and 500k environment steps", "",
@@ -300,6 +317,11 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
                "Each resumed under another commit of the suite (meta.json `segments`); the agents' math was "
                "unchanged between them (`tests/ccfdm/test_determinism.py`).", ""]
         md += [f"- `{r.path}`: {r.commits.replace(';', ', ')}" for r in several.itertuples()] + [""]
+    mixed = thread_notes(runset.runs)
+    if mixed:
+        md += ["## Cells whose seeds trained at different CPU thread counts", "",
+               "CPU floating point follows the thread count (meta.json `threads`), so such seeds differ in their "
+               "summation order, not in their config.", ""] + [f"- {n}" for n in mixed] + [""]
     outside = runset.runs[~runset.runs["task"].isin(TASKS)]
     if len(outside):
         md += [f"{len(outside)} run(s) on tasks outside Table 1 are not shown: "

@@ -11,6 +11,10 @@ Relative to the SAC core: an auxiliary InfoNCE loss (Eq. 6) between q' = g(q, h(
 k' = f_k(o'), and a curiosity reward (Eq. 9) added to the reward of the TD target only
 (evaluation and logged returns stay extrinsic). Two presets (README "CCFDM presets"):
 `ccfdm` follows the paper, `ccfdm_code` the official code (thanhkaist/CCFDM1).
+
+The no-FDM ablation (`fdm=false`) has no h and g at all, hence no prediction error and no curiosity (the
+config refuses curiosity without an FDM): what is left is CURL's contrast of q with the key of o itself,
+with the preset's other settings (docs/presets.md "The no-FDM ablation").
 """
 
 from __future__ import annotations
@@ -87,13 +91,16 @@ class CCFDMAgent(SACAgent):
         self.curl_weight = curl_weight
         z = self.critic.encoder.out_dim
         action_dim = int(np.prod(action_shape))
-        self.dynamics = ForwardDynamics(z, action_dim, fdm_hidden_dim, fdm_hidden_layers).to(self.device)
-        if fdm_init == "orthogonal":  # as every other Linear of the suite
-            self.dynamics.apply(weight_init)
-        # "torch_default": PyTorch's own Linear init, as the official code (it never applies weight_init to h, g)
+        self.dynamics = None  # no FDM: no h, g (and no curiosity, which is its prediction error)
+        if fdm:
+            self.dynamics = ForwardDynamics(z, action_dim, fdm_hidden_dim, fdm_hidden_layers).to(self.device)
+            if fdm_init == "orthogonal":  # as every other Linear of the suite
+                self.dynamics.apply(weight_init)
+            # "torch_default": PyTorch's own Linear init, as the official code (it never applies weight_init to h, g)
         # CURL's init of W: U[0, 1); one W shared by the FDM and CURL terms (official code).
         self.W = nn.Parameter(torch.rand(z, z, device=self.device)) if similarity == "bilinear" else None
-        self.build_aux_optimizer(list(self.dynamics.parameters()) + ([self.W] if self.W is not None else []))
+        fdm_params = list(self.dynamics.parameters()) if self.dynamics is not None else []
+        self.build_aux_optimizer(fdm_params + ([self.W] if self.W is not None else []))
         # Running maxima of Eq. 9, on the device (no host sync): r_i^max init 1e-6, r_e^max init 1.
         self.max_error = torch.tensor(1e-6, device=self.device)
         self.max_extrinsic = torch.tensor(1.0, device=self.device)
@@ -114,6 +121,9 @@ class CCFDMAgent(SACAgent):
             raise ValueError(f"agent.fdm_init: {a.fdm_init!r} is not one of {FDM_INITS}")
         if a.obs_type != "pixels":
             raise ValueError("agent.obs_type: CCFDM learns a pixel encoder; use pixels")
+        if a.curiosity and not a.fdm:
+            raise ValueError("agent.curiosity: needs agent.fdm=true (the intrinsic reward is the FDM's prediction "
+                             "error); the no-FDM ablation sets agent.curiosity=false too")
 
     # ---- views ---------------------------------------------------------------------------------
     def make_context(self, batch, env_step):
@@ -170,7 +180,7 @@ class CCFDMAgent(SACAgent):
     @torch.no_grad()
     def transition_diagnostics(self, obs, action, next_obs, env_step: int) -> dict[str, float]:
         """FDM error, the intrinsic reward it implies now, and sim(q', k'+) for one transition
-        (centre crops, no update of the running maxima)."""
+        (centre crops, no update of the running maxima). Agents with an FDM only (`has_fdm`)."""
         encoder = self.critic_target.encoder if self.curiosity_query == "target" else self.critic.encoder
         predicted = self.dynamics(encoder(self.one_obs(obs)), self.one_action(action))
         key = self.critic_target.encoder(self.one_obs(next_obs))
@@ -181,8 +191,12 @@ class CCFDMAgent(SACAgent):
         return {"fdm_error": float(error), "intrinsic_reward": float(r_i), "positive_similarity": float(sim)}
 
     # ---- checkpoints ---------------------------------------------------------------------------
+    @property
+    def has_fdm(self) -> bool:
+        return self.dynamics is not None
+
     def modules(self):
-        return {**super().modules(), "dynamics": self.dynamics}
+        return {**super().modules(), **({"dynamics": self.dynamics} if self.has_fdm else {})}
 
     def extra_state(self) -> dict:
         return {"W": None if self.W is None else self.W.detach().clone(),

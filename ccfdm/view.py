@@ -152,6 +152,11 @@ class Recording:
 
 
 # ---- rollouts --------------------------------------------------------------------------------------
+def has_fdm_diagnostics(agent) -> bool:
+    """Whether the agent has a forward model whose per-transition error the viewer can log (CCFDM with its FDM)."""
+    return callable(getattr(agent, "transition_diagnostics", None)) and getattr(agent, "has_fdm", False)
+
+
 class RolloutRecorder:
     """Plays deterministic episodes of `agent` in `env` and logs them to a RecordingStream."""
 
@@ -160,7 +165,7 @@ class RolloutRecorder:
         self.train_env_step = int(train_env_step)
         self.pixels = env.obs_type == "pixels"
         self.crop = self.pixels and getattr(agent, "crops", False)
-        self.ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+        self.ccfdm = has_fdm_diagnostics(agent)
         self.env_step = 0  # within this viewing session
         self.returns: list[float] = []
 
@@ -225,7 +230,7 @@ class RolloutRecorder:
 def describe(rr, stream, *, cfg, train_env_step: int, checkpoint: str, fingerprint: str | None, agent,
              view_seed: int) -> None:
     """The run facts: a static text document and the recording's properties."""
-    ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+    ccfdm = has_fdm_diagnostics(agent)
     facts = {
         "agent": str(cfg.agent.name), "task": str(cfg.task), "train_seed": int(cfg.seed), "view_seed": int(view_seed),
         "train_env_step": int(train_env_step), "action_repeat": int(cfg.action_repeat),
@@ -317,7 +322,7 @@ def view(args) -> Path | None:
 
     name = args.name or f"eval-{train_env_step}" + ("" if args.setting == "clean" else f"-{args.setting}")
     path = unique_path(args.run_dir / "rerun", name)
-    ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+    ccfdm = has_fdm_diagnostics(agent)
     bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
     rec = Recording(rr, path, path.stem, bp)
     recorder = RolloutRecorder(rr, rec.stream, agent, env, train_env_step)
@@ -384,7 +389,7 @@ def record_training_eval(trainer, rng_state) -> Path | None:
     env, agent = trainer.eval_env, trainer.agent
     after = env.rng_state()
     path = unique_path(Path(trainer.cfg.run_dir) / TRAIN_EVAL_SUBDIR, f"train-eval-{trainer.env_step}")
-    ccfdm = callable(getattr(agent, "transition_diagnostics", None))
+    ccfdm = has_fdm_diagnostics(agent)
     bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
     rec = Recording(rr, path, path.stem, bp)
     try:

@@ -15,18 +15,9 @@ sweep:
   overrides: []            # extra ccfdm.train overrides for every run, e.g. [device=cuda:0]
   runs_root: results/runs  # runs land in <runs_root>/<task>/<method>/<budget>/seed<k>
 
-# Ablation label -> the agent overrides it stands for. A run of method <agent>+<label> gets these
-# overrides plus the top-level `ablation=<label>` (so meta.json's method is <agent>+<label>).
-# A label whose overrides equal the agent's own defaults (e.g. similarity_bilinear, or the
-# batch size the agent already uses) is the plain <agent> run: those runs are shared, not repeated.
-ablations:
-  no_curiosity: [agent.curiosity=false]
-  no_fdm: [agent.fdm=false]
-  similarity_bilinear: [agent.similarity=bilinear]
-  similarity_dot: [agent.similarity=dot]
-  batch_size_128: [agent.batch_size=128]
-  batch_size_256: [agent.batch_size=256]
-  batch_size_512: [agent.batch_size=512]
+# Ablation label -> the agent overrides it stands for: the one table, ccfdm/config/ablations.yaml. A run of
+# method <agent>+<label> gets these overrides plus the top-level `ablation=<label>`; labels compose with "+".
+ablations: ${ablation_table:}
 
 # Set by `python -m sweeps.launch` for each job: the plan file it wrote and the job's cell in it.
 plan_file: null

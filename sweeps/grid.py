@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.presets import split_label
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.records import config_fingerprint
 from sweeps.common import (
@@ -122,10 +123,12 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
         agent, ablation = split_method(method)
         if agent not in agents:
             raise ValueError(f"sweep.methods: {method!r}: unknown agent {agent!r}; valid agents: {', '.join(agents)}")
-        if ablation is not None and ablation not in ablations:
-            raise ValueError(f"sweep.methods: {method!r}: unknown ablation {ablation!r}; "
-                             f"valid ablations: {', '.join(sorted(ablations))}")
-        abl_overrides = [str(o) for o in ablations[ablation]] if ablation else []
+        parts = split_label(ablation)  # labels compose: batch_size_128+schedule_merged
+        for part in parts:
+            if part not in ablations:
+                raise ValueError(f"sweep.methods: {method!r}: unknown ablation {part!r}; "
+                                 f"valid ablations: {', '.join(sorted(ablations))}")
+        abl_overrides = [str(o) for part in parts for o in ablations[part]]
         for task in dict.fromkeys(str(t) for t in s.tasks):
             base = [f"agent={agent}", f"task={task}", f"env_steps={budget}", *extra]
             label, note, ablated = method, "", base

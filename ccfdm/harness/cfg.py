@@ -1,4 +1,5 @@
-"""Config helpers: OmegaConf resolvers, validation before any compute, agent construction.
+"""Config helpers: validation before any compute, agent construction (the resolvers and `compose`:
+`ccfdm.harness.configs`).
 
 Every invalid value raises ValueError naming its field, before an environment or network is built.
 """
@@ -10,62 +11,19 @@ from pathlib import Path
 
 import hydra
 import torch
-from hydra import compose as hydra_compose
-from hydra import initialize_config_dir
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.augment import AUGMENTATIONS, CROP_OFFSETS
+from ccfdm.harness.configs import CONFIG_DIR, compose, method_label, register_resolvers  # noqa: F401 (cfg.compose)
 from ccfdm.harness.envs import configure_gl, split_task
 from ccfdm.harness.nets import CONV_INITS, TANH_LOG_DETS
-from ccfdm.harness.protocol import PAPER_TASKS, action_repeat_for
 from ccfdm.harness.registry import agent_names  # noqa: F401  (cfg.agent_names: the registry)
 from ccfdm.harness.sac import SCHEDULES
-
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 
 
 class ConfigError(ValueError):
     """Bad input (a config field, a run dir, a checkpoint that does not fit): one line, exit 2, nothing run."""
-
-
-def method_label(agent_name: str, ablation: str | None, precision: str = "fp32") -> str:
-    """The label runs are grouped by in the tables: the agent preset, plus its ablation if any, plus
-    `+bf16` for lower-precision conv passes."""
-    label = agent_name if not ablation else f"{agent_name}+{ablation}"
-    return label if precision in (None, "fp32") else f"{label}+{precision}"
-
-
-def _by_task(task: str, overrides, default):
-    """${by_task:${task},{cheetah_run:2e-4},1e-3}: a per-task value with a default."""
-    return overrides.get(task, default) if overrides else default
-
-
-def register_resolvers() -> None:
-    for name, fn in {
-        "protocol_action_repeat": action_repeat_for,
-        "method_label": method_label,
-        "by_task": _by_task,
-        "agent_list": lambda: ", ".join(agent_names()),
-        "agent_names": agent_names,            # the registry, as a list (sweeps/paper_grid.yaml)
-        "paper_tasks": lambda: list(PAPER_TASKS),  # the protocol's six tasks (sweeps/_common.yaml)
-        "tiny_render_size": lambda augmentation: 64 if augmentation == "crop" else 56,  # profile=tiny
-    }.items():
-        if not OmegaConf.has_resolver(name):
-            OmegaConf.register_new_resolver(name, fn)
-
-
-register_resolvers()
-
-
-def compose(overrides: list[str] | None = None) -> DictConfig:
-    """The config `python -m ccfdm.train <overrides>` would run (Hydra's compose API)."""
-    overrides = list(overrides or [])
-    for o in overrides:
-        if o.startswith("agent=") and o.split("=", 1)[1] not in agent_names():
-            raise ValueError(f"agent: unknown agent {o.split('=', 1)[1]!r}; valid agents: {', '.join(agent_names())}")
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return hydra_compose(config_name="config", overrides=overrides)
 
 
 def _positive_int(value, field: str, allow_zero: bool = False) -> int:

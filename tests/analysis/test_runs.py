@@ -93,3 +93,28 @@ def test_finished_run_without_eval_at_budget_is_noted(tmp_path, make_run):
     scores, notes = scores_at_budget(load_runs([root]), 500_000)
     assert scores.empty
     assert any("no eval at exactly env_step 500000; last env_step 490000" in n for n in notes)
+
+
+def test_runs_are_grouped_by_the_label_their_config_earns_not_by_a_default_that_moved(tmp_path, make_run):
+    """Two seeds of `ccfdm+batch_size_128`: one trained when `merged` was ccfdm's default, one under
+    Algorithm 1's order. They are never averaged: the first is relabelled by its config, and a config no
+    ablation explains is refused, naming the field."""
+    from ccfdm.harness.cfg import compose
+    from omegaconf import OmegaConf
+
+    root = tmp_path / "runs"
+    composed = compose(["agent=ccfdm", "agent.batch_size=128", "ablation=batch_size_128", "run_dir=_"])
+    for seed, schedule, hidden in ((1, "merged", 1024), (2, "aux_first", 1024), (3, "aux_first", 64)):
+        run = make_run(root, "cartpole_swingup", "ccfdm+batch_size_128", seed, 100_000, {100_000: 100.0 * seed},
+                       fingerprint=f"fp-{schedule}-{hidden}")
+        meta = json.loads((run / "meta.json").read_text())
+        (run / "meta.json").write_text(json.dumps({**meta, "agent": "ccfdm", "ablation": "batch_size_128"}))
+        cfg = OmegaConf.to_container(composed, resolve=True)
+        cfg["agent"].update(update_schedule=schedule, hidden_dim=hidden)
+        (run / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    runset = load_runs([root])
+    scores, _ = scores_at_budget(runset, 100_000)
+    assert dict(zip(scores["seed"], scores["method"])) == {
+        1: "ccfdm+batch_size_128+schedule_merged", 2: "ccfdm+batch_size_128"}
+    [refused] = runset.skipped
+    assert refused.path.endswith("seed_3") and "agent.hidden_dim (64, preset 1024)" in refused.reason

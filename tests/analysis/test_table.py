@@ -1,3 +1,4 @@
+import json
 import re
 
 import pandas as pd
@@ -201,3 +202,17 @@ def test_latex_tables_compile_within_the_page_width(tmp_path, fixture_runs):
     log = (tmp_path / "doc.log").read_text(errors="replace")
     assert proc.returncode == 0, log[-2000:]
     assert "Overfull \\hbox" not in log, "a table is wider than the text"
+
+
+def test_cells_whose_seeds_trained_at_different_thread_counts_are_noted(tmp_path, make_run):
+    from analysis.runs import load_runs
+    from analysis.table import thread_notes
+
+    root = tmp_path / "runs"
+    for seed, threads in ((1, 2), (2, 1), (3, 1)):
+        run = make_run(root, "cartpole_swingup", "curl", seed, 100_000, {100_000: 400.0 + seed})
+        meta = json.loads((run / "meta.json").read_text())
+        (run / "meta.json").write_text(json.dumps({**meta, "threads": threads}))
+    make_run(root, "cartpole_swingup", "rad", 1, 100_000, {100_000: 300.0})  # "device": "cpu": unknown count
+    assert thread_notes(load_runs([root]).runs) == [
+        "cartpole_swingup / curl (100k): seeds 2, 3 at 1 thread; seed 1 at 2 threads"]

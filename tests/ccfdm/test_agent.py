@@ -130,9 +130,10 @@ def test_actor_never_changes_the_conv(preset):
 
 def test_similarity_and_fdm_switches():
     assert make("ccfdm", similarity="dot").W is None
-    agent = make("ccfdm", fdm=False)
+    agent = make("ccfdm", fdm=False, curiosity=False)
+    assert agent.dynamics is None and "dynamics" not in agent.modules(), "no FDM: no h and g at all"
     metrics = agent.update(FixedBatchReplay(batch()), env_step=0)
-    assert "aux_loss" in metrics
+    assert "aux_loss" in metrics and "intrinsic_reward" not in metrics
     with pytest.raises(ValueError, match="agent.similarity"):
         from ccfdm.harness.cfg import validate
 
@@ -263,9 +264,29 @@ def test_schedules_cost_their_stated_conv_passes():
         counter.close()
         return counter.forwards / 2, counter.backwards / 2
 
-    assert passes("ccfdm") == (3, 1)  # merged: one conv of obs for critic, InfoNCE and actor
-    assert passes("ccfdm", update_schedule="aux_first") == (4.5, 2)  # aux, then a new pass for the critic
+    assert passes("ccfdm") == (4.5, 2)  # aux_first: aux, then a new pass for the critic
+    assert passes("ccfdm", update_schedule="merged") == (3, 1)  # one conv of obs for critic, InfoNCE and actor
     assert passes("ccfdm_code") == (5.5, 1.5)
+
+
+@pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
+def test_curiosity_without_an_fdm_is_refused_and_the_no_fdm_ablation_drops_both(preset):
+    from ccfdm.harness.cfg import validate
+    from ccfdm.harness.presets import ablation_overrides
+
+    with pytest.raises(ValueError, match=r"^agent\.curiosity: needs agent\.fdm=true"):
+        validate(compose([f"agent={preset}", "agent.fdm=false"]))
+    cfg = compose([f"agent={preset}", *ablation_overrides("no_fdm")])
+    validate(cfg)
+    assert not cfg.agent.fdm and not cfg.agent.curiosity
+
+
+def test_paper_preset_runs_algorithm_1s_order_and_merged_is_an_ablation():
+    from ccfdm.harness.presets import ablation_overrides
+
+    assert compose(["agent=ccfdm"]).agent.update_schedule == "aux_first"
+    assert compose(["agent=ccfdm", *ablation_overrides("schedule_merged")]).agent.update_schedule == "merged"
+    assert compose(["agent=ccfdm_code"]).agent.update_schedule == "code"
 
 
 def test_double_encoder_step_needs_a_sequential_schedule():

@@ -2,8 +2,13 @@
 committed beside this file (`determinism.json`).
 
 Refactors keep this green. A deliberate change of an agent's math regenerates the values in the same
-commit (`.venv/bin/python -m tests.ccfdm.test_determinism`) and says why in the commit message; a
+commit (`.venv/bin/python -m tests.ccfdm.test_determinism [agent ...]`) and says why in the commit message; a
 campaign run resumed across commits is valid only while its agent's values are unchanged.
+
+CPU float sums follow the kernels, so the values are pinned per CPU platform (vendor, ATen's vector ISA, torch
+build: `ccfdm.harness.runtime.cpu_platform`); an agent with no values for this platform is skipped, saying so.
+Regenerating an agent whose values changed on this platform drops its values on the other platforms (stale:
+the math changed), and regenerating on a new platform adds its values beside the others.
 
 Each run: cartpole_swingup, seed 7, 1920 env steps (240 agent steps, 200 updates at batch 8 after a
 40-step warm-up), 56x56 crops of 64x64 frames (56x56 frames for the agents without crops), MLPs 128
@@ -20,6 +25,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from ccfdm.harness.runtime import cpu_platform
 from tests.tiny_configs import make_tiny_cfg
 
 VALUES = Path(__file__).with_name("determinism.json")
@@ -71,7 +77,10 @@ def run_pinned(agent: str, tmp: Path) -> dict:
 @pytest.mark.slow
 @pytest.mark.parametrize("agent", AGENTS)
 def test_agent_computes_what_it_computed_when_the_values_were_committed(agent, tmp_path):
-    committed = json.loads(VALUES.read_text())[agent]
+    committed = json.loads(VALUES.read_text()).get(cpu_platform(), {}).get(agent)
+    if committed is None:
+        pytest.skip(f"no values of {agent} pinned for {cpu_platform()} (python -m tests.ccfdm.test_determinism "
+                    f"{agent}, on the commit whose math they hold)")
     now = run_pinned(agent, tmp_path)
     assert now["updates"] == committed["updates"]
     assert now["eval_returns"] == committed["eval_returns"], "evaluation returns changed"
@@ -90,7 +99,12 @@ if __name__ == "__main__":  # regenerate the committed values (a deliberate chan
     configure_gl()
     with tempfile.TemporaryDirectory() as tmp:
         values = {agent: run_pinned(agent, Path(tmp)) for agent in (sys.argv[1:] or AGENTS)}
-    old = json.loads(VALUES.read_text()) if VALUES.exists() else {}
-    old.update(values)
-    VALUES.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
+    pinned = json.loads(VALUES.read_text()) if VALUES.exists() else {}
+    here = pinned.setdefault(cpu_platform(), {})
+    for agent, now in values.items():
+        if agent in here and here[agent] != now:  # the math changed: other platforms' values are stale
+            for other in pinned.values():
+                other.pop(agent, None)
+        pinned[cpu_platform()][agent] = now
+    VALUES.write_text(json.dumps(pinned, indent=1, sort_keys=True) + "\n")
     print(VALUES)

@@ -77,23 +77,30 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
 STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.records"}
+# The harness modules that read the suite's config (OmegaConf and Hydra, no torch): the analysis composes a
+# run's preset with them to tell which label its recorded config earns.
+CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.configs", "ccfdm.harness.presets"}
+CONFIG_LIBRARIES = {"omegaconf", "hydra"}
 
 
 def test_analysis_reads_files_only():
-    """Analysis imports no torch and no trainer: only itself and the standard-library harness modules (the
-    protocol's facts, the agent registry, the run-record reader), which import nothing but the stdlib."""
+    """Analysis imports no torch and no trainer: only itself, the standard-library harness modules (the
+    protocol's facts, the agent registry, the run-record reader), which import nothing but the stdlib, and the
+    config modules (the ablation table, compose, presets), which add only OmegaConf and Hydra."""
     mods = project_modules()
     graph = import_graph()
     for module, targets in graph.items():
         if module.startswith("analysis"):
-            foreign = {t for t in targets if not t.startswith("analysis")} - STDLIB_HARNESS
+            foreign = {t for t in targets if not t.startswith("analysis")} - STDLIB_HARNESS - CONFIG_HARNESS
             assert not foreign, f"{module} imports {foreign}"
             assert "import torch" not in mods[module].read_text(), f"{module} imports torch"
-    for module in STDLIB_HARNESS:
-        for node in ast.walk(ast.parse(mods[module].read_text())):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                     [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
-            for name in names:
-                top = name.split(".")[0]
-                assert top in sys.stdlib_module_names or top == "__future__" or name in STDLIB_HARNESS, \
-                    f"{module} imports {name}: it must stay standard-library only"
+    for group, libraries in ((STDLIB_HARNESS, set()), (CONFIG_HARNESS, CONFIG_LIBRARIES)):
+        for module in group:
+            for node in ast.walk(ast.parse(mods[module].read_text())):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                         [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+                for name in names:
+                    top = name.split(".")[0]
+                    assert top in sys.stdlib_module_names | {"__future__"} | libraries or \
+                        name in STDLIB_HARNESS | (CONFIG_HARNESS if libraries else set()), \
+                        f"{module} imports {name}: it must stay {'config-only' if libraries else 'standard-library only'}"

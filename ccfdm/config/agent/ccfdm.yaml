@@ -13,9 +13,8 @@ critic_tau: 0.01
 encoder_tau: 0.01            # "The EMA coefficient tau = 0.01" (momentum / key encoder)
 aux_lr: 1e-3                 # FDM: Adam, default parameters, lr 1e-3
 aux_update_every: 1          # the contrastive loss every update (Algorithm 1)
-update_schedule: merged      # "updates the query encoder, action embedding and FDM simultaneously": one
-                             # backward of critic + InfoNCE through one conv pass, the actor on that pass
-                             # (README); aux_first is Algorithm 1's order
+update_schedule: aux_first   # Algorithm 1's order: the contrastive step (f_q, h, g), then the RL step at the
+                             # new weights; the ablation schedule_merged joins both losses in one backward
 similarity: bilinear         # bilinear q'^T W k' | dot q'^T k'
 fdm: true                    # false: the "no FDM" ablation (InfoNCE between q and the key of o itself)
 curiosity: true              # false: the "no curiosity" ablation
