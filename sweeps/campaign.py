@@ -5,7 +5,9 @@ priority, in a run store outside the checkout, and harvested into `results/runs`
     python -m sweeps.campaign status   [--store DIR]                          (make campaign-status)
     python -m sweeps.campaign harvest  [--store DIR]                          (make campaign-harvest)
 
-The queue is a sweep spec (`sweeps/cpu_campaign.yaml`), run seed by seed in the order of its methods.
+The queue is a sweep spec (`sweeps/cpu_campaign.yaml`): its `campaign.order` first, then the other cells seed by
+seed in the order of its methods; `campaign.workers` runs train at once, each new one at `campaign.threads`
+CPU threads (two one-thread runs finish more env steps per hour on 2 cores than one two-thread run).
 Each run resumes exactly from its last checkpoint (every 10k env steps), so a killed worker, a new
 checkout or a reboot loses at most one checkpoint interval; `start` while a worker runs does nothing and
 says so. A finished run keeps its networks (`final_agent.pt`, no optimizers, no replay) in the store for
@@ -27,6 +29,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -36,7 +39,7 @@ from ccfdm.harness.compute import cache_dir
 from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns, read_meta
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
-from sweeps.grid import Cell, expand, load_spec
+from sweeps.grid import Cell, expand, load_spec, load_sweep_config
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "runs"  # where finished runs' records are committed
@@ -50,13 +53,38 @@ def default_store() -> Path:
 
 
 def queue(store: Path, sweep: str, selection: dict):
-    """The campaign's cells in training order: seed by seed, methods in the spec's order.
+    """The campaign's cells in training order: first the spec's `campaign.order` ("<method>/<seed>" entries, the
+    runs that answer the most), then the others seed by seed in the order of its methods.
     `selection`: overrides (extra ccfdm.train overrides), methods, seeds, budget (None: the spec's)."""
     spec = load_spec(sweep, runs_root=str(store / "runs"), extra_overrides=selection.get("overrides"),
                      methods=selection.get("methods"), seeds=selection.get("seeds"), budget=selection.get("budget"))
     methods = [str(m) for m in spec.sweep.methods]
     cells = expand(spec)
-    return sorted(cells, key=lambda c: (c.seed, methods.index(c.method) if c.method in methods else len(methods)))
+    head = [str(entry) for entry in (spec.get("campaign") or {}).get("order") or []]
+    spec_methods = [str(m) for m in load_sweep_config(sweep).sweep.methods]  # before a --methods selection
+    for entry in head:
+        method, _, seed = entry.rpartition("/")
+        if method not in spec_methods or not seed.isdigit():
+            raise ValueError(f"campaign.order: {entry!r} is not <method>/<seed> of a method in sweep.methods")
+
+    def rank(c: Cell):
+        entry = f"{c.method}/{c.seed}"
+        if entry in head:
+            return (0, head.index(entry), 0)
+        return (1, c.seed, methods.index(c.method) if c.method in methods else len(methods))
+    return sorted(cells, key=rank)
+
+
+def settings(sweep: str) -> dict:
+    """How the worker trains the queue (the spec's `campaign` section): `workers` runs at once, each new run at
+    `threads` CPU threads (compute.threads; a resumed run keeps its own)."""
+    section = load_sweep_config(sweep).get("campaign") or {}
+    workers, threads = section.get("workers", 1), section.get("threads", "auto")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"campaign.workers: must be an integer >= 1, got {workers!r}")
+    if threads != "auto" and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ValueError(f"campaign.threads: must be auto or an integer >= 1, got {threads!r}")
+    return {"workers": workers, "threads": threads}
 
 
 def committed(cell: Cell, store: Path, results: Path = RESULTS) -> dict | None:
@@ -104,6 +132,7 @@ def stop(store: Path, timeout: float) -> int:
 # ---- start / worker --------------------------------------------------------------------------------
 def start(store: Path, sweep: str, selection: dict) -> int:
     cells = queue(store, sweep, selection)  # validates every run's config before anything starts
+    plan = settings(sweep)
     store.mkdir(parents=True, exist_ok=True)
     known = state_path(store)
     if not (store / "runs").is_dir():
@@ -130,7 +159,7 @@ def start(store: Path, sweep: str, selection: dict) -> int:
         cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
         preexec_fn=lowest_priority)
     print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
-          f"({len(cells)} runs in the queue); log {store / 'campaign.log'}")
+          f"({len(cells)} runs in the queue, {plan['workers']} at once); log {store / 'campaign.log'}")
     return 0
 
 
@@ -155,55 +184,83 @@ def priority_of(pid: int) -> str:
 
 
 def worker(store: Path, results: Path = RESULTS) -> int:
-    """Train the queue recorded in the store, one run at a time (the process `start` leaves behind), skipping
-    runs whose finished records are committed in `results` already."""
+    """Train the queue recorded in the store (the process `start` leaves behind): `campaign.workers` runs at
+    once, each slot taking the next run of the queue when its own ends, skipping runs whose finished records
+    are committed in `results` already. A stop (STOP in the store) lets every running run checkpoint and end;
+    no slot takes another run."""
     state = json.loads(state_path(store).read_text())
     with flock(store / "campaign.lock", owner_note=True) as got:
         if not got:
             print("campaign: another worker holds the store; exiting", flush=True)
             return 0
-        child: list[subprocess.Popen] = []
+        plan = settings(state["sweep"])
+        cells = iter(queue(store, state["sweep"], state["selection"]))
+        take, children, stopping = threading.Lock(), set(), threading.Event()
 
-        def on_sigterm(signum, frame):  # the run resumes from its last checkpoint next time
-            for p in child:
+        def next_cell() -> Cell | None:
+            with take:
+                if stopping.is_set() or stop_path(store).exists():
+                    return None
+                return next(cells, None)
+
+        def on_sigterm(signum, frame):  # each run resumes from its last checkpoint next time
+            stopping.set()
+            for p in list(children):
                 p.send_signal(signal.SIGTERM)
             raise SystemExit(128 + signum)
 
+        def slot() -> None:
+            while (cell := next_cell()) is not None:
+                train_cell(cell, store, results, plan["threads"], children)
+
         signal.signal(signal.SIGTERM, on_sigterm)
-        for cell in queue(store, state["sweep"], state["selection"]):
-            run = read_run(Path(cell.run_dir))
-            if run is not None and run.status == "finished":
-                finalize(Path(cell.run_dir))
-                generalize(Path(cell.run_dir))
-                continue
-            if run is not None and run.status == "failed":
-                print(f"[campaign] {cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped", flush=True)
-                continue
-            if run is None and (done := committed(cell, store, results)):
-                print(f"[campaign] {cell.run_dir}: finished and committed already (final eval "
-                      f"{done.get('final_eval'):.1f}, trained {done.get('start_time')}); skipped", flush=True)
-                continue
-            with run_lock(cell.run_dir) as mine:
-                if not mine:
-                    print(f"[campaign] {cell.run_dir}: locked by another process; skipped", flush=True)
-                    continue
-                print(f"[campaign] {time.strftime('%F %T')} {cell.method} {cell.task} seed {cell.seed}: "
-                      f"{'resuming' if run else 'starting'} {cell.run_dir}", flush=True)
-                child[:] = [subprocess.Popen([sys.executable, "-m", "ccfdm.train", *cell.overrides,
-                                              "train.progress=false"], cwd=ROOT)]
-                rc = child[0].wait()
-                child.clear()
-            print(f"[campaign] {time.strftime('%F %T')} {cell.run_dir}: exit {rc}", flush=True)
-            run = read_run(Path(cell.run_dir))
-            if run is not None and run.status == "finished":
-                finalize(Path(cell.run_dir))
-                generalize(Path(cell.run_dir))
-            if stop_path(store).exists():
-                stop_path(store).unlink()
-                print(f"[campaign] {time.strftime('%F %T')} stopped as asked; `make campaign` resumes", flush=True)
-                return 0
+        slots = [threading.Thread(target=slot, daemon=True) for _ in range(plan["workers"])]
+        for t in slots:
+            t.start()
+        for t in slots:
+            while t.is_alive():  # join with a timeout: SIGTERM is handled between waits
+                t.join(timeout=1.0)
+        if stop_path(store).exists():
+            stop_path(store).unlink()
+            print(f"[campaign] {time.strftime('%F %T')} stopped as asked; `make campaign` resumes", flush=True)
+            return 0
         print(f"[campaign] {time.strftime('%F %T')} queue done", flush=True)
     return 0
+
+
+def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -> None:
+    """One run of the queue, start to end: trained (or resumed) unless finished, failed or committed already,
+    then its networks kept and its generalization evaluated."""
+    run = read_run(Path(cell.run_dir))
+    if run is not None and run.status == "finished":
+        finalize(Path(cell.run_dir))
+        generalize(Path(cell.run_dir))
+        return
+    if run is not None and run.status == "failed":
+        print(f"[campaign] {cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped", flush=True)
+        return
+    if run is None and (done := committed(cell, store, results)):
+        print(f"[campaign] {cell.run_dir}: finished and committed already (final eval "
+              f"{done.get('final_eval'):.1f}, trained {done.get('start_time')}); skipped", flush=True)
+        return
+    with run_lock(cell.run_dir) as mine:
+        if not mine:
+            print(f"[campaign] {cell.run_dir}: locked by another process; skipped", flush=True)
+            return
+        # A new run gets the campaign's thread count; a resumed one keeps the count it started with.
+        thread_override = [f"compute.threads={threads}"] if run is None and threads != "auto" else []
+        print(f"[campaign] {time.strftime('%F %T')} {cell.method} {cell.task} seed {cell.seed}: "
+              f"{'resuming' if run else 'starting'} {cell.run_dir}", flush=True)
+        child = subprocess.Popen([sys.executable, "-m", "ccfdm.train", *cell.overrides, *thread_override,
+                                  "train.progress=false"], cwd=ROOT)
+        children.add(child)
+        rc = child.wait()
+        children.discard(child)
+    print(f"[campaign] {time.strftime('%F %T')} {cell.run_dir}: exit {rc}", flush=True)
+    run = read_run(Path(cell.run_dir))
+    if run is not None and run.status == "finished":
+        finalize(Path(cell.run_dir))
+        generalize(Path(cell.run_dir))
 
 
 def finalize(run_dir: Path) -> None:

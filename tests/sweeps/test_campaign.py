@@ -16,15 +16,50 @@ from sweeps.common import flock, lock_holder_pid
 TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]
 
 
-def test_queue_runs_seed_by_seed_in_the_specs_method_order(tmp_path):
+def test_queue_runs_the_specs_order_first_then_seed_by_seed_in_its_method_order(tmp_path):
     cells = campaign.queue(tmp_path, "cpu_campaign", {})
-    order = [(c.seed, c.method) for c in cells]
-    methods = ["ccfdm_code", "ccfdm+batch_size_128", "curl", "rad", "sac_pixel"]
-    assert order == [(s, m) for s in (1, 2, 3) for m in methods]
-    ablated = next(c for c in cells if c.method == "ccfdm+batch_size_128")
-    assert "agent=ccfdm" in ablated.overrides and "agent.batch_size=128" in ablated.overrides
+    order = [f"{c.method}/{c.seed}" for c in cells]
+    head = list(campaign.load_sweep_config("cpu_campaign").campaign.order)
+    assert order[:len(head)] == head
+    assert head[:2] == ["ccfdm_code/2", "ccfdm+batch_size_128/1"]
+    rest = [(c.seed, c.method) for c in cells[len(head):]]
+    methods = list(campaign.load_sweep_config("cpu_campaign").sweep.methods)
+    assert rest == sorted(rest, key=lambda sm: (sm[0], methods.index(sm[1]))), "then seed by seed, methods' order"
+    assert len(order) == len(set(order)) == 3 * len(methods)
+    ablated = next(c for c in cells if c.method == "ccfdm_code+no_fdm")
+    assert "agent.fdm=false" in ablated.overrides and "agent.curiosity=false" in ablated.overrides
     assert all("env_steps=100000" in c.overrides and c.task == "cartpole_swingup" for c in cells)
     assert all(Path(c.run_dir).is_relative_to(tmp_path / "runs") for c in cells)
+    assert campaign.settings("cpu_campaign") == {"workers": 2, "threads": 1}
+
+
+def test_the_worker_trains_as_many_runs_at_once_as_its_slots_new_ones_at_the_campaigns_threads(
+        tmp_path, monkeypatch):
+    store, results = tmp_path / "store", tmp_path / "results_runs"
+    selection = {"overrides": TINY, "methods": ["sac_pixel", "rad", "curl"], "seeds": [1], "budget": 1000}
+    store.mkdir()
+    cells = campaign.queue(store, "cpu_campaign", selection)
+    (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
+                                                     "runs": [c.run_dir for c in cells]}))
+    live, most, argvs = set(), [0], []
+
+    class Trained:  # stands in for ccfdm.train: lives until a second one has started (or 5 s)
+        def __init__(self, argv, **kw):
+            argvs.append(argv)
+            live.add(self)
+            most[0] = max(most[0], len(live))
+
+        def wait(self):
+            deadline = time.time() + 5
+            while most[0] < 2 and time.time() < deadline:
+                time.sleep(0.01)
+            live.discard(self)
+            return 0
+
+    monkeypatch.setattr(campaign.subprocess, "Popen", Trained)
+    assert campaign.worker(store, results) == 0
+    assert most[0] == 2 and len(argvs) == 3, "two slots, three runs"
+    assert all("compute.threads=1" in argv for argv in argvs), "new runs at the campaign's thread count"
 
 
 def test_a_second_start_while_a_worker_runs_does_nothing(tmp_path, monkeypatch, capsys):
