@@ -8,6 +8,8 @@ Writes, under --out (default results/):
                                      (Agarwal et al. 2021); also a section of table.md and table.tex
     generalization.md, .csv          returns under the visual perturbations of ccfdm.generalize, with
     figures/generalization.png       the ratio to clean (analysis/generalization.py)
+    ablations.md, .csv               each ablation beside its base method, the difference with a bootstrap
+                                     interval (analysis/ablations.py)
 
     python -m analysis.table
     python -m analysis.table --runs results/runs other/runs --out /tmp/t --no-external
@@ -23,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import BUDGETS, DEFAULT_METHODS, FOCUS_METHOD, MAX_RETURN, TASKS, add_input_options, check_input_options
-from analysis import stats
+from analysis import ablations, stats
 from analysis.collect import Column, collect_and_report
 from analysis.generalization import report
 from ccfdm.harness.protocol import budget_label
@@ -406,7 +408,7 @@ def main(argv=None) -> int:
     cells.to_csv(paths["table.csv"], index=False)
     intervals.to_csv(paths["table_intervals.csv"], index=False)
 
-    gen_paths = report(args.runs, args.out, args.out / "figures")
+    gen_paths = report(args.runs, args.out, args.out / "figures") + ablations.report(ours, args.out)
     used = ours["origin"].nunique()
     print(f"wrote {', '.join(str(p) for p in [*paths.values(), *gen_paths])}")
     print(f"runs: {used} averaged in, {len(data['notes'])} not averaged in (see notes), "

@@ -36,7 +36,8 @@ from pathlib import Path
 import torch
 
 from ccfdm.harness.compute import cache_dir
-from ccfdm.harness.records import FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns, read_meta
+from ccfdm.harness.records import (FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns, read_meta,
+                                   run_threads)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
@@ -327,6 +328,23 @@ def status(store: Path, results: Path = RESULTS) -> int:
         print(f"cores busy over the last {use['seconds']:.0f} s: {use['campaign']:.2f} the campaign "
               f"(worker {worker_pid} and its runs), {use['other']:.2f} other processes")
     print(f"{'run':<52} {'status':<11} {'env step':>9} {'last eval':>10} {'env st/s':>9} {'ETA':>8}")
+    for row in run_rows(store, state, results):
+        if row["status"] == "committed":
+            print(f"{row['name']:<52} {'committed':<11} {row['env_step']:>9} {row['last_eval']:>10.1f}")
+        elif row["status"] == "queued":
+            print(f"{row['name']:<52} {'queued':<11}")
+        else:
+            last_eval = "-" if row["last_eval"] is None else f"{row['last_eval']:.1f}"
+            eta = "-" if row["status"] == "finished" or not row["speed"] > 0 else _fmt(row["remaining"] / row["speed"])
+            shown_speed = f"{row['speed']:.1f}" if row["speed"] > 0 else "-"  # the warm-up logs no training row
+            print(f"{row['name']:<52} {row['status']:<11} {row['env_step']:>9} {last_eval:>10} {shown_speed:>9} {eta:>8}")
+    return 0
+
+
+def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
+    """Each run of the queue as its records show it: name, status (committed, queued, finished, running,
+    stopped, interrupted, failed), env step, last evaluation, recent pace, env steps left, and its meta.json."""
+    rows = []
     cells: dict[str, Cell] = {}  # composed only if a queued run may be committed already (seconds per cell)
     for run_dir in map(Path, state["runs"]):
         run = read_run(run_dir)
@@ -335,31 +353,55 @@ def status(store: Path, results: Path = RESULTS) -> int:
             if not cells and (results / name / "meta.json").is_file():
                 cells = {c.run_dir: c for c in queue(store, state["sweep"], state["selection"])}
             done = committed(cells[str(run_dir)], store, results) if str(run_dir) in cells else None
-            if done:
-                print(f"{name:<52} {'committed':<11} {done.get('env_steps', 0):>9} {done['final_eval']:>10.1f}")
-            else:
-                print(f"{name:<52} {'queued':<11}")
+            rows.append({"name": name, "status": "committed" if done else "queued", "meta": done or {},
+                         "env_step": done.get("env_steps", 0) if done else 0,
+                         "last_eval": done.get("final_eval") if done else None, "speed": float("nan"),
+                         "remaining": 0})
             continue
         meta = run.meta
-        rows = read_rows(run_dir / "train.csv")
-        train = rows[-1] if rows else None
+        train_rows = read_rows(run_dir / "train.csv")
         evals = eval_returns(run_dir)
-        step = int(float(train["env_step"])) if train else 0
+        step = int(float(train_rows[-1]["env_step"])) if train_rows else 0
         segments = meta.get("segments") or []
         if segments:  # a stopped run's checkpoint is past its last logged training row
             step = max(step, int(segments[-1]["env_steps"][1]))
         if meta.get("status") == "finished":
             step = int(meta.get("env_steps", step))
-        speed = recent_speed(rows, int(meta.get("resumed_at_env_step") or 0))
-        last_eval = f"{evals[max(evals)]:.1f}" if evals else "-"
-        remaining = int(meta.get("env_steps", 0)) - step
-        eta = "-" if meta.get("status") == "finished" or not speed > 0 else _fmt(remaining / speed)
         shown = meta.get("status", "?")
         if shown == "running" and not is_locked(run_dir):
             shown = "stopped"  # killed or interrupted: resumes from its checkpoint
-        shown_speed = f"{speed:.1f}" if speed > 0 else "-"  # no training row yet (the warm-up logs none)
-        print(f"{name:<52} {shown:<11} {step:>9} {last_eval:>10} {shown_speed:>9} {eta:>8}")
-    return 0
+        rows.append({"name": name, "status": shown, "meta": meta, "env_step": step,
+                     "last_eval": evals[max(evals)] if evals else None,
+                     "speed": recent_speed(train_rows, int(meta.get("resumed_at_env_step") or 0)),
+                     "remaining": int(meta.get("env_steps", 0)) - step})
+    return rows
+
+
+def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
+    """results/campaign.md: the queue as the run records show it at this harvest (status, env step, last
+    evaluation, wall time, threads, and the commits each segment trained under). No paths of this machine."""
+    known = state_path(store)
+    if not known.exists():
+        return None
+    state = json.loads(known.read_text())
+    lines = ["# The CPU campaign, as its run records show it", "",
+             f"Written by `make campaign-harvest` (`python -m sweeps.campaign harvest`) from the store of campaign "
+             f"`{state['sweep']}` (`sweeps/{state['sweep']}.yaml`); `make campaign-status` shows the live state. "
+             "Finished runs' records are in `results/runs`; the order and the thread counts: `docs/campaign.md`.",
+             "", "| run | status | env step | last eval | wall time | threads | segments (commit: env steps) |",
+             "|---|---|---|---|---|---|---|"]
+    for row in run_rows(store, state, results):
+        meta = row["meta"]
+        segments = "; ".join(f"{str(seg.get('commit'))[:10]}: {seg['env_steps'][0]}-{seg['env_steps'][1]}"
+                             for seg in meta.get("segments") or [] if isinstance(seg, dict) and "env_steps" in seg)
+        wall = meta.get("wall_time_s")
+        threads = run_threads(meta) if meta else None
+        last = "-" if row["last_eval"] is None else f"{row['last_eval']:.1f}"
+        lines.append(f"| {row['name']} | {row['status']} | {row['env_step'] if row['status'] != 'queued' else '-'} | "
+                     f"{last} | {_fmt(wall) if wall else '-'} | {threads or '-'} | {segments or '-'} |")
+    path = results.parent / "campaign.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
 
 
 def cores_in_use(worker_pid: int, seconds: float = 2.0) -> dict | None:
@@ -441,6 +483,9 @@ def harvest(store: Path, results: Path = RESULTS) -> list[Path]:
                 (target / name).write_text(portable(src.read_text(), run_dir, target_rel))
         print(f"campaign: harvested {target_rel} (final eval {run.meta.get('final_eval'):.1f})")
         new.append(target)
+    page = progress_page(store, results)
+    if page is not None:
+        print(f"campaign: wrote {page.name} beside {results.name}/ (the queue as its records show it)")
     return new
 
 

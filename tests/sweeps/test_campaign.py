@@ -143,6 +143,12 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     assert meta["status"] == "finished" and len(meta["segments"]) == 1
     assert meta["config_fingerprint"] == cells[0].fingerprint(), "the cell names the fingerprint its run records"
     assert campaign.harvest(store, results) == [], "harvested once"
+    page = (tmp_path / "campaign.md").read_text()  # beside results_runs/, as results/campaign.md is
+    [line] = [ln for ln in page.splitlines() if ln.startswith("| cartpole_swingup/sac_pixel/1k/seed1 ")]
+    cells_of = [c.strip() for c in line.strip("|").split("|")]
+    assert cells_of[1:3] == ["finished", "1000"] and cells_of[5] == str(meta["threads"])
+    assert cells_of[6] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
+    assert str(tmp_path) not in page and str(campaign.ROOT) not in page, "no paths of this machine"
     # the final networks load into a fresh agent of the same config
     import torch
 

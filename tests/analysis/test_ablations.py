@@ -1,0 +1,32 @@
+"""The ablation table: each ablation beside its base on the same task, budget and seeds."""
+
+import pytest
+
+from analysis.ablations import ablation_rows, render_md, split_ablation
+from analysis.runs import load_runs, scores_at_budget
+
+
+def test_labels_split_into_base_and_their_last_ablation():
+    assert split_ablation("ccfdm_code+no_fdm") == ("ccfdm_code", "no_fdm")
+    assert split_ablation("ccfdm+batch_size_128+schedule_merged") == ("ccfdm+batch_size_128", "schedule_merged")
+    assert split_ablation("ccfdm_code") is None and split_ablation("curl+bf16") is None
+
+
+def test_each_ablation_is_compared_on_the_seeds_both_sides_have(tmp_path, make_run):
+    root = tmp_path / "runs"
+    for seed, base, abl in ((1, 700.0, 600.0), (2, 720.0, 640.0), (3, 740.0, None)):
+        make_run(root, "cartpole_swingup", "ccfdm_code", seed, 100_000, {100_000: base})
+        if abl is not None:
+            make_run(root, "cartpole_swingup", "ccfdm_code+no_curiosity", seed, 100_000, {100_000: abl})
+    make_run(root, "cartpole_swingup", "ccfdm_code+no_fdm", 1, 100_000, {100_000: 500.0})
+    make_run(root, "cartpole_swingup", "curl+similarity_dot", 1, 100_000, {100_000: 400.0})
+    scores, _ = scores_at_budget(load_runs([root]), 100_000)
+    rows = ablation_rows(scores).set_index("ablation")
+    two = rows.loc["ccfdm_code+no_curiosity"]
+    assert two.seeds == "1;2" and two.base_mean == pytest.approx(710.0), "seed 3 has no ablation run"
+    assert two.difference == pytest.approx(-90.0) and two.ci_low <= -90.0 <= two.ci_high
+    one = rows.loc["ccfdm_code+no_fdm"]
+    assert one.difference == pytest.approx(-200.0) and one.note == "n = 1: no interval"
+    assert rows.loc["curl+similarity_dot"].note == "no curl run"
+    md = render_md(ablation_rows(scores))
+    assert "| -200.0 (n = 1: no interval) |" in md and "| no curl run |" in md
