@@ -36,8 +36,23 @@ system-deps:
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1 libosmesa6 >/dev/null; \
 	else echo "note: libEGL/libOSMesa not found and apt-get unavailable; install them for headless rendering"; fi
 
+# Test tiers (pytest markers, pyproject.toml): `make test` the fast tier (configs, the harness, analysis, records,
+# bad inputs, one tiny real run; a few minutes), `make test-integration` the tiny real runs of every agent, resume,
+# determinism, viewer, campaign, tune and GPU window, `make test-system` the offline bundle, LaTeX, Slurm and
+# PostgreSQL; `make test-all` all three. PYTEST_ARGS (e.g. --durations=25) goes to every pytest call.
+PYTEST_ARGS ?=
+.PHONY: test-integration test-system test-all
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not integration and not system" $(PYTEST_ARGS)
+
+test-integration: $(STAMP)
+	$(PY) -m pytest -q -m integration $(PYTEST_ARGS)
+
+test-system: $(STAMP)
+	$(PY) -m pytest -q -m system $(PYTEST_ARGS)
+	@$(MAKE) --no-print-directory test-cluster
+
+test-all: test test-integration test-system
 
 # The cluster path on real engines: a one-node Slurm cluster (munge, slurmctld, slurmd) and a PostgreSQL
 # server, started in a scratch folder by the tests and stopped again (also when a test fails). The Debian
@@ -58,7 +73,7 @@ test-cluster: $(STAMP)
 	@$(MAKE) --no-print-directory cluster-deps; rc=$$?; \
 	if [ $$rc = 3 ]; then echo "SKIPPED: make test-cluster (Slurm/PostgreSQL not installable here)"; exit 0; fi; \
 	[ $$rc = 0 ] || exit $$rc; \
-	CCFDM_CLUSTER_TESTS=1 $(PY) -m pytest -q tests/sweeps/cluster
+	CCFDM_CLUSTER_TESTS=1 $(PY) -m pytest -q tests/sweeps/cluster $(PYTEST_ARGS)
 
 # A real short run of a pixel agent: sac_pixel on cartpole_swingup under the tiny profile (batch 8, 56-pixel
 # frames), 12k env steps. It lands outside results/runs/ so that it never enters the table or the curves.

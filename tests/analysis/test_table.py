@@ -185,6 +185,7 @@ def test_module_entry_point_and_no_torch(tmp_path, fixture_runs, repo):
     assert (out / "table.md").is_file() and "wrote" in proc.stdout
 
 
+@pytest.mark.system
 @pytest.mark.skipif(__import__("shutil").which("pdflatex") is None,
                     reason="no pdflatex (apt-get install texlive-latex-base texlive-latex-recommended)")
 def test_latex_tables_compile_within_the_page_width(tmp_path, fixture_runs):

@@ -69,7 +69,7 @@ def test_cheetah_learning_rate_exception():
     assert compose(["agent=curl", "task=walker_walk"]).agent.critic_lr == pytest.approx(1e-3)
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 @pytest.mark.parametrize("agent", ["rad", "curl", "drq", "ccfdm", "ccfdm_code"])
 def test_each_agent_trains_end_to_end_on_real_dm_control(tmp_path, tiny_cfg, agent):
     from ccfdm.train import run

@@ -74,7 +74,7 @@ def run_pinned(agent: str, tmp: Path) -> dict:
             "parameters": digest(params)}
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 @pytest.mark.parametrize("agent", AGENTS)
 def test_agent_computes_what_it_computed_when_the_values_were_committed(agent, tmp_path):
     committed = json.loads(VALUES.read_text()).get(cpu_platform(), {}).get(agent)

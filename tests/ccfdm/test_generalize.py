@@ -81,7 +81,7 @@ def finished_run(tmp_path_factory, request):
     return run_dir
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_clean_returns_what_the_standard_evaluation_returned(finished_run):
     assert main([str(finished_run), "--settings", "clean,color_hard"]) == 0
     rows = list(csv.DictReader(open(finished_run / "generalization.csv")))
@@ -97,7 +97,7 @@ def test_clean_returns_what_the_standard_evaluation_returned(finished_run):
     assert meta["suite_version"] == 1 and meta["settings"]["color_hard"]["color"] == 0.3 and meta["commit"]
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_bad_input_is_one_line(finished_run, tmp_path, capsys):
     assert main([str(finished_run), "--settings", "colour_hard"]) == 2
     assert "unknown setting 'colour_hard'" in capsys.readouterr().err

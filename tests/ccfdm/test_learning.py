@@ -70,7 +70,7 @@ def test_critic_fits_rewards_on_real_frames(real_batch):
     assert last < 0.5 * first, "with discount 0 the critic regresses the reward; its loss must fall"
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_sac_state_learns_cartpole_swingup_within_10k_env_steps(tmp_path):
     """The whole loop learns: SAC-state on cartpole_swingup, 1000 warm-up + 250 update steps (10k env
     steps at action repeat 8), on one CPU thread (the result depends on the thread count: 102 with two

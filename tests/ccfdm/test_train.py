@@ -23,7 +23,7 @@ def read_eval(run_dir):
         return list(csv.DictReader(f))
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_short_real_run_writes_all_records(tmp_path, tiny_cfg):
     run_dir = tmp_path / "run"
     record = run(tiny_cfg(run_dir, env_steps=2000))
@@ -50,7 +50,7 @@ def test_short_real_run_writes_all_records(tmp_path, tiny_cfg):
     assert (run_dir / "eval.csv").read_bytes() == before
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_state_agent_runs(tmp_path, tiny_cfg):
     run(tiny_cfg(tmp_path / "state", agent="sac_state"))
     assert json.loads((tmp_path / "state" / "meta.json").read_text())["status"] == "finished"
@@ -75,7 +75,7 @@ def launch(run_dir):
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     reference, killed = tmp_path / "reference", tmp_path / "killed"
     ref = launch(reference)
@@ -166,7 +166,7 @@ def test_task_without_protocol_action_repeat_asks_for_one(tmp_path, tiny_cfg):
         validate(tiny_cfg(tmp_path, "task=hopper_hop"))
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_other_dm_control_task_by_name(tmp_path, tiny_cfg):
     run(tiny_cfg(tmp_path / "hop", "task=hopper_stand", "action_repeat=4", agent="sac_state"))
     meta = json.loads((tmp_path / "hop" / "meta.json").read_text())
@@ -197,7 +197,7 @@ def test_different_config_in_an_existing_run_dir_is_refused(tmp_path, tiny_cfg):
         run(tiny_cfg(tmp_path / "taken"))
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, tiny_cfg, monkeypatch):
     from ccfdm.harness.sac import SACAgent
 
@@ -258,7 +258,7 @@ def test_corrupt_meta_or_eval_csv_names_the_file(tmp_path, tiny_cfg):
         CSVLog(csv_path).truncate_after(1000)
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_path):
     from tests.tiny_configs import make_tiny_cfg
 
@@ -321,7 +321,7 @@ def test_a_budget_without_updates_says_so(tmp_path, tiny_cfg, capsys):
     assert warnings_for(tiny_cfg(tmp_path / "r")) == []
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_a_stop_file_checkpoints_at_the_episode_end_and_the_run_resumes_to_the_same_end(tmp_path, tiny_cfg):
     from ccfdm.train import RunStopped
 

@@ -114,7 +114,7 @@ def test_runs_committed_in_results_already_are_not_trained_again(tmp_path, monke
     assert rows["cartpole_swingup/rad/1k/seed1"] == ["queued"]
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records(tmp_path, capsys):
     store, results = tmp_path / "store", tmp_path / "results_runs"
     args = ["--store", str(store), "--methods", "sac_pixel", "--seeds", "1", "--budget", "1000",
@@ -204,7 +204,7 @@ def test_cores_in_use_tells_the_campaigns_processes_from_the_others():
     assert campaign.cores_in_use(worker.pid) is None  # the worker is gone
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits(tmp_path, capsys):
     store = tmp_path / "store"
     selection = {"overrides": ["profile=tiny"], "methods": ["sac_pixel"], "seeds": [1], "budget": 4000}

@@ -65,7 +65,7 @@ def image_python(cache: Path) -> Path:
     return python
 
 
-@pytest.mark.slow
+@pytest.mark.system
 @pytest.mark.skipif(not PYTHON312.exists(), reason=f"no Python 3.12 at {PYTHON312}")
 def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     try:

@@ -14,7 +14,7 @@ from sweeps.gpu_window import ARCHIVE_MAX_BYTES, WindowError, pack, preflight, w
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_tiny_window_end_to_end_then_import(tmp_path):
     out, work, runs = tmp_path / "out", tmp_path / "work", tmp_path / "runs"
     proc = subprocess.run([sys.executable, "-m", "sweeps.gpu_window", "--minutes", "3", "--out", str(out), "--tiny",

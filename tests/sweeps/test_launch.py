@@ -25,7 +25,7 @@ def snapshot(root: Path) -> dict:
     return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_relaunch_of_a_finished_sweep_trains_nothing(tmp_path, capsys):
     # first launch: two runs, two at a time (joblib launcher)
     assert main(tiny_args(tmp_path, "--jobs", "2")) == 0
@@ -48,7 +48,7 @@ def test_relaunch_of_a_finished_sweep_trains_nothing(tmp_path, capsys):
     assert "new 1" in out and "recorded" in out
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_interrupted_run_resumes_and_completes(tmp_path, capsys):
     from ccfdm.train import run
     from sweeps.common import compose_run

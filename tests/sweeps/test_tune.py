@@ -21,7 +21,7 @@ def load(study_dir, name):
     return optuna.load_study(study_name=name, storage=storage)
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_tiny_study_prunes_resumes_and_retries(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
     sd = tmp_path / "study"
@@ -71,7 +71,7 @@ def test_tiny_study_prunes_resumes_and_retries(tmp_path, monkeypatch, capsys):
     assert best["best"]["number"] in (0, 1, 4) and best["states"]["COMPLETE"] == 3
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_two_workers_never_share_a_trial(tmp_path, monkeypatch):
     monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)
     sd = tmp_path / "study"
@@ -137,7 +137,7 @@ def test_ccfdm_search_space_composes():
     assert tune.PARAMS["C"][0] == "agent.intrinsic_weight" and tune.PARAMS["gamma"][0] == "agent.intrinsic_decay"
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_tune_ccfdm_smoke(tmp_path, capsys):
     """`make tune TRIALS=2 SMOKE=1` (here shortened to 400 env steps): two tiny CCFDM trials, pruning on."""
     sd = tmp_path / "study"

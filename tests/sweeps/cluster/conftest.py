@@ -1,7 +1,8 @@
 """The cluster tests run against real services, started once per session and always stopped again.
 
-They run only under `make test-cluster` (which installs the services when missing and sets
-CCFDM_CLUSTER_TESTS=1); a plain `make test` skips them, saying how to run them.
+They belong to the system tier and run only under `make test-cluster` (part of `make test-system`, which
+installs the services when missing and sets CCFDM_CLUSTER_TESTS=1); elsewhere they are skipped, saying how
+to run them.
 """
 
 import os
@@ -19,12 +20,12 @@ ENABLED = os.environ.get("CCFDM_CLUSTER_TESTS") == "1"
 
 def pytest_collection_modifyitems(config, items):
     here = Path(__file__).parent
-    if ENABLED:
-        return
     skip = pytest.mark.skip(reason="cluster tests start Slurm and PostgreSQL: run them with `make test-cluster`")
     for item in items:
         if here in Path(item.fspath).parents:
-            item.add_marker(skip)
+            item.add_marker(pytest.mark.system)  # the system tier (make test-system)
+            if not ENABLED:
+                item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")
