@@ -9,7 +9,7 @@ The five modules of the paper (Section IV, Fig. 2, Algorithm 1):
 
 Relative to the SAC core: an auxiliary InfoNCE loss (Eq. 6) between q' = g(q, h(a)) and the keys
 k' = f_k(o'), and a curiosity reward (Eq. 9) added to the reward of the TD target only
-(evaluation and logged returns stay extrinsic). Two presets (README "CCFDM presets"):
+(evaluation and logged returns stay extrinsic). Two presets (docs/presets.md):
 `ccfdm` follows the paper, `ccfdm_code` the official code (thanhkaist/CCFDM1).
 
 The no-FDM ablation (`fdm=false`) has no h and g at all, hence no prediction error and no curiosity (the

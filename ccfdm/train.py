@@ -1,6 +1,6 @@
 """The training loop: `python -m ccfdm.train agent=<name> task=<task> seed=<n> env_steps=<budget> run_dir=<path>`.
 
-Protocol (README "Protocol"): budgets and evaluations count env (physics) steps = agent steps x
+Protocol (docs/protocol.md): budgets and evaluations count env (physics) steps = agent steps x
 action repeat; warm-up of `warmup_agent_steps` uniform random actions without updates, then one
 update per agent step; evaluation on a grid of env steps that hits 100k and 500k exactly
 (10 episodes, deterministic policy, centre crop, extrinsic return, a separate environment).

@@ -10,12 +10,12 @@ defaults:
 task: cartpole_swingup
 seed: 1
 env_steps: 100000            # training budget in env steps (100k / 500k in the paper's Table 1)
-action_repeat: ${protocol_action_repeat:${task}}   # the protocol's per-task value (README); override allowed
+action_repeat: ${protocol_action_repeat:${task}}   # the protocol's per-task value (docs/protocol.md); override allowed
 ablation: null               # a label suffix for ablation runs: method = <agent.name>+<ablation>
 run_dir: results/runs/${task}/${method_label:${agent.name},${ablation},${compute.precision}}/seed${seed}-${now:%Y%m%d-%H%M%S}
 device: auto                 # auto: cuda if available, else cpu
 
-compute:                     # how the conv trunk runs (README "Speed"); meta.json records the choice
+compute:                     # how the conv trunk runs (docs/tools.md "Speed"); meta.json records the choice
   conv_chunk: auto           # samples per conv pass: auto = measured on this device (cached); 0 = the whole batch
   channels_last: auto        # auto = measured | true | false (NHWC activations and kernels)
   precision: fp32            # fp32 | bf16 (autocast of the conv passes: a different experiment, "+bf16" in the method label)

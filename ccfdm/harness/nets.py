@@ -1,4 +1,4 @@
-"""The CURL / RAD / CCFDM networks (SAC-AE lineage), see README "Protocol".
+"""The CURL / RAD / CCFDM networks (SAC-AE lineage), see docs/protocol.md.
 
 - ConvTrunk: obs/255 -> conv3x3(32, stride 2) -> 3 x conv3x3(32, stride 1), ReLU after each
   (84 -> 41 -> 39 -> 37 -> 35; 39,200 features). Shared by critic and actor (tied weights).

@@ -1,4 +1,4 @@
-"""The benchmark protocol as the published methods ran it (see README, "Protocol").
+"""The benchmark protocol as the published methods ran it (docs/protocol.md).
 
 One place for the per-task facts: action repeat (CURL / RAD / CCFDM / DrQ settings) and the
 six tasks of the CCFDM paper's Table 1; the evaluation episode loop.

@@ -41,7 +41,7 @@ from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Ide
                                 soft_update, weight_init)
 from ccfdm.harness.replay import Batch
 
-# The order of the steps of one update (module docstring); the conv passes each costs are in the README.
+# The order of the steps of one update (module docstring); the conv passes each costs are in docs/presets.md.
 SCHEDULES = ("code", "aux_first", "merged")
 
 

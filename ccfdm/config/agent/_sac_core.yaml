@@ -1,4 +1,4 @@
-# The SAC core's constants (CURL / CCFDM code, README "Protocol"). Agents include this file and
+# The SAC core's constants (CURL / CCFDM code, docs/protocol.md). Agents include this file and
 # change only what their paper changes.
 _target_: ccfdm.harness.sac.SACAgent
 name: sac_core  # agents override it

@@ -1,4 +1,4 @@
-# CCFDM as the paper describes it (Nguyen et al. 2021, Sec. IV-V): README "CCFDM presets".
+# CCFDM as the paper describes it (Nguyen et al. 2021, Sec. IV-V): docs/presets.md.
 defaults:
   - _sac_core
   - _self_

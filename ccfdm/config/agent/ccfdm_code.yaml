@@ -1,5 +1,5 @@
 # CCFDM as the official code runs it (thanhkaist/CCFDM1, curl_sac_e2e_curiosity.py and its
-# scripts): README "CCFDM presets". Sequential optimizer steps in the code's order.
+# scripts): docs/presets.md. Sequential optimizer steps in the code's order.
 defaults:
   - _sac_core
   - _self_

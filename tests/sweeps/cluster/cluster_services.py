@@ -261,7 +261,7 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-if __name__ == "__main__":  # start both by hand, e.g. to try the README's commands; Ctrl-C (or SIGTERM) stops them
+if __name__ == "__main__":  # start both by hand, e.g. to try the commands of docs/sweeps.md; Ctrl-C (or SIGTERM) stops them
     scratch = Path(sys.argv[1] if len(sys.argv) > 1 else "/tmp/ccfdm-cluster")
     signal.signal(signal.SIGTERM, _interrupt)
     try:

@@ -18,7 +18,7 @@ TINY = {"profile": "tiny", "agent.hidden_dim": 64, "train.checkpoint_every_env_s
 
 
 def slurm_launch_args(tmp_path: Path, partition: str, seeds: str, budget: int, **launcher) -> list[str]:
-    """The command line of `python -m sweeps.launch` under test (the README shows the same)."""
+    """The command line of `python -m sweeps.launch` under test (docs/sweeps.md shows the same)."""
     sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
     launcher = {"partition": partition, "gpus_per_node": 0, "cpus_per_task": 1, "mem_gb": 2, **launcher}
     return ["paper_grid", "--methods", "sac_state", "--tasks", "cartpole_swingup", "--seeds", seeds,

@@ -20,7 +20,7 @@ TRIALS, BUDGET = 2, 2000  # smoke runs: evaluations and checkpoints every 1000 e
 
 
 def tune_command(url: str, study_dir: Path, worker_id: int) -> list[str]:
-    """`make tune STORAGE=<url> SMOKE=1 ...` as each machine would run it (the README shows the same)."""
+    """`make tune STORAGE=<url> SMOKE=1 ...` as each machine would run it (docs/sweeps.md shows the same)."""
     return [sys.executable, "-m", "sweeps.tune", "--smoke", "--trials", str(TRIALS), "--budget", str(BUDGET),
             "--pruner", "none", "--storage", url, "--study-dir", str(study_dir), "--study-name", "shared",
             "--worker-id", str(worker_id), "--heartbeat", "1", "--grace-period", "5"]
