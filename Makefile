@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==$(TORCH_VERSION)"
-	$(PY) -m pip install -q -c $(LOCK) -e ".[test,postgres]"
+	$(PY) -m pip install -q -c $(LOCK) -e ".[test,postgres,tensorboard]"
 	touch $(STAMP)
 
 .PHONY: lock
@@ -184,6 +184,19 @@ campaign-harvest: $(STAMP)
 	$(call CAMPAIGN,harvest)
 	@$(MAKE) --no-print-directory table curves
 # ---- end campaign ----
+
+# ---- TensorBoard ----
+# make board-events [RUNS=results/runs]   events for finished and committed runs from their CSV records
+# make board [RUNS=results/runs] [PORT=6006]   TensorBoard over the runs on localhost (prints the address)
+RUNS ?= results/runs
+PORT ?= 6006
+.PHONY: board board-events
+board-events: $(STAMP)
+	$(PY) -m ccfdm.board events '$(RUNS)'
+
+board: $(STAMP)
+	$(PY) -m ccfdm.board serve '$(RUNS)' --port $(PORT)
+# ---- end TensorBoard ----
 
 # ---- view ----
 # make view RUN=<run_dir> [CHECKPOINT=path] [EPISODES=n] [MAX_STEPS=n] [NAME=name] [VIEW_ARGS="--spawn"|"--serve"]

@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from tqdm import tqdm
 
+from ccfdm.harness import board as board_lib
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.cfg import ConfigError
@@ -133,6 +134,7 @@ class Trainer:
         self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
         self.last_checkpoint_step = -1
         self.segments: list[dict] = []  # meta.json "segments": commit, host and env-step span of each launch
+        self.board = board_lib.Board(self.record.dir, self.resolved, enabled=False)  # train() opens the real one
 
     # ---- run directory -------------------------------------------------------------------------
     def _check_run_dir(self) -> None:
@@ -158,12 +160,14 @@ class Trainer:
         if rerun_rng is not None:  # train.rerun_eval: the first episode again, into <run_dir>/rerun/ (ccfdm.view)
             record_training_eval(self, rerun_rng)
         self.last_eval = float(np.mean(returns))
-        self.record.eval.write({
+        row = {
             "env_step": self.env_step, "agent_step": self.agent_step,
             "mean_return": f"{self.last_eval:.4f}", "std_return": f"{np.std(returns):.4f}",
             "episode_returns": ";".join(f"{r:.4f}" for r in returns),
             "wall_time_s": f"{self.wall_time():.1f}",
-        })
+        }
+        self.record.eval.write(row)
+        self.board.eval_row(row)
         if self.on_eval is not None:
             self.on_eval(self.env_step, self.last_eval)
 
@@ -189,6 +193,7 @@ class Trainer:
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
         self.last_checkpoint_step = self.env_step
+        self.board.flush()
         if self.segments:
             self.segments[-1].update(end=now_iso(), env_steps=[self.segments[-1]["env_steps"][0], self.env_step])
             self.record.write_meta(segments=self.segments)
@@ -233,6 +238,7 @@ class Trainer:
                "episode": self.episode, "episode_return": self.last_train_return, "steps_per_s": round(steps_per_s, 2)}
         row.update(means)  # the means over the updates since the previous row
         self.record.train.write(row)
+        self.board.train_row(row)
 
     def train(self, resumed: bool | None = None) -> RunRecord:
         """Train to the budget; `resumed`: whether restore() already loaded the checkpoint (None: do it now)."""
@@ -264,6 +270,9 @@ class Trainer:
             speed_levers=self.speed_levers,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
         )
+        # TensorBoard events: rebuilt from the CSVs as the checkpoint left them, then written live
+        self.board = board_lib.rebuild(self.record.dir, self.resolved, enabled=bool(tc.get("tensorboard", True)),
+                                       say=lambda note: print(note, file=sys.stderr))
         self.t_start = time.time()
         if not resumed:
             if tc.eval_at_start:
@@ -315,6 +324,7 @@ class Trainer:
             self.checkpoint()
         self.record.write_meta(status="finished", end_time=now_iso(), wall_time_s=round(self.wall_time(), 1),
                                final_eval=self.last_eval)
+        self.board.close()
         return self.record
 
     def _gl_renderer(self) -> str | None:
@@ -354,6 +364,7 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
     except RunFailed:
         raise
     except BaseException as exc:
+        trainer.board.close()  # what it holds past the checkpoint is rebuilt from the CSVs on resume
         if trainer.record.exists() and trainer.record.meta.get("status") == "running":
             status = ("pruned" if isinstance(exc, RunPruned) else
                       "interrupted" if isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) else "failed")

@@ -60,6 +60,7 @@ NOT_IN_WINDOW = {
     "psutil": "sweeps.campaign status (make campaign-status)",
     "sqlalchemy": "sweeps.tune (make tune with an RDB storage; Optuna's own dependency)",
     "rerun-sdk": "ccfdm.view (make view, train.rerun_eval)",
+    "tensorboard": "ccfdm.harness.board (optional: a window's runs write no events; make board-events adds them)",
     "hydra-joblib-launcher": "make sweep with hydra/launcher=joblib",
     "hydra-submitit-launcher": "make sweep with hydra/launcher=slurm",
 }

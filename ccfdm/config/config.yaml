@@ -43,6 +43,7 @@ train:
   log_every_updates: 250
   progress: true
   rerun_eval: false          # record the first episode of each evaluation to <run_dir>/rerun/ (ccfdm.view)
+  tensorboard: true          # TensorBoard scalars and hparams in <run_dir>/tensorboard/ (needs the tensorboard extra)
 
 hydra:
   help:                      # the agents of the registry (ccfdm.harness.cfg.agent_names), not the core file they include

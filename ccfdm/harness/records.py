@@ -8,6 +8,7 @@ need torch, are ccfdm.harness.checkpoints).
     <run_dir>/eval.csv             env_step, agent_step, mean_return, std_return, episode_returns, wall_time_s
     <run_dir>/train.csv            losses, temperature, entropy, steps/s, and what an agent adds
     <run_dir>/checkpoints/         latest.pt + replay chunks (git-ignored; large)
+    <run_dir>/tensorboard/         TensorBoard events, a view of the CSVs (git-ignored; ccfdm.harness.board)
 
 The small records are what gets committed to results/; checkpoints are not.
 """
@@ -41,7 +42,8 @@ STATUSES = ("running", "finished", "failed", "pruned", "interrupted")  # meta.js
 EVAL_FIELDS = ["env_step", "agent_step", "mean_return", "std_return", "episode_returns", "wall_time_s"]
 NUMERIC_EVAL_FIELDS = ("env_step", "agent_step", "mean_return", "std_return", "wall_time_s")
 # Keys that may differ between two launches of the same run without changing what it computes.
-BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "optuna",
+BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "train.tensorboard",
+                    "optuna",
                     "compute.tf32", "compute.compile", "compute.threads")
 
 
