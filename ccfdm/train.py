@@ -73,6 +73,15 @@ class MetricWindow:
             self.sums[name] = self.sums[name] + value if name in self.sums else value.clone()
             self.counts[name] = self.counts.get(name, 0) + 1
 
+    def state_dict(self) -> dict:
+        """The partial sums of the row being summed, for checkpoints: a resumed run's next row then averages the
+        same updates as an uninterrupted run's."""
+        return {"sums": {n: v.detach().cpu() for n, v in self.sums.items()}, "counts": dict(self.counts)}
+
+    def load_state_dict(self, state: dict, device) -> None:
+        self.sums = {n: v.to(device) for n, v in state["sums"].items()}
+        self.counts = dict(state["counts"])
+
     def means(self, reset: bool = True) -> dict[str, float]:
         if not self.sums:
             return {}
@@ -188,6 +197,7 @@ class Trainer:
                 "wall_time": self.wall_time(),
             },
             "rng": global_rng_state(),
+            "metric_window": self.metrics.state_dict(),
             "action_rng": self.action_rng.bit_generator.state,
             "env_rng": [e.rng_state() for e in (self.env, self.eval_env)],
         })
@@ -211,6 +221,8 @@ class Trainer:
         self.last_eval, self.last_train_return = c["last_eval"], c["last_train_return"]
         self.wall_offset = c["wall_time"]
         set_global_rng_state(state["rng"])
+        if "metric_window" in state:  # checkpoints written before it held the window resume with an empty one
+            self.metrics.load_state_dict(state["metric_window"], self.device)
         self.action_rng.bit_generator.state = state["action_rng"]
         for env, s in zip((self.env, self.eval_env), state["env_rng"]):
             env.set_rng_state(s)

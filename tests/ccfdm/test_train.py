@@ -102,6 +102,11 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     a, b = read_eval(reference), read_eval(killed)
     assert [int(r["env_step"]) for r in b] == [0, 1000, 2000, 3000], "each eval step exactly once"
     assert [r["episode_returns"] for r in a] == [r["episode_returns"] for r in b]
+    # train.csv too: the logging window's partial sums are in the checkpoint, so the first row after the resume
+    # averages the same updates as the uninterrupted run's (timing columns aside)
+    rows = [list(csv.DictReader(open(d / "train.csv"))) for d in (reference, killed)]
+    untimed = [[{k: v for k, v in r.items() if k != "steps_per_s"} for r in rs] for rs in rows]
+    assert untimed[0] == untimed[1]
 
 
 @pytest.mark.parametrize("override, field", [
