@@ -115,7 +115,7 @@ check-results: $(STAMP)
 # torch is left out (GPU nodes bring their own); add it with WHEEL_EXTRA=torch==$(TORCH_VERSION).
 WHEEL_PYTHON ?= 3.12
 wheelhouse: $(STAMP)
-	$(PY) -m sweeps.wheelhouse --python $(WHEEL_PYTHON) --out wheelhouse/py$(WHEEL_PYTHON) $(if $(WHEEL_EXTRA),--with $(WHEEL_EXTRA))
+	$(PY) -m sweeps.operations.wheelhouse --python $(WHEEL_PYTHON) --out wheelhouse/py$(WHEEL_PYTHON) $(if $(WHEEL_EXTRA),--with $(WHEEL_EXTRA))
 
 clean-venv:
 	rm -rf $(VENV)
@@ -125,16 +125,16 @@ clean-venv:
 #                      Python 3.12 wheels of what a CUDA torch image lacks, the GL loader debs, setup.sh; prints its path last
 # make gpu-window MINUTES=8 OUT=<dir> [TINY=1] [DEVICE=cuda:0] [WORK=<scratch dir>]
 #                      preflight, bench, as many runs at once as the bench found fastest until the deadline, records
-#                      packed into OUT (<= 8 files); then, here: python -m sweeps.import_records OUT/records-*.tar.gz
+#                      packed into OUT (<= 8 files); then, here: python -m sweeps.operations.import_records OUT/records-*.tar.gz
 .PHONY: device-bundle gpu-window
 device-bundle: $(STAMP)
-	@$(PY) -m sweeps.device_bundle --out device-bundle
+	@$(PY) -m sweeps.operations.device_bundle --out device-bundle
 
 # The machine of a window has no .venv: there, the image's python3 with the bundle on PYTHONPATH (setup.sh).
 WINDOW_PYTHON ?= $(if $(wildcard $(PY)),$(PY),python3)
 gpu-window:
 	@test -n "$(MINUTES)" -a -n "$(OUT)" || { echo "usage: make gpu-window MINUTES=<n> OUT=<dir> [TINY=1] [DEVICE=cuda:0] [WORK=dir]" >&2; exit 2; }
-	$(WINDOW_PYTHON) -m sweeps.gpu_window --minutes $(MINUTES) --out '$(OUT)' $(if $(TINY),--tiny) \
+	$(WINDOW_PYTHON) -m sweeps.operations.gpu_window --minutes $(MINUTES) --out '$(OUT)' $(if $(TINY),--tiny) \
 		$(if $(DEVICE),--device $(DEVICE)) $(if $(WORK),--work '$(WORK)')
 
 # ---- sweeps ----
@@ -169,7 +169,7 @@ tune: $(STAMP)
 # make campaign-stop [STORE=dir]    the running run checkpoints at its next episode end, then the worker exits
 # make campaign-harvest [STORE=dir] copy finished runs' records into results/runs, then table and curves
 .PHONY: campaign campaign-status campaign-stop campaign-harvest
-CAMPAIGN = $(PY) -m sweeps.campaign $(1) $(if $(STORE),--store '$(STORE)')
+CAMPAIGN = $(PY) -m sweeps.operations.campaign $(1) $(if $(STORE),--store '$(STORE)')
 campaign: $(STAMP)
 	@$(MAKE) --no-print-directory campaign-harvest
 	$(call CAMPAIGN,start)

@@ -1,6 +1,6 @@
 # The CPU results campaign: cartpole_swingup at 100k env steps, the pixel agents a 2-core machine can
 # afford (the paper preset at batch 128 as the batch-size ablation's cell; the official code's preset for
-# the other ablations), trained in the background by `make campaign` (python -m sweeps.campaign).
+# the other ablations), trained in the background by `make campaign` (python -m sweeps.operations.campaign).
 # Runs live in the campaign's store outside the checkout; finished runs are harvested into results/runs.
 defaults:
   - _common
@@ -12,7 +12,8 @@ sweep:
             ccfdm_code+no_curiosity, ccfdm_code+no_fdm, ccfdm_code+similarity_dot]
   seeds: [1, 2, 3]
   budget: 100000
-campaign:
+queue:                       # the queue of a tool, not a sweep: `make campaign` trains it, `make sweep` does not offer it
+  tool: sweeps.operations.campaign
   # Two runs at one thread each finish more env steps per hour on this machine's 2 cores than one run at two
   # (docs/campaign.md "Two runs at once"). A run's thread count is recorded and kept on resume.
   workers: 2

@@ -1,4 +1,4 @@
-# The queue of a GPU window (python -m sweeps.gpu_window, make gpu-window), in table order: the paper's
+# The queue of a GPU window (python -m sweeps.operations.gpu_window, make gpu-window), in table order: the paper's
 # tasks one after another (cartpole_swingup first) at 100k env steps, seeds 1-5 of each pixel method in turn.
 defaults:
   - _common
@@ -9,3 +9,5 @@ sweep:
   tasks: [cartpole_swingup, reacher_easy, cheetah_run, ball_in_cup_catch, finger_spin, walker_walk]
   methods: [ccfdm, curl, rad, drq, sac_pixel, ccfdm_code]
   budget: 100000
+queue:                       # the queue of a tool, not a sweep: `make gpu-window` trains it, `make sweep` does not offer it
+  tool: sweeps.operations.gpu_window

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import HydraException
@@ -26,14 +28,26 @@ from sweeps.common import (
 )
 
 
-def sweep_names() -> list[str]:
+def spec_names() -> list[str]:
+    """Every spec in sweeps/ (files starting with `_` are shared parts): the sweeps and the tools' queues."""
     return sorted(p.stem for p in SWEEPS_DIR.glob("*.yaml") if not p.stem.startswith("_"))
+
+
+def queue_tool(name: str) -> str | None:
+    """The tool whose queue spec `name` is (its top-level `queue.tool`), or None for a sweep."""
+    spec = yaml.safe_load((SWEEPS_DIR / f"{name}.yaml").read_text()) or {}
+    return (spec.get("queue") or {}).get("tool")
+
+
+def sweep_names() -> list[str]:
+    """The specs `make sweep` offers: those that are no tool's queue (cpu_campaign, gpu_window)."""
+    return [n for n in spec_names() if queue_tool(n) is None]
 
 
 def load_sweep_config(name: str, hydra_overrides: list[str] | None = None) -> DictConfig:
     """The sweep's Hydra config (as `python -m sweeps.job --config-name <name>` composes it), with
     the hydra node, so launcher overrides are checked too."""
-    if name not in sweep_names():
+    if name not in spec_names():
         raise ValueError(f"sweep: unknown sweep {name!r}; valid sweeps: {', '.join(sweep_names())}")
     GlobalHydra.instance().clear()
     try:

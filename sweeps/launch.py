@@ -32,7 +32,7 @@ from omegaconf import OmegaConf
 from ccfdm.harness.protocol import action_repeat_for
 from ccfdm.train import Trainer
 from sweeps.common import compose_run, ignore_dir, parse_budget, parse_list, parse_seeds
-from sweeps.grid import Cell, Plan, expand, load_spec, make_plan, sweep_names
+from sweeps.grid import Cell, Plan, expand, load_spec, make_plan, queue_tool, spec_names, sweep_names
 
 
 def parse_args(argv=None):
@@ -228,6 +228,10 @@ def main(argv=None) -> int:
             return 2
         if args.jobs > 1 and not any(o.startswith("hydra/launcher=") for o in hydra_overrides):
             hydra_overrides += ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}"]
+    if args.sweep in spec_names() and (tool := queue_tool(args.sweep)):
+        print(f"error: sweep: {args.sweep} is the queue of {tool}, not a sweep; valid sweeps: "
+              f"{', '.join(sweep_names())}", file=sys.stderr)
+        return 2
     try:
         spec = load_spec(
             args.sweep, hydra_overrides,

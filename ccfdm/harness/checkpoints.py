@@ -3,25 +3,35 @@ evaluation (view, generalize) with its config and checkpoint checked against eac
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
 
 from ccfdm.harness import cfg as config_lib
-from ccfdm.harness.records import CHECKPOINT_DIR, CHECKPOINT_NAME, FINAL_AGENT_NAME, RunRecord, config_fingerprint
+from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, FINAL_AGENT_NAME, RunRecord, atomic_write,
+                                   config_fingerprint)
 
 
 def save_checkpoint(record: RunRecord, state: dict) -> None:
-    """torch.save to a temporary file, fsync, then rename: a kill leaves the old or the new one."""
+    """torch.save, atomically: a kill leaves the old checkpoint or the new one."""
     record.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-    tmp = record.checkpoint_path.with_name("latest.pt.tmp")
-    with open(tmp, "wb") as f:
-        torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, record.checkpoint_path)
+    atomic_write(record.checkpoint_path, lambda f: torch.save(state, f))
+
+
+def save_final_agent(run_dir: Path) -> Path | None:
+    """A finished run's networks as `final_agent.pt` (no optimizers, no replay), from its last checkpoint, for
+    later evaluations (`load_run` reads it where the training checkpoint is gone). None if there is nothing to
+    keep (no checkpoint) or it exists already."""
+    run_dir = Path(run_dir)
+    latest, final = run_dir / CHECKPOINT_DIR / CHECKPOINT_NAME, run_dir / FINAL_AGENT_NAME
+    if final.exists() or not latest.exists():
+        return None
+    state = torch.load(latest, map_location="cpu", weights_only=False)
+    agent = {k: v for k, v in state["agent"].items() if k != "optimizers"}
+    networks = {"fingerprint": state["fingerprint"], "agent": agent, "env_step": state["counters"]["env_step"]}
+    atomic_write(final, lambda f: torch.save(networks, f))
+    return final
 
 
 def load_checkpoint(record: RunRecord, map_location=None) -> dict:

@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from ccfdm.harness.nets import ConvCompute, ConvTrunk
+from ccfdm.harness.records import atomic_write
 
 PRECISIONS = ("fp32", "bf16")
 CHUNK_CANDIDATES = (256, 128, 64)  # samples per pass tried below the batch size (0 = the whole batch)
@@ -132,9 +133,8 @@ def resolve(setting, trunk, batch_size: int, device: torch.device,
         if key not in cache:
             best, times = measure(trunk, batch_size, device)
             cache[key] = {"chunk": best.chunk, "channels_last": best.channels_last, "seconds": times}
-            tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-            tmp.write_text(json.dumps(cache, indent=1, sort_keys=True) + "\n")
-            os.replace(tmp, path)
+            text = json.dumps(cache, indent=1, sort_keys=True) + "\n"
+            atomic_write(path, lambda f: f.write(text.encode()), tmp_name=f"{path.name}.{os.getpid()}.tmp")
     entry = cache[key]
     chosen = ConvCompute(
         chunk=entry["chunk"] if chunk == "auto" else int(chunk),

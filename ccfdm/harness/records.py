@@ -51,13 +51,20 @@ def now_iso() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+def atomic_write(path: Path, write, tmp_name: str | None = None) -> None:
+    """The one atomic write of the suite: `write(f)` into a temporary file beside `path`, fsync, rename. A kill
+    leaves the old file or the new one, never a part. `tmp_name`: another temporary name (writers that may run at
+    once, or a suffix a library insists on)."""
+    tmp = path.with_name(tmp_name or path.name + ".tmp")
     with open(tmp, "wb") as f:
-        f.write(data)
+        write(f)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    atomic_write(path, lambda f: f.write(data))
 
 
 def atomic_write_text(path: Path, text: str) -> None:

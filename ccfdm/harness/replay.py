@@ -26,6 +26,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from ccfdm.harness.records import atomic_write
+
 _CHUNK = re.compile(r"chunk_(\d{12})_(\d{12})\.npz$")
 
 
@@ -172,19 +174,11 @@ class FrameReplay:
         slots = np.arange(start, self.total) % self.capacity
         sl = torch.from_numpy(slots).to(self.device)
         path = directory / f"chunk_{start:012d}_{self.total:012d}.npz"
-        tmp = path.with_suffix(".tmp.npz")
-        with open(tmp, "wb") as f:  # on disk before the checkpoint that needs it is renamed in
-            np.savez(
-                f,
-                frames=self.frames[sl].cpu().numpy(),
-                actions=self.actions[sl].cpu().numpy(),
-                rewards=self.rewards[sl].cpu().numpy(),
-                discounts=self.discounts[sl].cpu().numpy(),
-                step_in_episode=self.step_in_episode[slots],
-            )
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        arrays = dict(frames=self.frames[sl].cpu().numpy(), actions=self.actions[sl].cpu().numpy(),
+                      rewards=self.rewards[sl].cpu().numpy(), discounts=self.discounts[sl].cpu().numpy(),
+                      step_in_episode=self.step_in_episode[slots])
+        # on disk before the checkpoint that needs it is renamed in
+        atomic_write(path, lambda f: np.savez(f, **arrays), tmp_name=path.with_suffix(".tmp.npz").name)
         self.saved_upto = self.total
         return path
 

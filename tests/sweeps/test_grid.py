@@ -16,7 +16,7 @@ SWEEPS = ["paper_grid", "no_curiosity", "no_fdm", "similarity", "batch_size", "a
 
 
 def test_sweep_names():
-    assert set(SWEEPS) <= set(sweep_names())
+    assert set(sweep_names()) == set(SWEEPS), "make sweep offers the sweeps, not the tools' queues"
     spec = load_spec("paper_grid")
     assert list(spec.sweep.methods) == FINAL_AGENTS
     assert tuple(spec.sweep.tasks) == PAPER_TASKS

@@ -157,7 +157,7 @@ def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypat
 
 def test_recorded_command_lines_are_relative_to_the_project_root():
     from ccfdm.harness.records import portable_argv
-    from sweeps.campaign import ROOT
+    from sweeps.operations.campaign import ROOT
 
     assert portable_argv([f"{ROOT}/sweeps/job.py", f"plan_file={ROOT}/results/sweeps/x/plan.json", "seed=1"]) == \
         ["sweeps/job.py", "plan_file=results/sweeps/x/plan.json", "seed=1"]
@@ -184,3 +184,11 @@ def test_a_slurm_job_whose_run_is_done_ignores_the_time_limit_signal(tmp_path, m
         assert caught == ["USR2"]
     finally:
         signal.signal(signal.SIGUSR2, previous)
+
+
+@pytest.mark.parametrize("queue, tool", [("cpu_campaign", "sweeps.operations.campaign"),
+                                         ("gpu_window", "sweeps.operations.gpu_window")])
+def test_a_tools_queue_is_not_offered_as_a_sweep(queue, tool, capsys):
+    assert main([queue, "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: sweep: {queue} is the queue of {tool}, not a sweep") and err.count("\n") == 1

@@ -1,6 +1,6 @@
 """`make gpu-window MINUTES=8 OUT=<dir>`: one short GPU window turned into finished, recorded runs.
 
-    python -m sweeps.gpu_window --minutes 8 --out <dir> [--device auto] [--tiny] [--work <dir>]
+    python -m sweeps.operations.gpu_window --minutes 8 --out <dir> [--device auto] [--tiny] [--work <dir>]
 
 1. Preflight (seconds): torch, the GPU and its driver, the GL renderer of a real dm_control render (on a
    GPU a software renderer such as llvmpipe stops the window at once, naming the fix), library versions.
@@ -14,7 +14,7 @@
    order would not, a later, shorter one may); at the deadline the rest are stopped (status interrupted).
 4. The finished runs' records (config.yaml, meta.json, eval.csv, train.csv) with the window's provenance,
    paths relative to the project, packed into at most 7 archives of at most 16 MiB each, plus window.json:
-   <out>/records-<k>.tar.gz. `python -m sweeps.import_records <archive>` lands them in results/runs.
+   <out>/records-<k>.tar.gz. `python -m sweeps.operations.import_records <archive>` lands them in results/runs.
 
 `--tiny` is the same path end to end on a CPU in a few minutes: a few thousand env steps per run at small
 batch and frame sizes, device=cpu, the same archive layout (import_records refuses such runs for the table
@@ -46,13 +46,13 @@ from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.cfg import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
-from ccfdm.harness.records import SMALL_RECORDS
+from ccfdm.harness.records import PROJECT_ROOT
 from ccfdm.harness.runtime import library_versions
-from sweeps.campaign import portable
+from sweeps.operations.landing import RESULTS_RUNS, portable_records
 from sweeps.common import compose_run, read_run
 from sweeps.grid import expand, load_spec, make_plan
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = PROJECT_ROOT  # the checkout
 WINDOW_SPEC = "gpu_window"
 CONCURRENCY_LEVELS = (1, 2, 4, 8, 12)
 ARCHIVE_MAX_BYTES = 16 * 2**20
@@ -114,7 +114,7 @@ def preflight(device_name: str, tiny: bool) -> dict:
 
 
 # ---- the queue -------------------------------------------------------------------------------------
-def window_queue(work_runs: Path, tiny: bool, results_runs: Path = ROOT / "results" / "runs"):
+def window_queue(work_runs: Path, tiny: bool, results_runs: Path = RESULTS_RUNS):
     """The window's cells in table order (task, then method, then seed), each with the extra overrides it
     carries beyond the suite's cell; cells finished (or covered by a longer run) in results/runs are dropped."""
     spec = load_spec(WINDOW_SPEC)
@@ -366,19 +366,13 @@ def run_queue(queue, slots: int, cores: list[int], device: str, levers: list[str
 
 # ---- 4. pack ---------------------------------------------------------------------------------------
 def record_files(run_dir: Path, target_rel: str, provenance: dict, work: Path) -> dict[str, bytes]:
-    """The run's records as the project will hold them: paths relative to the project (the scratch folder's,
-    e.g. of the conv-compute cache, named as such), the window's provenance in meta.json."""
-    files = {}
-    for name in SMALL_RECORDS:
-        src = run_dir / name
-        if src.exists():
-            text = portable(src.read_text(), run_dir, target_rel).replace(str(work), "<window scratch>")
-            if name == "meta.json":
-                meta = json.loads(text)
-                meta["window"] = provenance
-                text = json.dumps(meta, indent=2, default=str) + "\n"
-            files[f"{target_rel.removeprefix('results/')}/{name}"] = text.encode()
-    return files
+    """The run's records as the project will hold them (`landing.portable_records`: paths relative to the project,
+    the scratch folder's named as such), the window's provenance in meta.json, keyed by their archive path."""
+    files = portable_records(run_dir, target_rel, scratch=work)
+    meta = json.loads(files["meta.json"])
+    meta["window"] = provenance
+    files["meta.json"] = (json.dumps(meta, indent=2, default=str) + "\n").encode()
+    return {f"{target_rel.removeprefix('results/')}/{name}": data for name, data in files.items()}
 
 
 def _tar_bytes(members: dict[str, bytes]) -> bytes:

@@ -1,12 +1,12 @@
 """The results campaign: a queue of `ccfdm.train` runs trained one at a time in the background, at low
 priority, in a run store outside the checkout, and harvested into `results/runs` when they finish.
 
-    python -m sweeps.campaign start    [--store DIR] [--sweep cpu_campaign]   (make campaign)
-    python -m sweeps.campaign status   [--store DIR]                          (make campaign-status)
-    python -m sweeps.campaign harvest  [--store DIR]                          (make campaign-harvest)
+    python -m sweeps.operations.campaign start    [--store DIR] [--sweep cpu_campaign]   (make campaign)
+    python -m sweeps.operations.campaign status   [--store DIR]                          (make campaign-status)
+    python -m sweeps.operations.campaign harvest  [--store DIR]                          (make campaign-harvest)
 
-The queue is a sweep spec (`sweeps/cpu_campaign.yaml`): its `campaign.order` first, then the other cells seed by
-seed in the order of its methods; `campaign.workers` runs train at once, each new one at `campaign.threads`
+The queue is a sweep spec (`sweeps/cpu_campaign.yaml`): its `queue.order` first, then the other cells seed by
+seed in the order of its methods; `queue.workers` runs train at once, each new one at `queue.threads`
 CPU threads (two one-thread runs finish more env steps per hour on 2 cores than one two-thread run).
 Each run resumes exactly from its last checkpoint (every 10k env steps), so a killed worker, a new
 checkout or a reboot loses at most one checkpoint interval; `start` while a worker runs does nothing and
@@ -33,17 +33,18 @@ import threading
 import time
 from pathlib import Path
 
-import torch
 
 from ccfdm.harness.compute import cache_dir
-from ccfdm.harness.records import (FINAL_AGENT_NAME, SMALL_RECORDS, STOP_NAME, RunRecord, eval_returns, read_meta,
+from ccfdm.harness.checkpoints import save_final_agent
+from ccfdm.harness.records import (CHECKPOINT_DIR, PROJECT_ROOT, STOP_NAME, RunRecord, eval_returns, read_meta,
                                    run_threads)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
+from sweeps.operations.landing import RESULTS_RUNS, land, portable_records
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "results" / "runs"  # where finished runs' records are committed
+ROOT = PROJECT_ROOT  # the checkout
+RESULTS = RESULTS_RUNS
 
 
 def default_store() -> Path:
@@ -54,19 +55,19 @@ def default_store() -> Path:
 
 
 def queue(store: Path, sweep: str, selection: dict):
-    """The campaign's cells in training order: first the spec's `campaign.order` ("<method>/<seed>" entries, the
+    """The campaign's cells in training order: first the spec's `queue.order` ("<method>/<seed>" entries, the
     runs that answer the most), then the others seed by seed in the order of its methods.
     `selection`: overrides (extra ccfdm.train overrides), methods, seeds, budget (None: the spec's)."""
     spec = load_spec(sweep, runs_root=str(store / "runs"), extra_overrides=selection.get("overrides"),
                      methods=selection.get("methods"), seeds=selection.get("seeds"), budget=selection.get("budget"))
     methods = [str(m) for m in spec.sweep.methods]
     cells = expand(spec)
-    head = [str(entry) for entry in (spec.get("campaign") or {}).get("order") or []]
+    head = [str(entry) for entry in (spec.get("queue") or {}).get("order") or []]
     spec_methods = [str(m) for m in load_sweep_config(sweep).sweep.methods]  # before a --methods selection
     for entry in head:
         method, _, seed = entry.rpartition("/")
         if method not in spec_methods or not seed.isdigit():
-            raise ValueError(f"campaign.order: {entry!r} is not <method>/<seed> of a method in sweep.methods")
+            raise ValueError(f"queue.order: {entry!r} is not <method>/<seed> of a method in sweep.methods")
 
     def rank(c: Cell):
         entry = f"{c.method}/{c.seed}"
@@ -79,12 +80,12 @@ def queue(store: Path, sweep: str, selection: dict):
 def settings(sweep: str) -> dict:
     """How the worker trains the queue (the spec's `campaign` section): `workers` runs at once, each new run at
     `threads` CPU threads (compute.threads; a resumed run keeps its own)."""
-    section = load_sweep_config(sweep).get("campaign") or {}
+    section = load_sweep_config(sweep).get("queue") or {}
     workers, threads = section.get("workers", 1), section.get("threads", "auto")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"campaign.workers: must be an integer >= 1, got {workers!r}")
+        raise ValueError(f"queue.workers: must be an integer >= 1, got {workers!r}")
     if threads != "auto" and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
-        raise ValueError(f"campaign.threads: must be auto or an integer >= 1, got {threads!r}")
+        raise ValueError(f"queue.threads: must be auto or an integer >= 1, got {threads!r}")
     return {"workers": workers, "threads": threads}
 
 
@@ -156,7 +157,7 @@ def start(store: Path, sweep: str, selection: dict) -> int:
         path.unlink(missing_ok=True)
     log = open(store / "campaign.log", "ab")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sweeps.campaign", "worker", "--store", str(store)],
+        [sys.executable, "-m", "sweeps.operations.campaign", "worker", "--store", str(store)],
         cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
         preexec_fn=lowest_priority)
     print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
@@ -185,7 +186,7 @@ def priority_of(pid: int) -> str:
 
 
 def worker(store: Path, results: Path = RESULTS) -> int:
-    """Train the queue recorded in the store (the process `start` leaves behind): `campaign.workers` runs at
+    """Train the queue recorded in the store (the process `start` leaves behind): `queue.workers` runs at
     once, each slot taking the next run of the queue when its own ends, skipping runs whose finished records
     are committed in `results` already. A stop (STOP in the store) lets every running run checkpoint and end;
     no slot takes another run."""
@@ -266,16 +267,9 @@ def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -
 
 def finalize(run_dir: Path) -> None:
     """Keep a finished run's networks (final_agent.pt), drop its replay and training checkpoint."""
-    ckpt_dir = run_dir / "checkpoints"
-    latest = ckpt_dir / "latest.pt"
-    if (run_dir / FINAL_AGENT_NAME).exists() or not latest.exists():
+    if save_final_agent(run_dir) is None:
         return
-    state = torch.load(latest, map_location="cpu", weights_only=False)
-    agent = {k: v for k, v in state["agent"].items() if k != "optimizers"}
-    tmp = run_dir / (FINAL_AGENT_NAME + ".tmp")
-    torch.save({"fingerprint": state["fingerprint"], "agent": agent, "env_step": state["counters"]["env_step"]}, tmp)
-    os.replace(tmp, run_dir / FINAL_AGENT_NAME)
-    for path in ckpt_dir.iterdir():
+    for path in (run_dir / CHECKPOINT_DIR).iterdir():
         if path.name != ".sweep.lock":
             shutil.rmtree(path) if path.is_dir() else path.unlink()
 
@@ -385,7 +379,7 @@ def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
         return None
     state = json.loads(known.read_text())
     lines = ["# The CPU campaign, as its run records show it", "",
-             f"Written by `make campaign-harvest` (`python -m sweeps.campaign harvest`) from the store of campaign "
+             f"Written by `make campaign-harvest` (`python -m sweeps.operations.campaign harvest`) from the store of campaign "
              f"`{state['sweep']}` (`sweeps/{state['sweep']}.yaml`); `make campaign-status` shows the live state. "
              "Finished runs' records are in `results/runs`; the order and the thread counts: `docs/campaign.md`.",
              "", "| run | status | env step | last eval | wall time | threads | segments (commit: env steps) |",
@@ -441,13 +435,9 @@ def _fmt(seconds: float) -> str:
 
 
 # ---- harvest -------------------------------------------------------------------------------------------
-def portable(text: str, run_dir: Path, target_rel: str) -> str:
-    """Paths of the store and of this checkout replaced by paths relative to the project root."""
-    return text.replace(str(run_dir), target_rel).replace(str(ROOT) + "/", "")
-
-
 def harvest(store: Path, results: Path = RESULTS) -> list[Path]:
-    """Copy each finished run's records into results/runs (same layout as the store); returns the new ones."""
+    """Copy each finished run's records into results/runs (same layout as the store; `landing.land`); returns the
+    new ones."""
     known = state_path(store)
     if not known.exists():
         print(f"campaign: no campaign in {store}; nothing to harvest")
@@ -458,31 +448,15 @@ def harvest(store: Path, results: Path = RESULTS) -> list[Path]:
         if run is None or run.status != "finished":
             continue
         rel = run_dir.relative_to(store / "runs")
-        target = results / rel
         target_rel = f"results/runs/{rel}"  # the record's name in the project, wherever `results` is
-        if (target / "meta.json").exists():
-            there = json.loads((target / "meta.json").read_text())
-            if there.get("config_fingerprint") != run.meta.get("config_fingerprint") or \
-                    there.get("start_time") != run.meta.get("start_time"):
-                print(f"campaign: {target_rel} holds another run; left as it is (not harvested: {run_dir})")
-                continue
-            # the same run: only evaluations made after it finished (generalization) can be new
-            for name in SMALL_RECORDS:
-                src, dst = run_dir / name, target / name
-                if not src.exists():
-                    continue
-                record = portable(src.read_text(), run_dir, target_rel)
-                if not dst.exists() or dst.read_text() != record:
-                    dst.write_text(record)
-                    print(f"campaign: updated {target_rel}/{name}")
-            continue
-        target.mkdir(parents=True, exist_ok=True)
-        for name in SMALL_RECORDS:
-            src = run_dir / name
-            if src.exists():
-                (target / name).write_text(portable(src.read_text(), run_dir, target_rel))
-        print(f"campaign: harvested {target_rel} (final eval {run.meta.get('final_eval'):.1f})")
-        new.append(target)
+        landed = land(results / rel, portable_records(run_dir, target_rel))
+        if landed == "other run":
+            print(f"campaign: {target_rel} holds another run; left as it is (not harvested: {run_dir})")
+        elif landed == "updated":  # the same run: evaluations made after it finished (generalization)
+            print(f"campaign: updated {target_rel}")
+        elif landed == "new":
+            print(f"campaign: harvested {target_rel} (final eval {run.meta.get('final_eval'):.1f})")
+            new.append(results / rel)
     page = progress_page(store, results)
     if page is not None:
         print(f"campaign: wrote {page.name} beside {results.name}/ (the queue as its records show it)")

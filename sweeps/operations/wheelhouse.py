@@ -5,7 +5,7 @@ versions installed here (`pip freeze`), downloads binary wheels for the target P
 and builds the few pure-Python packages that PyPI ships only as source (e.g. antlr4-python3-runtime)
 into universal wheels. torch is left out unless asked for (GPU nodes bring their own CUDA build).
 
-    python -m sweeps.wheelhouse --python 3.12 --out wheelhouse/py3.12 [--with torch==2.13.0]
+    python -m sweeps.operations.wheelhouse --python 3.12 --out wheelhouse/py3.12 [--with torch==2.13.0]
     # on the node:
     pip install --no-index --find-links wheelhouse/py3.12 -r wheelhouse/py3.12/requirements.txt
     pip install --no-index --no-deps wheelhouse/py3.12/ccfdm_suite-*.whl
@@ -18,11 +18,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from sweeps.device_bundle import build_project_wheel
+from sweeps.operations.device_bundle import OLDEST_GLIBC, build_project_wheel, platform_tags
 
 SKIP = ("torch", "ccfdm-suite", "ccfdm_suite", "nvidia-", "triton", "pip", "setuptools", "wheel")
-PLATFORMS = ("manylinux2014_x86_64", "manylinux_2_17_x86_64", "manylinux_2_28_x86_64", "manylinux_2_31_x86_64",
-             "manylinux_2_35_x86_64", "linux_x86_64", "any")
 
 
 def pip(*args: str) -> subprocess.CompletedProcess:
@@ -39,13 +37,14 @@ def main(argv=None) -> int:
     p.add_argument("--python", default="3.12", help="target Python version, e.g. 3.12")
     p.add_argument("--out", type=Path, default=None, help="default: wheelhouse/py<python>")
     p.add_argument("--with", dest="extra", nargs="*", default=[], help="extra requirements, e.g. torch==2.13.0")
+    p.add_argument("--glibc", default=OLDEST_GLIBC, help=f"the oldest glibc of the nodes (default {OLDEST_GLIBC})")
     args = p.parse_args(argv)
     out = args.out or Path("wheelhouse") / f"py{args.python}"
     out.mkdir(parents=True, exist_ok=True)
     reqs = frozen_requirements() + list(args.extra)
     (out / "requirements.txt").write_text("\n".join(r for r in reqs if not r.startswith("torch")) + "\n")
     target = ["--only-binary=:all:", "--python-version", args.python, "--implementation", "cp"]
-    for plat in PLATFORMS:
+    for plat in platform_tags(args.glibc):
         target += ["--platform", plat]
     failed = []
     for req in reqs:

@@ -1,6 +1,6 @@
-"""`python -m sweeps.import_records <archive> [<archive> ...]`: a GPU window's runs into results/runs, then the table.
+"""`python -m sweeps.operations.import_records <archive> [<archive> ...]`: a GPU window's runs into results/runs, then the table.
 
-Each archive (sweeps.gpu_window's records-<k>.tar.gz) holds window.json and runs/<task>/<method>/<budget>/
+Each archive (sweeps.operations.gpu_window's records-<k>.tar.gz) holds window.json and runs/<task>/<method>/<budget>/
 seed<k>/{config.yaml, meta.json, eval.csv, train.csv}. Every run is checked before anything is written:
 it finished; its place matches its meta.json; its config is the one the suite builds for that cell (the
 fingerprint of the archived config.yaml, the one meta.json records and the one composed from the paper grid
@@ -23,10 +23,11 @@ from pathlib import Path, PurePosixPath
 from omegaconf import OmegaConf
 
 from ccfdm.harness.protocol import budget_label
-from ccfdm.harness.records import SMALL_RECORDS, config_fingerprint
+from ccfdm.harness.records import PROJECT_ROOT, SMALL_RECORDS, config_fingerprint
 from sweeps.grid import expand, load_spec
+from sweeps.operations.landing import RESULTS_RUNS, land
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = PROJECT_ROOT  # the checkout
 GRID_SPEC = "paper_grid"  # the cells of the table; its ablation labels name the other methods
 
 
@@ -56,7 +57,7 @@ def read_archive(path: Path) -> tuple[dict, dict[str, dict[str, bytes]]]:
     except (tarfile.TarError, OSError, EOFError) as err:
         raise RefusedImport(f"archive {path.name}: not a readable tar.gz ({err})") from None
     if window is None:
-        raise RefusedImport(f"archive {path.name}: no window.json (not an archive of sweeps.gpu_window)")
+        raise RefusedImport(f"archive {path.name}: no window.json (not an archive of sweeps.operations.gpu_window)")
     return window, runs
 
 
@@ -115,23 +116,21 @@ def import_archives(archives: list[Path], runs_root: Path, allow_overrides: bool
                                     "nothing was imported")
             planned[target] = (archive.name, files)
     for target, (_, files) in planned.items():
-        target.mkdir(parents=True, exist_ok=True)
-        for name, data in files.items():
-            (target / name).write_bytes(data)
+        assert land(target, files) == "new"  # checked above: no run there
     return list(planned)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("archives", nargs="+", type=Path)
-    p.add_argument("--runs-root", type=Path, default=ROOT / "results" / "runs")
+    p.add_argument("--runs-root", type=Path, default=RESULTS_RUNS)
     p.add_argument("--table-out", type=Path, default=None, help="where the table goes (default: results/)")
     p.add_argument("--no-table", action="store_true", help="leave the table as it is")
     p.add_argument("--allow-overrides", action="store_true",
                    help="also import runs trained with extra overrides (tiny windows): not for the table's runs")
     args = p.parse_args(argv)
     runs_root = args.runs_root.resolve()
-    if args.allow_overrides and runs_root == (ROOT / "results" / "runs").resolve():
+    if args.allow_overrides and runs_root == RESULTS_RUNS.resolve():
         print("error: --allow-overrides: runs of other configs do not go into results/runs; give --runs-root",
               file=sys.stderr)
         return 2

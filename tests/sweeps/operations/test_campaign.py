@@ -10,7 +10,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from sweeps import campaign
+from sweeps.operations import campaign
 from sweeps.common import flock, lock_holder_pid
 
 TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]
@@ -19,7 +19,7 @@ TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]
 def test_queue_runs_the_specs_order_first_then_seed_by_seed_in_its_method_order(tmp_path):
     cells = campaign.queue(tmp_path, "cpu_campaign", {})
     order = [f"{c.method}/{c.seed}" for c in cells]
-    head = list(campaign.load_sweep_config("cpu_campaign").campaign.order)
+    head = list(campaign.load_sweep_config("cpu_campaign").queue.order)
     assert order[:len(head)] == head
     assert head[:2] == ["ccfdm_code/2", "ccfdm+batch_size_128/1"]
     rest = [(c.seed, c.method) for c in cells[len(head):]]
@@ -212,7 +212,7 @@ def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits
     cells = campaign.queue(store, "cpu_campaign", selection)
     (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
                                                      "runs": [c.run_dir for c in cells]}))
-    worker = subprocess.Popen([sys.executable, "-m", "sweeps.campaign", "worker", "--store", str(store)],
+    worker = subprocess.Popen([sys.executable, "-m", "sweeps.operations.campaign", "worker", "--store", str(store)],
                               cwd=campaign.ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     run_dir = Path(cells[0].run_dir)
     deadline = time.time() + 300

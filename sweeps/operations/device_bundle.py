@@ -7,7 +7,7 @@ trimmed to what the suite's tasks load, this project's wheel, and the Debian pac
 (glvnd) that headless NVIDIA rendering through EGL needs. What the image is assumed to hold is one list,
 `IMAGE_PACKAGES`; `check_imports` proves that every import the project makes is covered by the two.
 
-    python -m sweeps.device_bundle [--out device-bundle]     # prints the folder as its last line
+    python -m sweeps.operations.device_bundle [--out device-bundle]     # prints the folder as its last line
     # on the machine (no network):
     source device-bundle/setup.sh        # debs unpacked, wheels installed into device-bundle/site, PYTHONPATH set
     make gpu-window MINUTES=8 OUT=<dir>
@@ -31,12 +31,25 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from ccfdm.harness.records import PROJECT_ROOT
+
+ROOT = PROJECT_ROOT  # the checkout
 PROJECT_PACKAGES = ("ccfdm", "baselines", "sweeps", "analysis")
 TARGET_PYTHON = "3.12"
 MAX_BUNDLE_BYTES = 40 * 2**20
-PLATFORMS = ("manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_24_x86_64", "manylinux_2_17_x86_64",
-             "manylinux2014_x86_64", "manylinux1_x86_64", "any")
+OLDEST_GLIBC = "2.28"  # the oldest glibc of the machines the wheels must run on (CUDA images: 2.28 and newer)
+
+
+def platform_tags(glibc: str = OLDEST_GLIBC) -> tuple[str, ...]:
+    """pip's --platform tags of the x86_64 Linux wheels that run on every glibc from `glibc` up: the one list of
+    the bundle and the wheelhouse (`--glibc` of either raises or lowers the floor)."""
+    major, minor = (int(x) for x in glibc.split("."))
+    if major != 2 or minor < 17:
+        raise ValueError(f"--glibc: {glibc!r}: wheels are manylinux, glibc 2.17 or newer")
+    return (*(f"manylinux_2_{m}_x86_64" for m in range(minor, 16, -1)), "manylinux2014_x86_64", "manylinux1_x86_64",
+            "linux_x86_64", "any")
+
+
 
 # What the GPU image already has (the lent machines' 'cuda' image: Python 3.12, torch 2.11 and the scientific
 # stack; a cluster node's PyTorch environment usually holds the same). The bundle brings none of these.
@@ -57,7 +70,7 @@ UNNEEDED_REQUIREMENTS = {
 # Imports of the project that a window never makes (imported inside the commands that need them).
 NOT_IN_WINDOW = {
     "optuna": "sweeps.tune (make tune)",
-    "psutil": "sweeps.campaign status (make campaign-status)",
+    "psutil": "sweeps.operations.campaign status (make campaign-status)",
     "sqlalchemy": "sweeps.tune (make tune with an RDB storage; Optuna's own dependency)",
     "rerun-sdk": "ccfdm.view (make view, train.rerun_eval)",
     "tensorboard": "ccfdm.harness.board (optional: a window's runs write no events; make board-events adds them)",
@@ -111,7 +124,7 @@ def fetch_wheel(name: str, version: str, cache: Path) -> Path:
     if found:
         return found[0]
     target = ["--only-binary=:all:", "--python-version", TARGET_PYTHON, "--implementation", "cp"]
-    for plat in PLATFORMS:
+    for plat in platform_tags():
         target += ["--platform", plat]
     got = pip("download", "-q", "--no-deps", "-d", str(cache), *target, f"{name}=={version}")
     if got.returncode != 0:

@@ -1,5 +1,5 @@
-"""sweeps.gpu_window: the tiny window end to end on a CPU (preflight, bench, runs until the deadline, archives),
-its records imported by sweeps.import_records; the archive limits; the refusals before any compute."""
+"""sweeps.operations.gpu_window: the tiny window end to end on a CPU (preflight, bench, runs until the deadline, archives),
+its records imported by sweeps.operations.import_records; the archive limits; the refusals before any compute."""
 
 import json
 import subprocess
@@ -9,15 +9,15 @@ from pathlib import Path
 
 import pytest
 
-from sweeps.gpu_window import ARCHIVE_MAX_BYTES, WindowError, pack, preflight, window_queue
+from sweeps.operations.gpu_window import ARCHIVE_MAX_BYTES, WindowError, pack, preflight, window_queue
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.mark.integration
 def test_tiny_window_end_to_end_then_import(tmp_path):
     out, work, runs = tmp_path / "out", tmp_path / "work", tmp_path / "runs"
-    proc = subprocess.run([sys.executable, "-m", "sweeps.gpu_window", "--minutes", "3", "--out", str(out), "--tiny",
+    proc = subprocess.run([sys.executable, "-m", "sweeps.operations.gpu_window", "--minutes", "3", "--out", str(out), "--tiny",
                            "--work", str(work)], cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr[-2000:]
     files = sorted(out.iterdir())
@@ -40,7 +40,7 @@ def test_tiny_window_end_to_end_then_import(tmp_path):
             assert str(tmp_path) not in tar.extractfile(member).read().decode(), f"{member.name}: absolute path"
 
     def imported(*extra):
-        return subprocess.run([sys.executable, "-m", "sweeps.import_records", *archives, "--runs-root", str(runs),
+        return subprocess.run([sys.executable, "-m", "sweeps.operations.import_records", *archives, "--runs-root", str(runs),
                                "--table-out", str(tmp_path / "table"), *extra],
                               cwd=ROOT, capture_output=True, text=True)
 
@@ -76,7 +76,7 @@ def test_pack_splits_into_archives_under_the_limit(tmp_path):
 
 
 def test_a_window_without_a_gpu_is_refused_at_once(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "sweeps.gpu_window", "--minutes", "8", "--out", str(tmp_path / "o")],
+    proc = subprocess.run([sys.executable, "-m", "sweeps.operations.gpu_window", "--minutes", "8", "--out", str(tmp_path / "o")],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "--tiny" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 

@@ -1,4 +1,4 @@
-"""sweeps.device_bundle: every import is covered by the bundle and the image's packages; a trimmed wheel keeps
+"""sweeps.operations.device_bundle: every import is covered by the bundle and the image's packages; a trimmed wheel keeps
 a RECORD that pip accepts; the real bundle (network or cached downloads) stays under 40 MiB and installs
 offline into a fresh Python 3.12 whose only packages are the image's (torch aside: it cannot be had here),
 where every project module that needs no torch imports and every kept suite task loads, steps and renders."""
@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from sweeps import device_bundle as bundle
+from sweeps.operations import device_bundle as bundle
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PYTHON312 = Path("/root/.pyenv/versions/3.12.1/bin/python3.12")
 
 
@@ -84,7 +84,7 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "MUJOCO_GL")}
     env.update(PYTHON=str(python), SITE=str(tmp_path / "site"), GL_ROOT=str(tmp_path / "gl-root"))
-    script = f"source {out}/setup.sh && {python} -m sweeps.device_bundle --verify {out}/manifest.json"
+    script = f"source {out}/setup.sh && {python} -m sweeps.operations.device_bundle --verify {out}/manifest.json"
     proc = subprocess.run(["bash", "-c", script], cwd=home, env=env, capture_output=True, text=True, timeout=600)
     report = json.loads(proc.stdout[proc.stdout.index("{"):])
     assert proc.returncode == 0, report["failed"]

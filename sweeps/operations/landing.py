@@ -1,0 +1,62 @@
+"""The one writer of a run's small records into results/runs: what the campaign's harvest, a GPU window's packing
+and the import of its archives share.
+
+    files = portable_records(run_dir, "results/runs/<task>/<method>/<budget>/seed<k>")   # {name: bytes}
+    land(target, files)   # "new", "updated", "unchanged" or "other run" (never overwritten)
+
+Records are portable: the paths of the run's own directory, of this checkout and of a scratch folder are replaced
+by paths relative to the project root (or a named placeholder), so a committed record names no machine.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ccfdm.harness.records import META_NAME, PROJECT_ROOT, SMALL_RECORDS
+
+RESULTS_RUNS = PROJECT_ROOT / "results" / "runs"  # where finished runs' records are committed
+SCRATCH_PLACEHOLDER = "<window scratch>"
+
+
+def portable(text: str, run_dir: Path, target_rel: str) -> str:
+    """Paths of the run's directory and of this checkout replaced by paths relative to the project root."""
+    return text.replace(str(run_dir), target_rel).replace(str(PROJECT_ROOT) + "/", "")
+
+
+def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None) -> dict[str, bytes]:
+    """The run's small records (those it has) as the project will hold them at `target_rel`."""
+    files = {}
+    for name in SMALL_RECORDS:
+        src = Path(run_dir) / name
+        if src.exists():
+            text = portable(src.read_text(), Path(run_dir), target_rel)
+            if scratch is not None:
+                text = text.replace(str(scratch), SCRATCH_PLACEHOLDER)
+            files[name] = text.encode()
+    return files
+
+
+def same_run(a: dict, b: dict) -> bool:
+    """Two meta.json of one run: the same config fingerprint and start time."""
+    return a.get("config_fingerprint") == b.get("config_fingerprint") and a.get("start_time") == b.get("start_time")
+
+
+def land(target: Path, files: dict[str, bytes]) -> str:
+    """Write a run's records into `target`: "new" where it holds no run, "updated" or "unchanged" where it holds the
+    same run (only records made after it finished, e.g. generalization, can differ), and "other run", writing
+    nothing, where it holds another."""
+    meta_path = target / META_NAME
+    if meta_path.exists():
+        if not same_run(json.loads(meta_path.read_text()), json.loads(files[META_NAME])):
+            return "other run"
+        changed = [n for n, data in files.items() if not (target / n).exists() or (target / n).read_bytes() != data]
+        for name in changed:
+            (target / name).write_bytes(files[name])
+        return "updated" if changed else "unchanged"
+    target.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        if name != META_NAME:
+            (target / name).write_bytes(data)
+    (target / META_NAME).write_bytes(files[META_NAME])  # last: a run dir with meta.json is complete
+    return "new"

@@ -1,0 +1,39 @@
+"""The one writer of run records into results/runs: portable paths, new / same run / another run."""
+
+import json
+
+from sweeps.operations import landing
+
+
+def a_run(path, start="2026-12-18T07:00:00+00:00", fingerprint="abc", extra=""):
+    path.mkdir(parents=True)
+    (path / "meta.json").write_text(json.dumps({"config_fingerprint": fingerprint, "start_time": start,
+                                                "run_dir": str(path), "argv": [str(landing.PROJECT_ROOT / "x")]}))
+    (path / "eval.csv").write_text("env_step\n0\n" + extra)
+    return path
+
+
+def test_records_are_portable_and_land_once_never_over_another_run(tmp_path):
+    run = a_run(tmp_path / "store" / "runs" / "t" / "m" / "100k" / "seed1")
+    files = landing.portable_records(run, "results/runs/t/m/100k/seed1")
+    meta = json.loads(files["meta.json"])
+    assert meta["run_dir"] == "results/runs/t/m/100k/seed1" and meta["argv"] == ["x"], "no path of this machine"
+    assert set(files) == {"meta.json", "eval.csv"}, "only the small records it has"
+    target = tmp_path / "results" / "runs" / "t" / "m" / "100k" / "seed1"
+    assert landing.land(target, files) == "new"
+    assert landing.land(target, files) == "unchanged"
+    (run / "generalization.csv").write_text("setting\nclean\n")  # evaluated after it finished
+    assert landing.land(target, landing.portable_records(run, "results/runs/t/m/100k/seed1")) == "updated"
+    assert (target / "generalization.csv").exists()
+    other = a_run(tmp_path / "other", start="2026-12-19T00:00:00+00:00", extra="10\n")
+    before = {p.name: p.read_bytes() for p in target.iterdir()}
+    assert landing.land(target, landing.portable_records(other, "results/runs/t/m/100k/seed1")) == "other run"
+    assert {p.name: p.read_bytes() for p in target.iterdir()} == before, "another run is never written over it"
+
+
+def test_a_scratch_folder_is_named_not_recorded(tmp_path):
+    scratch = tmp_path / "scratch"
+    run = a_run(scratch / "runs" / "seed1")
+    (run / "config.yaml").write_text(f"cache: {scratch}/cache\n")
+    files = landing.portable_records(run, "results/runs/seed1", scratch=scratch)
+    assert files["config.yaml"].decode() == f"cache: {landing.SCRATCH_PLACEHOLDER}/cache\n"
