@@ -162,7 +162,7 @@ def bench_agent(name, batch_size, device, n, precision="fp32"):
     counter.close()
     seconds = time_updates(lambda: agent.update(replay, 0), n, device)
     return {"agent": name, "batch_size": batch_size, "precision": precision,
-            "conv_compute": asdict(agent.critic.encoder.trunk.compute) if name != "sac_state" else None,
+            "conv_compute": asdict(agent.critic.encoder.trunk.compute) if agent.obs_type == "pixels" else None,
             "update_s": round(seconds, 4),
             "conv_forwards_per_update": passes[0], "conv_backwards_per_update": passes[1]}
 

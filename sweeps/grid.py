@@ -89,6 +89,7 @@ class Cell:
     run_dir: str
     overrides: tuple[str, ...]  # the full ccfdm.train command line (run_dir included)
     note: str = ""         # e.g. "similarity_bilinear is ccfdm's default: shared with ccfdm"
+    config_fingerprint: str = ""  # meta.json's fingerprint of the run this cell trains, from expand's one compose
 
     @property
     def key(self) -> tuple:
@@ -98,7 +99,10 @@ class Cell:
         return "python -m ccfdm.train " + " ".join(self.overrides)
 
     def fingerprint(self) -> str:
-        """The config fingerprint (meta.json's) of the run this cell's command trains."""
+        """The config fingerprint (meta.json's) of the run this cell's command trains (seed and run dir are no part of
+        it, so one compose per task and method serves every seed)."""
+        if self.config_fingerprint:
+            return self.config_fingerprint
         return config_fingerprint(OmegaConf.to_container(compose_run(list(self.overrides)), resolve=True))
 
 
@@ -153,16 +157,17 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
                     label, note = agent, f"{ablation} is {agent}'s default: shared with the {agent} runs"
                 else:
                     ablated = base + abl_overrides + [f"ablation={ablation}"]
+            cfg = compose_run(ablated + [f"seed={seeds[0]}", "run_dir=_"])  # the one compose of these cells
             if validate:
-                cfg = compose_run(ablated + [f"seed={seeds[0]}", "run_dir=_"])
                 try:
                     config_lib.validate(cfg)
                 except ValueError as err:
                     raise ValueError(f"sweep: {task} / {method}: {err}") from None
+            fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
             for seed in seeds:
                 run_dir = run_dir_for(str(s.runs_root), task, label, budget, seed)
                 cell = Cell(task, label, agent, ablation if label != agent else None, seed, budget, run_dir,
-                            tuple(ablated + [f"seed={seed}", f"run_dir={run_dir}"]), note)
+                            tuple(ablated + [f"seed={seed}", f"run_dir={run_dir}"]), note, fingerprint)
                 if cell.key in seen:  # e.g. ccfdm and ccfdm+similarity_bilinear: one run
                     continue
                 seen[cell.key] = cell

@@ -49,7 +49,7 @@ PARAMS = {
     "gamma": ("agent.intrinsic_decay", 1e-6, 1e-4),
 }
 # What --smoke adds: a real but tiny run (the tiny profile, smaller nets; not a meaningful score).
-SMOKE_OVERRIDES = ["profile=tiny", "agent.hidden_dim=64"]
+SMOKE_OVERRIDES = ["profile=tiny"]
 SMOKE_BUDGET = 1000
 # Trials that count towards --trials: complete, pruned, and failed with a non-finite loss (a result
 # about those parameters). Interrupted trials are retried instead; other errors stop the call.

@@ -33,11 +33,12 @@ import threading
 import time
 from pathlib import Path
 
+from omegaconf import OmegaConf
 
-from ccfdm.harness.compute import cache_dir
 from ccfdm.harness.checkpoints import save_final_agent
-from ccfdm.harness.records import (CHECKPOINT_DIR, PROJECT_ROOT, STOP_NAME, RunRecord, eval_returns, read_meta,
-                                   run_threads)
+from ccfdm.harness.compute import cache_dir
+from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, PROJECT_ROOT, STOP_NAME, RunRecord, eval_returns,
+                                   read_meta, run_threads)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
@@ -275,8 +276,10 @@ def finalize(run_dir: Path) -> None:
 
 
 def generalize(run_dir: Path) -> None:
-    """Evaluate a finished pixel run under the visual perturbations (ccfdm.generalize), once."""
-    if (run_dir / "generalization.csv").exists() or read_run(run_dir).meta.get("agent") == "sac_state":
+    """Evaluate a finished pixel run under the visual perturbations (ccfdm.generalize), once. A run on states
+    (its config's agent.obs_type) sees no pixels to perturb."""
+    config = OmegaConf.load(run_dir / CONFIG_NAME) if (run_dir / CONFIG_NAME).is_file() else None
+    if (run_dir / "generalization.csv").exists() or config is None or config.agent.obs_type != "pixels":
         return
     print(f"[campaign] {time.strftime('%F %T')} {run_dir}: generalization evaluation", flush=True)
     rc = subprocess.run([sys.executable, "-m", "ccfdm.generalize", str(run_dir)], cwd=ROOT).returncode

@@ -78,3 +78,16 @@ def test_plan_of_an_empty_root(tmp_path):
     cells = expand(load_spec("paper_grid", methods=["sac_state"], tasks=["walker_walk"], runs_root=str(tmp_path)))
     plan = make_plan(cells, tmp_path)
     assert [s.state for s in plan.states] == ["new"] * 5
+
+
+def test_one_compose_per_task_and_method_names_every_seeds_fingerprint(tmp_path):
+    from omegaconf import OmegaConf
+
+    from ccfdm.harness.records import config_fingerprint
+    from sweeps.common import compose_run
+
+    spec = load_spec("ablations", tasks=["cartpole_swingup"], seeds=[1, 2], runs_root=str(tmp_path))
+    cells = expand(spec)
+    for cell in cells[:4]:
+        composed = config_fingerprint(OmegaConf.to_container(compose_run(list(cell.overrides)), resolve=True))
+        assert cell.config_fingerprint == cell.fingerprint() == composed, cell.run_dir

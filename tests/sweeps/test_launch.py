@@ -12,7 +12,7 @@ from sweeps.common import run_lock
 from sweeps.grid import expand, load_spec, make_plan
 from sweeps.launch import main
 
-TINY = ["--set", "profile=tiny", "--set", "agent.hidden_dim=64", "--set", "train.progress=false"]
+TINY = ["--set", "profile=tiny", "--set", "train.progress=false"]
 
 
 def tiny_args(tmp_path, *extra, seeds="1,2", budget="1000"):

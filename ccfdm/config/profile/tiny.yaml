@@ -4,6 +4,7 @@
 #   python -m ccfdm.train profile=tiny agent=rad env_steps=2000 run_dir=/tmp/tiny
 agent:
   batch_size: 8
+  hidden_dim: 64             # MLPs 64 wide (the suite's 1024 cost most of a tiny run's time)
   # 56-pixel inputs: crop agents render 64 and crop 56, the others render 56 (several times faster than 100/84)
   render_size: ${tiny_render_size:${agent.augmentation}}
   crop_size: 56

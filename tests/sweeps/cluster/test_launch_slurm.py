@@ -14,7 +14,7 @@ from sweeps.grid import expand, load_spec
 from sweeps.launch import main
 
 # Real runs of the smallest agent (sac_state, the tiny profile, small nets, checkpoints every 500 env steps).
-TINY = {"profile": "tiny", "agent.hidden_dim": 64, "train.checkpoint_every_env_steps": 500, "train.progress": "false"}
+TINY = {"profile": "tiny", "train.checkpoint_every_env_steps": 500, "train.progress": "false"}
 
 
 def slurm_launch_args(tmp_path: Path, partition: str, seeds: str, budget: int, **launcher) -> list[str]:
