@@ -3,10 +3,12 @@
 Prints and writes `results/bench/bench-<device>-<time>.json` (with provenance) holding:
 replay bytes per transition, render frames/s, the conv trunk's forward + backward rate against the
 machine's fp32 matrix-product rate (plain, with the measured chunk / memory format, and in bf16),
-each agent's update time at batch 128 and 512 (and the ratio) with its conv-encoder
-forward/backward passes per update, the optimised CCFDM updates against the official-order
-reference update (same state and batch; the reference runs the plain trunk, as the official code),
-and end-to-end env steps/s. Speeds are compared only as ratios measured in this one run.
+each agent's update time at batch 128 and 512 (and the ratio) with its conv-encoder forward/backward passes
+per update and its bound (those passes times the trunk's measured time per forward and per backward: an
+update that did nothing else; `update_over_bound` says how far above it the update is), the optimised CCFDM
+updates against the official-order reference update (same state and batch; the reference runs the plain
+trunk, as the official code), and end-to-end env steps/s. Speeds are compared only as ratios measured in this
+one run.
 
 `--updates-only` times only the updates; `--malloc default` leaves glibc's malloc as it is (training
 retains freed memory: `retain_freed_memory`), for an A/B of the two in alternating processes. Each file
@@ -152,6 +154,31 @@ def time_updates(step, n, device) -> float:
     return float(np.median(times))
 
 
+def trunk_pass_seconds(trunk: ConvTrunk, batch_size: int, device, repeats: int = 3) -> tuple[float, float]:
+    """Best seconds of one forward (with grad) and of one backward of a copy of `trunk` at this batch size, on the
+    compute the trunk runs: the cost of one conv pass, from which an update's bound follows."""
+    net = copy.deepcopy(trunk).to(device)
+    x = torch.rand(batch_size, *trunk.in_shape, device=device) * 255
+    fwd, bwd = [], []
+    for _ in range(repeats + 1):  # the first of each is a warm-up
+        sync(device)
+        t = time.perf_counter()
+        y = net(x)
+        sync(device)
+        fwd.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        y.sum().backward()
+        sync(device)
+        bwd.append(time.perf_counter() - t)
+        net.zero_grad(set_to_none=True)
+    return min(fwd[1:]), min(bwd[1:])
+
+
+def conv_bound(passes: tuple[float, float], pass_seconds: tuple[float, float]) -> float:
+    """An update's time if it did nothing but its conv passes: forwards x one forward + backwards x one backward."""
+    return passes[0] * pass_seconds[0] + passes[1] * pass_seconds[1]
+
+
 def bench_agent(name, batch_size, device, n, precision="fp32"):
     agent, obs_shape = make_agent(name, batch_size, device, precision=precision)
     replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
@@ -161,10 +188,16 @@ def bench_agent(name, batch_size, device, n, precision="fp32"):
     passes = (counter.forwards / 2, counter.backwards / 2)
     counter.close()
     seconds = time_updates(lambda: agent.update(replay, 0), n, device)
-    return {"agent": name, "batch_size": batch_size, "precision": precision,
-            "conv_compute": asdict(agent.critic.encoder.trunk.compute) if agent.obs_type == "pixels" else None,
-            "update_s": round(seconds, 4),
-            "conv_forwards_per_update": passes[0], "conv_backwards_per_update": passes[1]}
+    row = {"agent": name, "batch_size": batch_size, "precision": precision,
+           "conv_compute": asdict(agent.critic.encoder.trunk.compute) if agent.obs_type == "pixels" else None,
+           "update_s": round(seconds, 4),
+           "conv_forwards_per_update": passes[0], "conv_backwards_per_update": passes[1]}
+    if agent.obs_type == "pixels":
+        pass_seconds = trunk_pass_seconds(agent.critic.encoder.trunk, batch_size, device)
+        bound = conv_bound(passes, pass_seconds)
+        row.update(trunk_forward_s=round(pass_seconds[0], 4), trunk_backward_s=round(pass_seconds[1], 4),
+                   conv_bound_s=round(bound, 4), update_over_bound=round(seconds / bound, 2))
+    return row
 
 
 def bench_reference(batch_size, device, n):
