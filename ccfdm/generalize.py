@@ -36,7 +36,7 @@ import torch
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
-from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run
+from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run, run_like_training
 from ccfdm.harness.records import GENERALIZATION_NAMES, atomic_write_text, now_iso
 from ccfdm.harness.runtime import base_meta
 from ccfdm.harness.runtime import resolve_device
@@ -177,6 +177,15 @@ def evaluate(run_dir: Path, checkpoint: Path | None = None, settings: list[str] 
         raise GeneralizeError(f"{run_dir}: agent {cfg.agent.name} sees states, not pixels: nothing to perturb")
     configure_gl(None if cfg.env.get("gl", "auto") == "auto" else cfg.env.gl)
     n = int(episodes or cfg.train.eval_episodes)
+    threads = torch.get_num_threads()
+    try:
+        return _evaluate_settings(cfg, state, run_dir, settings, n, env_step, device)
+    finally:
+        torch.set_num_threads(threads)  # run_like_training set the run's own count
+
+
+def _evaluate_settings(cfg, state, run_dir, settings, n, env_step, device) -> list[dict]:
+    """The episodes of each setting, on one agent computing as the run did."""
     agent = None
     rows = []
     for name in settings:
@@ -186,6 +195,7 @@ def evaluate(run_dir: Path, checkpoint: Path | None = None, settings: list[str] 
             agent = config_lib.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape,
                                                  resolve_device(device))
             agent.load_state_dict(state["agent"])
+            run_like_training(agent, run_dir)  # clean then repeats the run's own evaluation to the digit
         env.render()  # GL contexts exist before any texture upload
         perturber = Perturber(env.physics, int(cfg.env.camera_id))
         returns = evaluate_policy(agent, env, n, before_episode=lambda ep: perturber.apply(

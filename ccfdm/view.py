@@ -57,7 +57,7 @@ from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.nets import gaussian_entropy
 from ccfdm.generalize import SETTINGS, Perturber, episode_rng
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET
-from ccfdm.harness.checkpoints import RunLoadError, load_run
+from ccfdm.harness.checkpoints import RunLoadError, load_run, run_like_training
 from ccfdm.harness.runtime import resolve_device
 
 RERUN_PIN = "rerun-sdk==0.41.*"
@@ -319,6 +319,7 @@ def view(args) -> Path | None:
     env = DMCEnv(cfg.task, seed=seed, **env_kwargs(cfg))
     agent = config_lib.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape, device)
     agent.load_state_dict(state["agent"])
+    run_like_training(agent, args.run_dir)
 
     name = args.name or f"eval-{train_env_step}" + ("" if args.setting == "clean" else f"-{args.setting}")
     path = unique_path(args.run_dir / "rerun", name)

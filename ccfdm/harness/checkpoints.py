@@ -9,8 +9,9 @@ import torch
 from omegaconf import OmegaConf
 
 from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.nets import ConvCompute
 from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, FINAL_AGENT_NAME, RunRecord, atomic_write,
-                                   config_fingerprint)
+                                   config_fingerprint, run_threads)
 
 
 def save_checkpoint(record: RunRecord, state: dict) -> None:
@@ -90,3 +91,18 @@ def load_run(run_dir: Path, checkpoint: Path | None):
                            f"{config_path} has {fingerprint}: a different task or settings); "
                            "pass the matching run directory")
     return cfg, state, ckpt, int(counters["env_step"])
+
+
+def run_like_training(agent, run_dir: Path) -> int | None:
+    """Set up a trained run's agent to compute as the run did: its conv trunks on the conv compute recorded in
+    its meta.json (chunks and memory format change the summation order), and torch at the run's recorded thread
+    count, which is returned (None where the run recorded none; the caller may restore its own count)."""
+    meta = RunRecord(run_dir).meta
+    recorded = meta.get("conv_compute")
+    if recorded:
+        agent.set_conv_compute(ConvCompute(chunk=recorded["chunk"], channels_last=recorded["channels_last"],
+                                           autocast=recorded.get("autocast")))
+    threads = run_threads(meta)
+    if threads:
+        torch.set_num_threads(threads)
+    return threads

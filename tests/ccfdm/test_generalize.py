@@ -70,14 +70,16 @@ def test_draws_repeat_with_the_seed_and_differ_between_episodes():
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory, request):
-    """A tiny real run whose only evaluation is of its final agent on the fresh evaluation env."""
+    """A tiny real run whose only evaluation is of its final agent on the fresh evaluation env, trained with
+    channels-last conv passes (not the plain pass a fresh agent builds: the evaluation must compute as the run
+    did to repeat its returns to the digit)."""
     from tests.tiny_configs import make_tiny_cfg
 
     from ccfdm.train import run
 
     run_dir = tmp_path_factory.mktemp("gen") / "run"
     run(make_tiny_cfg(run_dir, "train.eval_at_start=false", "train.eval_episodes=2", "train.warmup_agent_steps=100",
-                      agent="rad"))
+                      "compute.channels_last=true", "compute.conv_chunk=0", agent="rad"))
     return run_dir
 
 

@@ -71,12 +71,12 @@ def test_critic_fits_rewards_on_real_frames(real_batch):
 
 
 @pytest.mark.integration
-def test_sac_state_learns_cartpole_swingup_within_10k_env_steps(tmp_path):
-    """The whole loop learns: SAC-state on cartpole_swingup, 1000 warm-up + 250 update steps (10k env
-    steps at action repeat 8), on one CPU thread (the result depends on the thread count: 102 with two
-    threads on this machine). Measured here: the untrained deterministic policy scores ~0, seed 1 reaches
-    139 at 10k over the 3 episodes used here (146 in results/runs/cartpole_swingup/sac_state/100k/seed1),
-    and the same run with the actor loss's sign flipped reaches 75."""
+def test_sac_state_learns_cartpole_swingup_within_20k_env_steps(tmp_path):
+    """The whole loop learns: SAC-state on cartpole_swingup, 1000 warm-up + 1500 update steps (20k env steps at
+    action repeat 8), on one CPU thread (the result depends on the thread count and the CPU platform). Measured on
+    an AVX-512 Xeon (3 evaluation episodes): seed 1 reaches 242 and seed 2 176, and the same runs with the actor
+    loss's sign flipped reach 75 and 75; the untrained deterministic policy scores ~0. At 10k env steps the two
+    overlapped there (seed 2: 65 against 75 flipped), so the check trains 20k."""
     import csv
 
     from ccfdm.train import run
@@ -84,12 +84,12 @@ def test_sac_state_learns_cartpole_swingup_within_10k_env_steps(tmp_path):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
 
-    cfg = compose(["agent=sac_state", "task=cartpole_swingup", "seed=1", "env_steps=10000",
-                   "train.eval_every_env_steps=10000", "train.eval_episodes=3", "train.eval_at_start=false",
+    cfg = compose(["agent=sac_state", "task=cartpole_swingup", "seed=1", "env_steps=20000",
+                   "train.eval_every_env_steps=20000", "train.eval_episodes=3", "train.eval_at_start=false",
                    "train.progress=false", f"run_dir={tmp_path / 'learn'}"])
     try:
         run(cfg)
     finally:
         torch.set_num_threads(threads)
     rows = list(csv.DictReader(open(tmp_path / "learn" / "eval.csv")))
-    assert float(rows[-1]["mean_return"]) > 110.0
+    assert float(rows[-1]["mean_return"]) > 130.0, "between the flipped actor's 75 and the healthy runs' 176-242"
