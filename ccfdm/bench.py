@@ -10,7 +10,8 @@ updates against the official-order reference update (same state and batch; the r
 trunk, as the official code), and end-to-end env steps/s. Speeds are compared only as ratios measured in this
 one run.
 
-`--updates-only` times only the updates; `--malloc default` leaves glibc's malloc as it is (training
+`--profile AGENT [--set agent.<field>=<value>]` lists where that update's time goes (torch.profiler's operators
+by self CPU time). `--updates-only` times only the updates; `--malloc default` leaves glibc's malloc as it is (training
 retains freed memory: `retain_freed_memory`), for an A/B of the two in alternating processes. Each file
 records the minor page faults and CPU seconds (user, system) of its updates.
 """
@@ -83,11 +84,11 @@ def random_batch(b, obs_shape, action_dim, device):
                  torch.rand(b, 1, generator=g).to(device), torch.ones(b, 1, device=device), nxt)
 
 
-def make_agent(name, batch_size, device, action_dim=1, precision="fp32", plain=False):
+def make_agent(name, batch_size, device, action_dim=1, precision="fp32", plain=False, overrides=()):
     """An agent as a run would build it: its conv trunk on the compute `ccfdm.train` would choose
     (measured and cached per device), or on the plain one (whole batch, NCHW) if `plain`."""
     cfg = compose([f"agent={name}", "task=cartpole_swingup", f"agent.batch_size={batch_size}",
-                   f"compute.precision={precision}"])
+                   f"compute.precision={precision}", *overrides])
     a = cfg.agent
     obs_shape = (9, a.render_size, a.render_size)
     torch.manual_seed(0)
@@ -200,6 +201,30 @@ def bench_agent(name, batch_size, device, n, precision="fp32"):
     return row
 
 
+def profile_updates(name: str, batch_size: int, device, overrides=(), updates: int = 4) -> dict:
+    """Where an agent's update spends its time: torch.profiler's operators over `updates` updates (after two warm-up
+    updates), by self CPU time, with the conv passes counted and the median update timed on the same agent."""
+    from torch.profiler import ProfilerActivity, profile
+
+    agent, obs_shape = make_agent(name, batch_size, device, overrides=overrides)
+    replay = FixedBatchReplay(random_batch(batch_size, obs_shape, 1, device))
+    counter = PassCounter(agent)
+    agent.update(replay, 0)
+    agent.update(replay, 0)
+    counter.close()
+    seconds = time_updates(lambda: agent.update(replay, 0), 5, device)
+    with profile(activities=[ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.type == "cuda" else [])) as p:
+        for _ in range(updates):
+            agent.update(replay, 0)
+    ops = sorted(p.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
+    total = sum(e.self_cpu_time_total for e in ops) or 1.0
+    return {"agent": name, "overrides": list(overrides), "batch_size": batch_size, "update_s": round(seconds, 4),
+            "conv_passes": [counter.forwards / 2, counter.backwards / 2], "updates_profiled": updates,
+            "operators": [{"name": e.key, "calls": e.count, "self_cpu_s_per_update": round(e.self_cpu_time_total
+                                                                                          / 1e6 / updates, 4),
+                           "share": round(e.self_cpu_time_total / total, 3)} for e in ops[:15]]}
+
+
 def bench_reference(batch_size, device, n):
     """ccfdm_code optimised vs the official-order reference, and the paper preset, same batch. The
     reference runs the plain trunk (whole batch, NCHW), as the official code does."""
@@ -290,6 +315,10 @@ def main(argv=None):
     p.add_argument("--out", default="results/bench")
     p.add_argument("--updates-only", action="store_true",
                    help="time only the updates (no replay, render, conv, bf16, reference or end-to-end)")
+    p.add_argument("--profile", default=None, metavar="AGENT",
+                   help="only profile AGENT's update (torch.profiler, operators by self CPU time) at the first batch size")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   help="agent override for --profile, e.g. agent.update_schedule=merged (repeatable)")
     p.add_argument("--malloc", choices=("retain", "default"), default="retain",
                    help="retain: glibc keeps freed memory, as training does; default: glibc as it is (for an A/B)")
     args = p.parse_args(argv)
@@ -299,6 +328,12 @@ def main(argv=None):
     retained = retain_freed_memory() if args.malloc == "retain" else False
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
     result = {"started": now_iso(), **base_meta(device), "args": vars(args), "malloc_retains_freed": retained}
+    if args.profile:
+        result["profile"] = profile_updates(args.profile, batch_sizes[0], device, args.overrides)
+        for op in result["profile"]["operators"]:
+            print(op)
+        print({k: v for k, v in result["profile"].items() if k != "operators"})
+        return write_result(result, args.out, device)
     if not args.updates_only:
         replay_facts = bench_replay()
         result.update(replay_facts)
@@ -339,13 +374,18 @@ def main(argv=None):
         if args.e2e_agent_steps:
             result["end_to_end"] = bench_end_to_end("sac_pixel", args.e2e_agent_steps, 128, str(device))
             print(result["end_to_end"])
+    return write_result(result, args.out, device)
+
+
+def write_result(result: dict, out: str, device) -> Path:
     result["finished"] = now_iso()
-    out = Path(args.out)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tag = "cuda" if device.type == "cuda" else "cpu"
     path = out / f"bench-{tag}-{time.strftime('%Y%m%d-%H%M%S')}.json"
     path.write_text(json.dumps(result, indent=2, default=str) + "\n")
     print(path)
+    return path
 
 
 if __name__ == "__main__":
