@@ -55,7 +55,7 @@ import torch
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.nets import gaussian_entropy
-from ccfdm.generalize import SETTINGS, Perturber, episode_rng
+from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET
 from ccfdm.harness.checkpoints import RunLoadError, load_run, run_like_training
 from ccfdm.harness.runtime import resolve_device
