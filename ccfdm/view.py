@@ -375,11 +375,12 @@ def main(argv=None) -> int:
 
 
 # ---- during training (train.rerun_eval) --------------------------------------------------------------
-def record_training_eval(trainer, rng_state) -> Path | None:
-    """Replays the first episode of the evaluation that just ran (the eval env's RNG state from before
-    it, `rng_state`) into <run_dir>/rerun/train-eval-<env_step>.rrd. The eval env's RNG is restored
-    afterwards, so the run computes exactly what it computes with the setting off. Deterministic policy:
-    the replayed episode is the evaluated one. Never fails the run: a problem is printed and skipped."""
+def record_training_eval(view) -> Path | None:
+    """The training loop's evaluation hook of `train.rerun_eval` (`view`: ccfdm.harness.loop.EvalView): replays
+    the first episode of the evaluation that just ran (the eval env's RNG state from before it) into
+    <run_dir>/rerun/train-eval-<env_step>.rrd. The eval env's RNG is restored afterwards, so the run computes
+    exactly what it computes with the setting off. Deterministic policy: the replayed episode is the evaluated
+    one. Never fails the run: a problem is printed and skipped."""
     if rerun_disabled():
         return None
     try:
@@ -387,17 +388,17 @@ def record_training_eval(trainer, rng_state) -> Path | None:
     except RunLoadError as err:
         print(f"train.rerun_eval: {err}; skipped", file=sys.stderr)
         return None
-    env, agent = trainer.eval_env, trainer.agent
+    env, agent, cfg, env_step = view.eval_env, view.agent, view.cfg, view.env_step
     after = env.rng_state()
-    path = unique_path(Path(trainer.cfg.run_dir) / TRAIN_EVAL_SUBDIR, f"train-eval-{trainer.env_step}")
+    path = unique_path(Path(cfg.run_dir) / TRAIN_EVAL_SUBDIR, f"train-eval-{env_step}")
     ccfdm = has_fdm_diagnostics(agent)
     bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
     rec = Recording(rr, path, path.stem, bp)
     try:
-        env.set_rng_state(rng_state)
-        describe(rr, rec.stream, cfg=trainer.cfg, train_env_step=trainer.env_step, checkpoint="(training, live)",
-                 fingerprint=trainer.fingerprint, agent=agent, view_seed=int(trainer.cfg.seed) + EVAL_SEED_OFFSET)
-        RolloutRecorder(rr, rec.stream, agent, env, trainer.env_step).play(0)
+        env.set_rng_state(view.rng_before)
+        describe(rr, rec.stream, cfg=cfg, train_env_step=env_step, checkpoint="(training, live)",
+                 fingerprint=view.fingerprint, agent=agent, view_seed=int(cfg.seed) + EVAL_SEED_OFFSET)
+        RolloutRecorder(rr, rec.stream, agent, env, env_step).play(0)
     except Exception as exc:
         rec.close(keep=False)
         print(f"train.rerun_eval: recording failed ({type(exc).__name__}: {exc}); skipped", file=sys.stderr)

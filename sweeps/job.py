@@ -19,7 +19,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from ccfdm.train import RunFailed, run
+from ccfdm.harness.loop import RunFailed, run
 from sweeps.common import compose_run, read_run, run_lock
 
 

@@ -30,7 +30,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from ccfdm.harness.protocol import action_repeat_for
-from ccfdm.train import Trainer
+from ccfdm.harness.loop import Trainer
 from sweeps.common import compose_run, ignore_dir, parse_budget, parse_list, parse_seeds
 from sweeps.grid import Cell, Plan, expand, load_spec, make_plan, queue_tool, spec_names, sweep_names
 

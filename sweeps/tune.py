@@ -39,7 +39,7 @@ from pathlib import Path
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.records import RunRecord, eval_returns
-from ccfdm.train import RunFailed, RunPruned, run
+from ccfdm.harness.loop import RunFailed, RunPruned, run
 from sweeps.common import (compose_run, flock, lock_held, parse_budget, parse_list, parse_seeds,
                            run_lock)
 

@@ -43,6 +43,7 @@ train:
   log_every_updates: 250
   progress: true
   rerun_eval: false          # record the first episode of each evaluation to <run_dir>/rerun/ (ccfdm.view)
+  rerun_eval_hook: ccfdm.view.record_training_eval   # what rerun_eval calls after each evaluation (located by name)
   tensorboard: true          # TensorBoard scalars and hparams in <run_dir>/tensorboard/ (needs the tensorboard extra)
 
 hydra:

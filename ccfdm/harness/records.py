@@ -42,7 +42,8 @@ STATUSES = ("running", "finished", "failed", "pruned", "interrupted")  # meta.js
 EVAL_FIELDS = ["env_step", "agent_step", "mean_return", "std_return", "episode_returns", "wall_time_s"]
 NUMERIC_EVAL_FIELDS = ("env_step", "agent_step", "mean_return", "std_return", "wall_time_s")
 # Keys that may differ between two launches of the same run without changing what it computes.
-BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "train.tensorboard",
+BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval", "train.rerun_eval_hook",
+                    "train.tensorboard",
                     "optuna",
                     "compute.tf32", "compute.compile", "compute.threads")
 

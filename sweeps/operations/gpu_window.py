@@ -41,7 +41,7 @@ from pathlib import Path
 
 import torch
 
-from ccfdm.bench import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
+from ccfdm.harness.measure import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.cfg import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string

@@ -72,7 +72,7 @@ def test_cheetah_learning_rate_exception():
 @pytest.mark.integration
 @pytest.mark.parametrize("agent", ["rad", "curl", "drq", "ccfdm", "ccfdm_code"])
 def test_each_agent_trains_end_to_end_on_real_dm_control(tmp_path, tiny_cfg, agent):
-    from ccfdm.train import run
+    from ccfdm.harness.loop import run
 
     run(tiny_cfg(tmp_path / agent, "train.eval_at_start=false", "train.warmup_agent_steps=100",
                  agent=agent, env_steps=1000))

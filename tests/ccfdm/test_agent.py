@@ -254,7 +254,7 @@ def test_each_schedule_runs_its_plain_sequence(schedule, first, second):
 
 
 def test_schedules_cost_their_stated_conv_passes():
-    from ccfdm.bench import PassCounter
+    from ccfdm.harness.measure import PassCounter
 
     def passes(preset, **over):
         agent = make(preset, **over)

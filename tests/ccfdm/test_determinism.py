@@ -53,7 +53,7 @@ def digest(state: dict) -> dict:
 
 
 def run_pinned(agent: str, tmp: Path) -> dict:
-    from ccfdm.train import run
+    from ccfdm.harness.loop import run
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

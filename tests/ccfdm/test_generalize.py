@@ -16,7 +16,7 @@ def finished_run(tmp_path_factory, request):
     did to repeat its returns to the digit)."""
     from tests.tiny_configs import make_tiny_cfg
 
-    from ccfdm.train import run
+    from ccfdm.harness.loop import run
 
     run_dir = tmp_path_factory.mktemp("gen") / "run"
     run(make_tiny_cfg(run_dir, "train.eval_at_start=false", "train.eval_episodes=2", "train.warmup_agent_steps=100",

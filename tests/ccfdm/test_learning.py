@@ -79,7 +79,7 @@ def test_sac_state_learns_cartpole_swingup_within_20k_env_steps(tmp_path):
     overlapped there (seed 2: 65 against 75 flipped), so the check trains 20k."""
     import csv
 
-    from ccfdm.train import run
+    from ccfdm.harness.loop import run
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

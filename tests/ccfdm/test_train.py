@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from ccfdm.harness.cfg import compose, validate
-from ccfdm.train import RunFailed, run
+from ccfdm.harness.loop import RunFailed, run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -128,12 +128,12 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     ("train.replay_device=gpu", "train.replay_device"),
 ])
 def test_invalid_values_name_the_field_before_any_build(tmp_path, tiny_cfg, override, field, monkeypatch):
-    import ccfdm.train
+    import ccfdm.harness.loop
 
     def no_env(*a, **k):
         raise AssertionError("an environment was built before validation")
 
-    monkeypatch.setattr(ccfdm.train, "DMCEnv", no_env)
+    monkeypatch.setattr(ccfdm.harness.loop, "DMCEnv", no_env)
     cfg = tiny_cfg(tmp_path / "bad", override)
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
         run(cfg)
@@ -328,7 +328,7 @@ def test_a_budget_without_updates_says_so(tmp_path, tiny_cfg, capsys):
 
 @pytest.mark.integration
 def test_a_stop_file_checkpoints_at_the_episode_end_and_the_run_resumes_to_the_same_end(tmp_path, tiny_cfg):
-    from ccfdm.train import RunStopped
+    from ccfdm.harness.loop import RunStopped
 
     ref_dir, stopped_dir = tmp_path / "reference", tmp_path / "stopped"
     run(tiny_cfg(ref_dir, agent="sac_state", env_steps=3000))
@@ -349,7 +349,7 @@ def test_a_stop_file_checkpoints_at_the_episode_end_and_the_run_resumes_to_the_s
 
 
 def test_train_csv_rows_are_means_over_the_logging_window():
-    from ccfdm.train import MetricWindow
+    from ccfdm.harness.loop import MetricWindow
 
     window = MetricWindow()
     window.add({"critic_loss": torch.tensor(1.0), "actor_loss": torch.tensor(4.0)})

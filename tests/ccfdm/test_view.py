@@ -35,7 +35,7 @@ def text_data(rrd: Path) -> str:
 @pytest.fixture(scope="module")
 def ccfdm_run(tmp_path_factory):
     """A tiny real CCFDM run (1000 env steps) with train.rerun_eval on, so the training hook runs too."""
-    from ccfdm.train import run
+    from ccfdm.harness.loop import run
 
     run_dir = tmp_path_factory.mktemp("view") / "ccfdm-run"
     cfg = make_tiny_cfg(run_dir, "agent.batch_size=8", "train.eval_at_start=false", "train.rerun_eval=true",

@@ -10,7 +10,10 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("ccfdm", "baselines", "sweeps", "analysis")
 # The methods: CCFDM (its agent and its official-order reference update) and the baselines.
 METHODS = {"ccfdm.agent": "ccfdm", "ccfdm.reference_update": "ccfdm"}
-TOOLS = {"ccfdm.train", "ccfdm.view", "ccfdm.bench", "ccfdm.generalize"}
+TOOLS = {"ccfdm.train", "ccfdm.view", "ccfdm.bench", "ccfdm.generalize", "ccfdm.board"}
+# The command-line tools of the sweeps: they stand beside ccfdm's, on one floor above the harness.
+SWEEP_TOOLS = {"sweeps.launch", "sweeps.tune", "sweeps.job", "sweeps.operations.campaign", "sweeps.operations.gpu_window",
+               "sweeps.operations.import_records", "sweeps.operations.device_bundle", "sweeps.operations.wheelhouse"}
 
 
 def project_modules() -> dict[str, Path]:
@@ -104,3 +107,16 @@ def test_analysis_reads_files_only():
                     assert top in sys.stdlib_module_names | {"__future__"} | libraries or \
                         name in STDLIB_HARNESS | (CONFIG_HARNESS if libraries else set()), \
                         f"{module} imports {name}: it must stay {'config-only' if libraries else 'standard-library only'}"
+
+
+def test_no_tool_imports_another_tool():
+    """The tools stand side by side: each uses the harness, the methods and the sweeps' libraries (grid, common,
+    landing), never another tool (a hook the loop locates by name, as it locates agents, is no import)."""
+    graph = import_graph()
+    tools = TOOLS | SWEEP_TOOLS
+    for module in tools:
+        other = {t for t in graph.get(module, ()) if t in tools and t != module}
+        # the wheelhouse builds the project wheel with the bundle's builder: one offline-install tool in two commands
+        if module == "sweeps.operations.wheelhouse":
+            other -= {"sweeps.operations.device_bundle"}
+        assert not other, f"{module} imports the tool(s) {sorted(other)}"

@@ -50,7 +50,7 @@ def test_relaunch_of_a_finished_sweep_trains_nothing(tmp_path, capsys):
 
 @pytest.mark.integration
 def test_interrupted_run_resumes_and_completes(tmp_path, capsys):
-    from ccfdm.train import run
+    from ccfdm.harness.loop import run
     from sweeps.common import compose_run
 
     cell = expand(load_spec("paper_grid", methods=["sac_state"], tasks=["cartpole_swingup"], seeds=[1], budget=2000,

@@ -75,7 +75,7 @@ def test_without_tensorboard_the_run_says_so_once_and_writes_nothing(tmp_path, m
 
 @pytest.mark.integration
 def test_a_resumed_run_writes_each_step_once_and_its_events_equal_its_csvs(tmp_path, tiny_cfg):
-    from ccfdm.train import run
+    from ccfdm.harness.loop import run
 
     run_dir = tmp_path / "run"
 

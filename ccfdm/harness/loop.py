@@ -1,0 +1,404 @@
+"""The one training loop of the suite (`python -m ccfdm.train`, the sweeps, tuning and the bench run it).
+
+Protocol (docs/protocol.md): budgets and evaluations count env (physics) steps = agent steps x
+action repeat; warm-up of `warmup_agent_steps` uniform random actions without updates, then one
+update per agent step; evaluation on a grid of env steps that hits 100k and 500k exactly
+(10 episodes, deterministic policy, centre crop, extrinsic return, a separate environment).
+
+Re-running the same command with the same run_dir resumes from the last checkpoint exactly
+(networks, optimizers, replay, RNG states, counters); a finished run is left as it is.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from ccfdm.harness import board as board_lib
+from ccfdm.harness import cfg as config_lib
+from ccfdm.harness import compute as compute_lib
+from ccfdm.harness.cfg import ConfigError
+from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
+from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
+from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
+from ccfdm.harness.records import RunRecord, atomic_write_text, config_fingerprint, now_iso, run_threads
+from ccfdm.harness.replay import FrameReplay
+from ccfdm.harness.runtime import (base_meta, global_rng_state, resolve_device, retain_freed_memory, seed_everything,
+                                   set_global_rng_state)
+
+
+class RunFailed(RuntimeError):
+    pass
+
+
+class AlreadyFinished(Exception):
+    pass
+
+
+class RunStopped(Exception):
+    """The run was asked to stop (<run_dir>/STOP) and did, at an episode end, right after a checkpoint:
+    resuming it loses nothing. Its status becomes "interrupted"."""
+
+
+class RunPruned(Exception):
+    """Raised by an on_eval callback to stop the run early on its caller's decision (an Optuna pruner):
+    the run's status becomes "pruned", not failed."""
+
+
+class MetricWindow:
+    """Each update's metrics summed on the device since the last train.csv row, read as means once per row
+    (one host sync per row, none per update). A metric some updates skip (the actor's, every
+    actor_update_freq updates) is averaged over the updates that produced it."""
+
+    def __init__(self):
+        self.sums: dict[str, torch.Tensor] = {}
+        self.counts: dict[str, int] = {}
+
+    def add(self, metrics: dict[str, torch.Tensor]) -> None:
+        for name, value in metrics.items():
+            value = value.detach().float()
+            self.sums[name] = self.sums[name] + value if name in self.sums else value.clone()
+            self.counts[name] = self.counts.get(name, 0) + 1
+
+    def state_dict(self) -> dict:
+        """The partial sums of the row being summed, for checkpoints: a resumed run's next row then averages the
+        same updates as an uninterrupted run's."""
+        return {"sums": {n: v.detach().cpu() for n, v in self.sums.items()}, "counts": dict(self.counts)}
+
+    def load_state_dict(self, state: dict, device) -> None:
+        self.sums = {n: v.to(device) for n, v in state["sums"].items()}
+        self.counts = dict(state["counts"])
+
+    def means(self, reset: bool = True) -> dict[str, float]:
+        if not self.sums:
+            return {}
+        names = list(self.sums)
+        values = torch.stack([self.sums[n] / self.counts[n] for n in names]).tolist()
+        if reset:
+            self.sums, self.counts = {}, {}
+        return dict(zip(names, values))
+
+
+@dataclass
+class EvalView:
+    """What an evaluation hook sees after an evaluation: the agent as evaluated, the evaluation environment (its
+    RNG state before the evaluation: `rng_before`; a hook that replays episodes restores the state it found), the
+    run's config, its env step and config fingerprint."""
+
+    agent: object
+    eval_env: DMCEnv
+    cfg: DictConfig
+    env_step: int
+    fingerprint: str
+    rng_before: dict
+
+
+def eval_hooks(cfg: DictConfig) -> list[Callable[[EvalView], None]]:
+    """The hooks the config asks for after each evaluation, located by name as Hydra locates an agent's class
+    (`train.rerun_eval` calls `train.rerun_eval_hook`, the viewer's recorder): the loop imports no tool."""
+    if not cfg.train.get("rerun_eval", False):
+        return []
+    return [hydra.utils.get_method(str(cfg.train.rerun_eval_hook))]
+
+
+class Trainer:
+    """One run: builds env, eval env, replay and agent from a validated config, then trains."""
+
+    def __init__(self, cfg: DictConfig, on_eval: Callable[[int, float], None] | None = None):
+        self.cfg = cfg
+        self.on_eval = on_eval  # e.g. Optuna's trial.report + prune check; may raise to stop
+        self.eval_hooks = eval_hooks(cfg)
+        self.record = RunRecord(cfg.run_dir)
+        self.resolved = OmegaConf.to_container(cfg, resolve=True)
+        self.fingerprint = config_fingerprint(self.resolved)
+        self._check_run_dir()
+
+        a = cfg.agent
+        if a.obs_type == "pixels":
+            self.gl_backend = configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl)
+        else:
+            self.gl_backend = None
+        self.device = resolve_device(cfg.device)
+        recorded_threads = run_threads(self.record.meta) if self.record.exists() else None
+        self.threads = compute_lib.resolve_threads(cfg.compute, recorded_threads)
+        torch.set_num_threads(self.threads)  # before anything is computed
+        # Adam moments of units with no gradient decay into denormal floats, which make CPU kernels
+        # many times slower as a run goes on (GPUs flush them already); flushing them to zero is harmless.
+        self.flush_denormal = torch.set_flush_denormal(True)
+        retain_freed_memory()
+        seed_everything(cfg.seed)
+        self.env = DMCEnv(cfg.task, seed=cfg.seed, **env_kwargs(cfg))
+        self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **env_kwargs(cfg))  # separate RNG stream
+        spec = self.env.spec
+
+        replay_device = self.device if cfg.train.replay_device == "auto" else torch.device(cfg.train.replay_device)
+        self.replay = FrameReplay(
+            cfg.train.replay_capacity, spec.frame_shape, spec.frame_dtype, spec.action_shape,
+            spec.frame_stack, device=replay_device, seed=cfg.seed,
+        )
+        self.agent = config_lib.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
+        recorded = self.record.meta.get("conv_compute") if self.record.exists() else None
+        self.conv_compute, self.conv_compute_source = compute_lib.resolve(
+            cfg.compute, self.agent.critic.encoder.trunk, a.batch_size, self.device, recorded)
+        self.agent.set_conv_compute(self.conv_compute)
+        self.speed_levers = compute_lib.apply_levers(cfg.compute, self.agent, self.device)
+        self.action_rng = np.random.default_rng(cfg.seed)  # warm-up actions
+        self.env_step = 0
+        self.agent_step = 0
+        self.episode = 0
+        self.episode_return = 0.0
+        self.last_train_return = math.nan
+        self.last_eval = math.nan
+        self.metrics = MetricWindow()
+        self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
+        self.last_checkpoint_step = -1
+        self.segments: list[dict] = []  # meta.json "segments": commit, host and env-step span of each launch
+        self.board = board_lib.Board(self.record.dir, self.resolved, enabled=False)  # train() opens the real one
+
+    # ---- run directory -------------------------------------------------------------------------
+    def _check_run_dir(self) -> None:
+        rec = self.record
+        if not rec.exists():
+            return
+        old = rec.meta.get("config_fingerprint")
+        if old is not None and old != self.fingerprint:
+            raise ValueError(
+                f"run_dir: {rec.dir} holds a run with a different config (fingerprint {old}, this one "
+                f"{self.fingerprint}); nothing was changed. Choose another run_dir."
+            )
+        if rec.meta.get("status") == "finished":
+            raise AlreadyFinished(str(rec.dir))
+
+    # ---- evaluation ----------------------------------------------------------------------------
+    def evaluate(self) -> list[float]:
+        return evaluate_policy(self.agent, self.eval_env, self.cfg.train.eval_episodes)
+
+    def _record_eval(self) -> None:
+        rng_before = self.eval_env.rng_state() if self.eval_hooks else None
+        returns = self.evaluate()
+        for hook in self.eval_hooks:  # e.g. train.rerun_eval: the first episode again, into <run_dir>/rerun/
+            hook(EvalView(self.agent, self.eval_env, self.cfg, self.env_step, self.fingerprint, rng_before))
+        self.last_eval = float(np.mean(returns))
+        row = {
+            "env_step": self.env_step, "agent_step": self.agent_step,
+            "mean_return": f"{self.last_eval:.4f}", "std_return": f"{np.std(returns):.4f}",
+            "episode_returns": ";".join(f"{r:.4f}" for r in returns),
+            "wall_time_s": f"{self.wall_time():.1f}",
+        }
+        self.record.eval.write(row)
+        self.board.eval_row(row)
+        if self.on_eval is not None:
+            self.on_eval(self.env_step, self.last_eval)
+
+    # ---- checkpoints ---------------------------------------------------------------------------
+    def wall_time(self) -> float:
+        return self.wall_offset + time.time() - self.t_start
+
+    def checkpoint(self) -> None:
+        self._check_finite()
+        self.replay.save_new(self.record.replay_dir)
+        save_checkpoint(self.record, {
+            "fingerprint": self.fingerprint,
+            "agent": self.agent.state_dict(),
+            "replay": self.replay.state_dict(),
+            "counters": {
+                "env_step": self.env_step, "agent_step": self.agent_step, "episode": self.episode,
+                "last_eval": self.last_eval, "last_train_return": self.last_train_return,
+                "wall_time": self.wall_time(),
+            },
+            "rng": global_rng_state(),
+            "metric_window": self.metrics.state_dict(),
+            "action_rng": self.action_rng.bit_generator.state,
+            "env_rng": [e.rng_state() for e in (self.env, self.eval_env)],
+        })
+        self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
+        self.last_checkpoint_step = self.env_step
+        self.board.flush()
+        if self.segments:
+            self.segments[-1].update(end=now_iso(), env_steps=[self.segments[-1]["env_steps"][0], self.env_step])
+            self.record.write_meta(segments=self.segments)
+
+    def restore(self) -> bool:
+        if not self.record.checkpoint_path.exists():
+            return False
+        state = load_checkpoint(self.record, map_location=self.device)
+        if state.get("fingerprint") != self.fingerprint:
+            raise ValueError(f"checkpoint: {self.record.checkpoint_path} belongs to another config")
+        self.agent.load_state_dict(state["agent"])
+        self.replay.load_snapshots(self.record.replay_dir, state["replay"])
+        c = state["counters"]
+        self.env_step, self.agent_step, self.episode = c["env_step"], c["agent_step"], c["episode"]
+        self.last_eval, self.last_train_return = c["last_eval"], c["last_train_return"]
+        self.wall_offset = c["wall_time"]
+        set_global_rng_state(state["rng"])
+        if "metric_window" in state:  # checkpoints written before it held the window resume with an empty one
+            self.metrics.load_state_dict(state["metric_window"], self.device)
+        self.action_rng.bit_generator.state = state["action_rng"]
+        for env, s in zip((self.env, self.eval_env), state["env_rng"]):
+            env.set_rng_state(s)
+        self.record.eval.truncate_after(self.env_step)  # rows past the checkpoint are recomputed
+        self.record.train.truncate_after(self.env_step)
+        self.last_checkpoint_step = self.env_step
+        return True
+
+    def _check_finite(self, means: dict[str, float] | None = None) -> None:
+        """A non-finite loss (any update since the last row: NaN and inf survive the sums) fails the run."""
+        for name, v in (self.metrics.means(reset=False) if means is None else means).items():
+            if not math.isfinite(v):
+                self.record.write_meta(
+                    status="failed", end_time=now_iso(),
+                    failure={"env_step": self.env_step, "update": self.agent.num_updates, "loss": name, "value": v,
+                             "last_good_checkpoint_env_step": self.last_checkpoint_step},
+                )
+                raise RunFailed(f"non-finite {name}={v} at env_step {self.env_step}; last good checkpoint kept")
+
+    # ---- the loop ------------------------------------------------------------------------------
+    def _log_train(self, steps_per_s: float) -> None:
+        means = self.metrics.means()
+        self._check_finite(means)
+        row = {"env_step": self.env_step, "agent_step": self.agent_step, "update": self.agent.num_updates,
+               "episode": self.episode, "episode_return": self.last_train_return, "steps_per_s": round(steps_per_s, 2)}
+        row.update(means)  # the means over the updates since the previous row
+        self.record.train.write(row)
+        self.board.train_row(row)
+
+    def train(self, resumed: bool | None = None) -> RunRecord:
+        """Train to the budget; `resumed`: whether restore() already loaded the checkpoint (None: do it now)."""
+        cfg, tc = self.cfg, self.cfg.train
+        if resumed is None:
+            resumed = self.restore()
+        if not resumed:
+            self.record.dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
+            self.record.write_meta(
+                task=cfg.task, agent=cfg.agent.name,
+                method=config_lib.method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
+                ablation=cfg.ablation, seed=cfg.seed, env_steps=cfg.env_steps, action_repeat=cfg.action_repeat,
+                batch_size=cfg.agent.batch_size, config_fingerprint=self.fingerprint,
+                status="running", start_time=now_iso(), end_time=None, failure=None,
+            )
+        process = base_meta(self.device)
+        # One segment per launch: the commit, host and span it trained (a resumed run lists several).
+        if resumed:  # the launches whose work the checkpoint kept
+            self.segments = [s for s in self.record.meta.get("segments", []) if s["env_steps"][0] < self.env_step]
+        self.segments.append({"commit": process["commit"], "dirty": process["dirty"], "host": process["host"],
+                              "cpu_platform": process["cpu_platform"], "threads": self.threads,
+                              "start": now_iso(), "end": None, "env_steps": [self.env_step, self.env_step]})
+        self.record.write_meta(
+            **process, status="running", failure=None, segments=self.segments,
+            gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
+            flush_denormal=self.flush_denormal, threads=self.threads,
+            conv_compute=asdict(self.conv_compute), conv_compute_source=self.conv_compute_source,
+            speed_levers=self.speed_levers,
+            replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
+        )
+        # TensorBoard events: rebuilt from the CSVs as the checkpoint left them, then written live
+        self.board = board_lib.rebuild(self.record.dir, self.resolved, enabled=bool(tc.get("tensorboard", True)),
+                                       say=lambda note: print(note, file=sys.stderr))
+        self.t_start = time.time()
+        if not resumed:
+            if tc.eval_at_start:
+                self._record_eval()
+            self.checkpoint()  # a run always has a checkpoint to resume from
+
+        obs = self.env.reset()
+        self.replay.add_first(self.env.last_frame)
+        self.episode_return = 0.0
+        ar = cfg.action_repeat
+        bar = _progress(cfg, initial=self.env_step)
+        seg_t, seg_step = time.time(), self.env_step
+        while self.env_step < cfg.env_steps:
+            if self.agent_step < tc.warmup_agent_steps:
+                action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
+            else:
+                action = self.agent.act(obs, eval_mode=False)
+                self.metrics.add(self.agent.update(self.replay, self.env_step))
+                if self.agent.num_updates % tc.log_every_updates == 0:
+                    self._log_train((self.env_step - seg_step) / max(time.time() - seg_t, 1e-9))
+            obs, reward, done, discount = self.env.step(action)
+            self.replay.add(action, reward, discount, self.env.last_frame)
+            self.episode_return += reward
+            self.env_step += ar
+            self.agent_step += 1
+            bar.update(ar)
+            if self.env_step % tc.eval_every_env_steps == 0:
+                self._record_eval()
+                bar.set_postfix(eval=f"{self.last_eval:.1f}", ep_return=f"{self.last_train_return:.1f}")
+            if done:
+                self.episode += 1
+                self.last_train_return = self.episode_return
+                # Checkpoints land on episode ends: the env needs only its RNG state to resume.
+                checkpoint_due = self.env_step - self.last_checkpoint_step >= tc.checkpoint_every_env_steps
+                if checkpoint_due or self.env_step >= cfg.env_steps:
+                    self.checkpoint()
+                if self.record.stop_path.exists() and self.env_step < cfg.env_steps:  # a stop asked for (campaign-stop)
+                    if self.last_checkpoint_step != self.env_step:
+                        self.checkpoint()
+                    self.record.stop_path.unlink(missing_ok=True)
+                    raise RunStopped(f"stopped as asked at env step {self.env_step}, checkpointed: run the same "
+                                     "command to resume")
+                if self.env_step < cfg.env_steps:
+                    obs = self.env.reset()
+                    self.replay.add_first(self.env.last_frame)
+                    self.episode_return = 0.0
+        bar.close()
+        if self.last_checkpoint_step != self.env_step:
+            self.checkpoint()
+        self.record.write_meta(status="finished", end_time=now_iso(), wall_time_s=round(self.wall_time(), 1),
+                               final_eval=self.last_eval)
+        self.board.close()
+        return self.record
+
+    def _gl_renderer(self) -> str | None:
+        if self.gl_backend is None:
+            return None
+        self.env.render()
+        return gl_renderer_string(self.env.physics)
+
+
+def _progress(cfg, initial: int):
+    return tqdm(total=cfg.env_steps, initial=initial, unit="env step", unit_scale=True, dynamic_ncols=True,
+                disable=not cfg.train.progress, mininterval=0.5 if sys.stderr.isatty() else 30.0,
+                desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
+
+
+def run(cfg: DictConfig, on_eval=None) -> RunRecord:
+    """Validate, build, train; a failure after start is recorded in meta.json.
+
+    Bad input (a field, the run dir, a checkpoint that does not fit or does not load) raises ConfigError
+    before anything trains and leaves the run dir as it was; a fault during training keeps its traceback."""
+    try:
+        config_lib.validate(cfg)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    for note in config_lib.warnings_for(cfg):
+        print(note, file=sys.stderr)
+    try:
+        trainer = Trainer(cfg, on_eval=on_eval)
+        resumed = trainer.restore()
+    except AlreadyFinished as done:
+        print(f"run already finished, nothing to do: {done}", file=sys.stderr)
+        return RunRecord(str(done))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    try:
+        return trainer.train(resumed=resumed)
+    except RunFailed:
+        raise
+    except BaseException as exc:
+        trainer.board.close()  # what it holds past the checkpoint is rebuilt from the CSVs on resume
+        if trainer.record.exists() and trainer.record.meta.get("status") == "running":
+            status = ("pruned" if isinstance(exc, RunPruned) else
+                      "interrupted" if isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) else "failed")
+            trainer.record.write_meta(status=status, end_time=now_iso(),
+                                      failure={"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}"})
+        raise
