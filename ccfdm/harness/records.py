@@ -73,6 +73,7 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def git_state() -> dict:
+    """The checkout's commit and whether its code differs from it (`dirty`)."""
     root = PROJECT_ROOT
 
     def git(*args):
@@ -82,7 +83,9 @@ def git_state() -> dict:
         commit = git("rev-parse", "HEAD")
         if commit.returncode != 0:
             return {"commit": None, "dirty": None}
-        dirty = git("status", "--porcelain", "--untracked-files=no")
+        # dirty: the code differs from the commit; records, generated pages and docs (results/, docs/, *.md), which
+        # no run reads, do not count (a harvest rewrites results/ before the campaign's runs start)
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!results", ":!docs", ":!*.md")
         return {"commit": commit.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
