@@ -21,8 +21,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness.presets import split_label
-from ccfdm.harness.protocol import budget_label
-from ccfdm.harness.records import config_fingerprint
+from ccfdm.harness.records import config_fingerprint, run_dir_for
 from sweeps.common import (
     SWEEPS_DIR, ExistingRun, compose_run, is_locked, read_run, scan_runs, split_method,
 )
@@ -106,8 +105,6 @@ class Cell:
         return config_fingerprint(OmegaConf.to_container(compose_run(list(self.overrides)), resolve=True))
 
 
-def run_dir_for(runs_root: str, task: str, method: str, budget: int, seed: int) -> str:
-    return str(Path(runs_root) / task / method / budget_label(budget) / f"seed{seed}")
 
 
 def _agent_section(cfg: DictConfig) -> dict:

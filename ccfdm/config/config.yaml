@@ -12,7 +12,7 @@ seed: 1
 env_steps: 100000            # training budget in env steps (100k / 500k in the paper's Table 1)
 action_repeat: ${protocol_action_repeat:${task}}   # the protocol's per-task value (docs/protocol.md); override allowed
 ablation: null               # a label suffix for ablation runs: method = <agent.name>+<ablation>
-run_dir: results/runs/${task}/${method_label:${agent.name},${ablation},${compute.precision}}/seed${seed}-${now:%Y%m%d-%H%M%S}
+run_dir: ${run_dir_for:results/runs,${task},${method_label:${agent.name},${ablation},${compute.precision}},${env_steps},${seed}}
 device: auto                 # auto: cuda if available, else cpu
 
 compute:                     # how the conv trunk runs (docs/tools.md "Speed"); meta.json records the choice

@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ccfdm.harness.ablations import ablations
 from ccfdm.harness.protocol import PAPER_TASKS, action_repeat_for
+from ccfdm.harness.records import run_dir_for
 from ccfdm.harness.registry import agent_names
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
@@ -40,6 +41,7 @@ def register_resolvers() -> None:
         "agent_names": agent_names,            # the registry, as a list (sweeps/paper_grid.yaml)
         "paper_tasks": lambda: list(PAPER_TASKS),  # the protocol's six tasks (sweeps/_common.yaml)
         "ablation_table": ablations,           # config/ablations.yaml (sweeps/_common.yaml)
+        "run_dir_for": run_dir_for,            # the one run-directory layout (config.yaml's default run_dir)
         "tiny_render_size": lambda augmentation: 64 if augmentation == "crop" else 56,  # profile=tiny
     }.items():
         if not OmegaConf.has_resolver(name):

@@ -26,6 +26,7 @@ import re
 import subprocess
 from pathlib import Path
 
+from ccfdm.harness.protocol import budget_label
 
 # The project root (the checkout): git provenance and the portable form of recorded paths.
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -46,6 +47,13 @@ BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device"
                     "train.tensorboard",
                     "optuna",
                     "compute.tf32", "compute.compile", "compute.threads")
+
+
+def run_dir_for(runs_root, task: str, method: str, env_steps: int, seed: int) -> str:
+    """The one layout of run directories: <runs_root>/<task>/<method>/<budget>/seed<k> (budget as 100k, 500k), the
+    trainer's default run_dir (under results/runs) and every sweep's. A run dir holds one run: the same command
+    resumes it, another config is refused there."""
+    return str(Path(str(runs_root)) / task / method / budget_label(int(env_steps)) / f"seed{seed}")
 
 
 def now_iso() -> str:

@@ -22,8 +22,7 @@ from pathlib import Path, PurePosixPath
 
 from omegaconf import OmegaConf
 
-from ccfdm.harness.protocol import budget_label
-from ccfdm.harness.records import PROJECT_ROOT, SMALL_RECORDS, config_fingerprint
+from ccfdm.harness.records import PROJECT_ROOT, SMALL_RECORDS, config_fingerprint, run_dir_for
 from sweeps.grid import expand, load_spec
 from sweeps.operations.landing import RESULTS_RUNS, land
 
@@ -79,7 +78,7 @@ def check_run(archive: str, rel: str, files: dict[str, bytes], window: dict, all
     if meta.get("status") != "finished":
         raise RefusedImport(f"{where}: status {meta.get('status')!r}, not finished")
     task, method, seed, env_steps = meta.get("task"), meta.get("method"), meta.get("seed"), meta.get("env_steps")
-    expected_rel = f"{task}/{method}/{budget_label(int(env_steps))}/seed{seed}"
+    expected_rel = run_dir_for(".", task, method, int(env_steps), seed)  # the one layout, relative to runs/
     if rel != expected_rel:
         raise RefusedImport(f"{where}: meta.json says {expected_rel}")
     extra = list((meta.get("window") or {}).get("extra_overrides") or [])
