@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.runs import run_label
-from ccfdm.harness.records import META_NAME, read_meta
+from ccfdm.harness.records import GENERALIZATION_CSV, META_NAME, read_meta
 
 COLUMNS = ["task", "method", "setting", "mean", "std", "n_seeds", "ratio_to_clean", "checkpoint_env_step",
            "suite_version"]
@@ -26,7 +26,7 @@ def load(roots: list[Path]) -> tuple[pd.DataFrame, list[str]]:
     """One row per run and setting: task, method, seed, setting, mean_return, checkpoint env step, version."""
     rows, skipped = [], []
     for root in roots:
-        for path in sorted(Path(root).rglob("generalization.csv")) if Path(root).is_dir() else []:
+        for path in sorted(Path(root).rglob(GENERALIZATION_CSV)) if Path(root).is_dir() else []:
             try:
                 meta = read_meta(path.with_name(META_NAME))
                 method, refused = run_label(path.parent, meta)

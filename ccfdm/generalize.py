@@ -37,7 +37,7 @@ from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run, run_like_training
 from ccfdm.harness.perturb import SETTINGS, SUITE_VERSION, Perturber, episode_rng
-from ccfdm.harness.records import GENERALIZATION_NAMES, atomic_write_text, now_iso
+from ccfdm.harness.records import GENERALIZATION_CSV, GENERALIZATION_JSON, atomic_write_text, now_iso
 from ccfdm.harness.runtime import base_meta
 from ccfdm.harness.runtime import resolve_device
 
@@ -108,12 +108,12 @@ def write(run_dir: Path, rows: list[dict], checkpoint: Path, device_label: str) 
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
-    path = run_dir / GENERALIZATION_NAMES[0]
+    path = run_dir / GENERALIZATION_CSV
     atomic_write_text(path, buf.getvalue())
     meta = {**base_meta(torch.device(device_label)), "time": now_iso(), "suite_version": SUITE_VERSION,
             "checkpoint": checkpoint.name, "settings": {r["setting"]: asdict(SETTINGS[r["setting"]]) for r in rows}}
     meta.pop("argv", None)  # absolute paths of this machine; the settings say what ran
-    atomic_write_text(run_dir / GENERALIZATION_NAMES[1], json.dumps(meta, indent=2, default=str) + "\n")
+    atomic_write_text(run_dir / GENERALIZATION_JSON, json.dumps(meta, indent=2, default=str) + "\n")
     return path
 
 

@@ -10,7 +10,7 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness.nets import ConvCompute
-from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, FINAL_AGENT_NAME, RunRecord, atomic_write,
+from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME, RunRecord, atomic_write,
                                    config_fingerprint, run_threads)
 
 
@@ -64,7 +64,7 @@ def load_run(run_dir: Path, checkpoint: Path | None):
     """
     if not run_dir.is_dir():
         raise RunLoadError(f"run directory {run_dir} does not exist")
-    config_path = run_dir / "config.yaml"
+    config_path = run_dir / CONFIG_NAME
     if not config_path.exists():
         raise RunLoadError(f"{config_path} is missing: not a run directory of `python -m ccfdm.train`")
     ckpt = checkpoint or default_checkpoint(run_dir)

@@ -36,7 +36,8 @@ CONFIG_NAME, META_NAME, EVAL_NAME, TRAIN_NAME = "config.yaml", "meta.json", "eva
 CHECKPOINT_DIR, CHECKPOINT_NAME, REPLAY_DIR = "checkpoints", "latest.pt", "replay"
 STOP_NAME = "STOP"  # <run_dir>/STOP: the running trainer checkpoints at its next episode end and exits
 FINAL_AGENT_NAME = "final_agent.pt"  # a finished campaign run's networks (no replay)
-GENERALIZATION_NAMES = ("generalization.csv", "generalization.json")  # written by ccfdm.generalize
+GENERALIZATION_CSV, GENERALIZATION_JSON = "generalization.csv", "generalization.json"  # by ccfdm.generalize
+GENERALIZATION_NAMES = (GENERALIZATION_CSV, GENERALIZATION_JSON)
 # What results/ commits of a run (never checkpoints or replay).
 SMALL_RECORDS = (CONFIG_NAME, META_NAME, EVAL_NAME, TRAIN_NAME, *GENERALIZATION_NAMES)
 STATUSES = ("running", "finished", "failed", "pruned", "interrupted")  # meta.json "status"

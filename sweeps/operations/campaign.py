@@ -37,8 +37,8 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir
-from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, PROJECT_ROOT, STOP_NAME, RunRecord, eval_returns,
-                                   read_meta, run_threads)
+from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
+                                   STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, run_threads)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
@@ -94,7 +94,7 @@ def committed(cell: Cell, store: Path, results: Path = RESULTS) -> dict | None:
     """The meta.json of this cell's run if its finished records, of the same config, are committed in
     `results` (its place there mirrors the store's); None otherwise."""
     target = results / Path(cell.run_dir).relative_to(store / "runs")
-    meta = read_meta(target / "meta.json") if (target / "meta.json").is_file() else None
+    meta = read_meta(target / META_NAME) if (target / META_NAME).is_file() else None
     if not meta or meta.get("status") != "finished":
         return None
     return meta if meta.get("config_fingerprint") == cell.fingerprint() else None
@@ -279,7 +279,7 @@ def generalize(run_dir: Path) -> None:
     """Evaluate a finished pixel run under the visual perturbations (ccfdm.generalize), once. A run on states
     (its config's agent.obs_type) sees no pixels to perturb."""
     config = OmegaConf.load(run_dir / CONFIG_NAME) if (run_dir / CONFIG_NAME).is_file() else None
-    if (run_dir / "generalization.csv").exists() or config is None or config.agent.obs_type != "pixels":
+    if (run_dir / GENERALIZATION_CSV).exists() or config is None or config.agent.obs_type != "pixels":
         return
     print(f"[campaign] {time.strftime('%F %T')} {run_dir}: generalization evaluation", flush=True)
     rc = subprocess.run([sys.executable, "-m", "ccfdm.generalize", str(run_dir)], cwd=ROOT).returncode
@@ -347,7 +347,7 @@ def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
         run = read_run(run_dir)
         name = str(run_dir.relative_to(store / "runs")) if run_dir.is_relative_to(store / "runs") else str(run_dir)
         if run is None:
-            if not cells and (results / name / "meta.json").is_file():
+            if not cells and (results / name / META_NAME).is_file():
                 cells = {c.run_dir: c for c in queue(store, state["sweep"], state["selection"])}
             done = committed(cells[str(run_dir)], store, results) if str(run_dir) in cells else None
             rows.append({"name": name, "status": "committed" if done else "queued", "meta": done or {},
@@ -356,7 +356,7 @@ def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
                          "remaining": 0})
             continue
         meta = run.meta
-        train_rows = read_rows(run_dir / "train.csv")
+        train_rows = read_rows(run_dir / TRAIN_NAME)
         evals = eval_returns(run_dir)
         step = int(float(train_rows[-1]["env_step"])) if train_rows else 0
         segments = meta.get("segments") or []

@@ -46,7 +46,7 @@ from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.cfg import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
-from ccfdm.harness.records import PROJECT_ROOT
+from ccfdm.harness.records import META_NAME, PROJECT_ROOT, TRAIN_NAME
 from ccfdm.harness.runtime import library_versions
 from sweeps.operations.landing import RESULTS_RUNS, portable_records
 from sweeps.common import compose_run, read_run
@@ -189,7 +189,7 @@ def start_train(overrides: list[str], core: int, work: Path, log: Path) -> subpr
 
 
 def last_env_step(run_dir: Path) -> int | None:
-    path = run_dir / "train.csv"
+    path = run_dir / TRAIN_NAME
     try:
         lines = path.read_text().strip().splitlines()
     except OSError:
@@ -369,9 +369,9 @@ def record_files(run_dir: Path, target_rel: str, provenance: dict, work: Path) -
     """The run's records as the project will hold them (`landing.portable_records`: paths relative to the project,
     the scratch folder's named as such), the window's provenance in meta.json, keyed by their archive path."""
     files = portable_records(run_dir, target_rel, scratch=work)
-    meta = json.loads(files["meta.json"])
+    meta = json.loads(files[META_NAME])
     meta["window"] = provenance
-    files["meta.json"] = (json.dumps(meta, indent=2, default=str) + "\n").encode()
+    files[META_NAME] = (json.dumps(meta, indent=2, default=str) + "\n").encode()
     return {f"{target_rel.removeprefix('results/')}/{name}": data for name, data in files.items()}
 
 

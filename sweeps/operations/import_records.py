@@ -22,7 +22,8 @@ from pathlib import Path, PurePosixPath
 
 from omegaconf import OmegaConf
 
-from ccfdm.harness.records import PROJECT_ROOT, SMALL_RECORDS, config_fingerprint, run_dir_for
+from ccfdm.harness.records import (CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT, SMALL_RECORDS, config_fingerprint,
+                                   run_dir_for)
 from sweeps.grid import expand, load_spec
 from sweeps.operations.landing import RESULTS_RUNS, land
 
@@ -71,10 +72,10 @@ def suite_fingerprint(task: str, method: str, seed: int, env_steps: int, extra_o
 def check_run(archive: str, rel: str, files: dict[str, bytes], window: dict, allow_overrides: bool) -> dict:
     """The run's meta.json when it may be imported; RefusedImport naming the first problem otherwise."""
     where = f"archive {archive}: runs/{rel}"
-    for name in ("config.yaml", "meta.json", "eval.csv"):
+    for name in (CONFIG_NAME, META_NAME, EVAL_NAME):
         if name not in files:
             raise RefusedImport(f"{where}: no {name}")
-    meta = json.loads(files["meta.json"])
+    meta = json.loads(files[META_NAME])
     if meta.get("status") != "finished":
         raise RefusedImport(f"{where}: status {meta.get('status')!r}, not finished")
     task, method, seed, env_steps = meta.get("task"), meta.get("method"), meta.get("seed"), meta.get("env_steps")
@@ -85,7 +86,7 @@ def check_run(archive: str, rel: str, files: dict[str, bytes], window: dict, all
     if extra and not allow_overrides:
         raise RefusedImport(f"{where}: trained with extra overrides {' '.join(extra)} (a tiny or custom window), "
                             "not the suite's config; --allow-overrides imports it (into another --runs-root)")
-    archived = config_fingerprint(OmegaConf.to_container(OmegaConf.create(files["config.yaml"].decode()), resolve=True))
+    archived = config_fingerprint(OmegaConf.to_container(OmegaConf.create(files[CONFIG_NAME].decode()), resolve=True))
     try:
         expected = suite_fingerprint(task, method, int(seed), int(env_steps), extra)
     except ValueError as err:
@@ -108,7 +109,7 @@ def import_archives(archives: list[Path], runs_root: Path, allow_overrides: bool
         for rel, files in sorted(runs.items()):
             check_run(archive.name, rel, files, window, allow_overrides)
             target = runs_root / rel
-            if (target / "meta.json").exists():
+            if (target / META_NAME).exists():
                 raise RefusedImport(f"archive {archive.name}: {target} already holds a run; nothing was imported")
             if target in planned:
                 raise RefusedImport(f"archive {archive.name}: runs/{rel} also comes in {planned[target][0]}; "
