@@ -13,11 +13,10 @@ Tags, with env steps as the step: `eval/<column>`; `curiosity/<metric>` (FDM err
 
 from __future__ import annotations
 
-import csv
 import shutil
 from pathlib import Path
 
-from ccfdm.harness.records import EVAL_NAME, TRAIN_NAME
+from ccfdm.harness.records import EVAL_NAME, TRAIN_NAME, read_rows
 
 BOARD_DIR = "tensorboard"  # <run_dir>/tensorboard/: the events of one run
 METRIC_TAG = "eval/mean_return"  # the HParams view's metric: its last value is the final evaluation
@@ -126,13 +125,6 @@ class Board:
             self.writer = None
 
 
-def _rows(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def rebuild(run_dir: Path, config: dict, enabled: bool = True, say=print) -> Board:
     """The run's events written anew from its CSVs (earlier events removed): what a resume starts from, and what
     a finished run's events are. Returns the open writer, to go on with."""
@@ -141,9 +133,9 @@ def rebuild(run_dir: Path, config: dict, enabled: bool = True, say=print) -> Boa
     board = Board(run_dir, config, enabled, say)
     if board.on:
         board.hparams()
-        for row in _rows(run_dir / TRAIN_NAME):
+        for row in read_rows(run_dir / TRAIN_NAME):
             board.train_row(row)
-        for row in _rows(run_dir / EVAL_NAME):
+        for row in read_rows(run_dir / EVAL_NAME):
             board.eval_row(row)
         board.flush()
     return board

@@ -282,6 +282,15 @@ def read_eval(path: Path) -> list[dict]:
     return rows
 
 
+def read_rows(path: Path) -> list[dict]:
+    """A record CSV's rows as dicts of text, unvalidated ([] where there is no file): what progress views read
+    (eval.csv's validated reader is `read_eval`)."""
+    if not Path(path).is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def eval_returns(run_dir: Path) -> dict[int, float]:
     """env_step -> mean_return of a run's eval.csv ({} where there is none yet)."""
     path = Path(run_dir) / EVAL_NAME

@@ -22,7 +22,6 @@ on another machine) is not trained again.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import shutil
@@ -38,7 +37,7 @@ from omegaconf import OmegaConf
 from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir
 from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
-                                   STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, run_threads)
+                                   STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, read_rows, run_threads)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
@@ -287,13 +286,6 @@ def generalize(run_dir: Path) -> None:
 
 
 # ---- status ------------------------------------------------------------------------------------------
-def read_rows(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def recent_speed(rows: list[dict], segment_start: int, window: int = 5) -> float:
     """Env steps per second over the last `window` training rows of the current segment (NaN if under two).
 
