@@ -17,8 +17,8 @@ from ccfdm.harness.sac import SACAgent
 class CURLAgent(SACAgent):
     uses_aux = True
 
-    def __init__(self, obs_shape, action_shape, device, **core):
-        super().__init__(obs_shape, action_shape, device, **core)
+    def __init__(self, obs_shape, action_shape, device, config):
+        super().__init__(obs_shape, action_shape, device, config)
         z = self.critic.encoder.out_dim
         self.W = nn.Parameter(torch.rand(z, z, device=self.device))  # U[0, 1), as CURL
         self.build_aux_optimizer([self.W])

@@ -7,11 +7,19 @@ shift; tanh at the end of the encoder head; temperature lr 1e-3 with betas (0.9,
 averaging itself lives in the core (`num_target_augs`, `num_q_augs`).
 """
 
+from dataclasses import dataclass
+
+from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.sac import SACAgent
 
 
+@dataclass
+class DrQConfig(SACConfig):
+    def check(self) -> None:
+        super().check()
+        if self.augmentation != "shift":
+            raise ValueError(f"agent.augmentation: drq uses random shift, got {self.augmentation!r}")
+
+
 class DrQAgent(SACAgent):
-    @staticmethod
-    def validate_config(a) -> None:
-        if a.augmentation != "shift":
-            raise ValueError(f"agent.augmentation: drq uses random shift, got {a.augmentation!r}")
+    Config = DrQConfig

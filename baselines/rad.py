@@ -4,11 +4,19 @@ Relative to the SAC core: nothing but the augmentation, an independent random 10
 obs and next_obs per sample (CURL without its contrastive loss). Settings in agent/rad.yaml.
 """
 
+from dataclasses import dataclass
+
+from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.sac import SACAgent
 
 
+@dataclass
+class RADConfig(SACConfig):
+    def check(self) -> None:
+        super().check()
+        if self.augmentation != "crop":
+            raise ValueError(f"agent.augmentation: rad is the random-crop agent, got {self.augmentation!r}")
+
+
 class RADAgent(SACAgent):
-    @staticmethod
-    def validate_config(a) -> None:
-        if a.augmentation != "crop":
-            raise ValueError(f"agent.augmentation: rad is the random-crop agent, got {a.augmentation!r}")
+    Config = RADConfig

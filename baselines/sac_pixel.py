@@ -4,12 +4,20 @@ The paper's "SAC-Pixel" column. Relative to the SAC core: nothing but the settin
 `ccfdm/config/agent/sac_pixel.yaml` (84x84 frames rendered directly, augmentation none).
 """
 
+from dataclasses import dataclass
+
+from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.sac import SACAgent
 
 
-class SACPixelAgent(SACAgent):
-    @staticmethod
-    def validate_config(a) -> None:
-        if a.augmentation != "none":
-            raise ValueError(f"agent.augmentation: sac_pixel uses no augmentation, got {a.augmentation!r} "
+@dataclass
+class SACPixelConfig(SACConfig):
+    def check(self) -> None:
+        super().check()
+        if self.augmentation != "none":
+            raise ValueError(f"agent.augmentation: sac_pixel uses no augmentation, got {self.augmentation!r} "
                              "(that is RAD/DrQ)")
+
+
+class SACPixelAgent(SACAgent):
+    Config = SACPixelConfig

@@ -20,12 +20,14 @@ with the preset's other settings (docs/presets.md "The no-FDM ablation").
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ccfdm.harness.agent_config import SACConfig, at_least, one_of, within
 from ccfdm.harness.losses import info_nce, similarity_logits
 from ccfdm.harness.nets import mlp, weight_init
 from ccfdm.harness.sac import SACAgent, UpdateContext
@@ -62,68 +64,57 @@ class ForwardDynamics(nn.Module):
         return self.forward_model(torch.cat([q, self.action_embedding(action)], dim=1))
 
 
+@dataclass
+class CCFDMConfig(SACConfig):
+    """CCFDM's settings on top of the SAC core's (values and sources: ccfdm/config/agent/ccfdm.yaml)."""
+
+    similarity: str = one_of(*SIMILARITIES)
+    fdm: bool = field()
+    curiosity: bool = field()
+    intrinsic_weight: float = at_least(0)  # C
+    intrinsic_decay: float = at_least(0)  # gamma, per env step
+    curiosity_error: str = one_of(*CURIOSITY_ERRORS)
+    curiosity_query: str = one_of("online", "target")
+    curl_weight: float = within(0, 1, low_open=False)
+    fdm_hidden_dim: int = at_least(1)
+    fdm_hidden_layers: int = at_least(1)
+    fdm_init: str = one_of(*FDM_INITS)
+
+    def check(self) -> None:
+        super().check()
+        if self.obs_type != "pixels":
+            raise ValueError("agent.obs_type: CCFDM learns a pixel encoder; use pixels")
+        if self.curiosity and not self.fdm:
+            raise ValueError("agent.curiosity: needs agent.fdm=true (the intrinsic reward is the FDM's prediction "
+                             "error); the no-FDM ablation sets agent.curiosity=false too")
+
+
 class CCFDMAgent(SACAgent):
     uses_aux = True
+    Config = CCFDMConfig
 
-    def __init__(
-        self,
-        obs_shape,
-        action_shape,
-        device,
-        *,
-        similarity: str,
-        fdm: bool,
-        curiosity: bool,
-        intrinsic_weight: float,
-        intrinsic_decay: float,
-        curiosity_error: str,
-        curiosity_query: str,
-        curl_weight: float,
-        fdm_hidden_dim: int,
-        fdm_hidden_layers: int,
-        fdm_init: str,
-        **core,
-    ):
-        super().__init__(obs_shape, action_shape, device, **core)
-        self.similarity, self.fdm, self.curiosity = similarity, fdm, curiosity
-        self.intrinsic_weight, self.intrinsic_decay = intrinsic_weight, intrinsic_decay
-        self.curiosity_error, self.curiosity_query = curiosity_error, curiosity_query
-        self.curl_weight = curl_weight
+    def __init__(self, obs_shape, action_shape, device, config: CCFDMConfig):
+        super().__init__(obs_shape, action_shape, device, config)
+        c = config
+        self.similarity, self.fdm, self.curiosity = c.similarity, c.fdm, c.curiosity
+        self.intrinsic_weight, self.intrinsic_decay = c.intrinsic_weight, c.intrinsic_decay
+        self.curiosity_error, self.curiosity_query = c.curiosity_error, c.curiosity_query
+        self.curl_weight = c.curl_weight
         z = self.critic.encoder.out_dim
         action_dim = int(np.prod(action_shape))
         self.dynamics = None  # no FDM: no h, g (and no curiosity, which is its prediction error)
-        if fdm:
-            self.dynamics = ForwardDynamics(z, action_dim, fdm_hidden_dim, fdm_hidden_layers).to(self.device)
-            if fdm_init == "orthogonal":  # as every other Linear of the suite
+        if c.fdm:
+            self.dynamics = ForwardDynamics(z, action_dim, c.fdm_hidden_dim, c.fdm_hidden_layers).to(self.device)
+            if c.fdm_init == "orthogonal":  # as every other Linear of the suite
                 self.dynamics.apply(weight_init)
             # "torch_default": PyTorch's own Linear init, as the official code (it never applies weight_init to h, g)
         # CURL's init of W: U[0, 1); one W shared by the FDM and CURL terms (official code).
-        self.W = nn.Parameter(torch.rand(z, z, device=self.device)) if similarity == "bilinear" else None
+        self.W = nn.Parameter(torch.rand(z, z, device=self.device)) if c.similarity == "bilinear" else None
         fdm_params = list(self.dynamics.parameters()) if self.dynamics is not None else []
         self.build_aux_optimizer(fdm_params + ([self.W] if self.W is not None else []))
         # Running maxima of Eq. 9, on the device (no host sync): r_i^max init 1e-6, r_e^max init 1.
         self.max_error = torch.tensor(1e-6, device=self.device)
         self.max_extrinsic = torch.tensor(1.0, device=self.device)
-
-    @staticmethod
-    def validate_config(a) -> None:
-        if a.similarity not in SIMILARITIES:
-            raise ValueError(f"agent.similarity: {a.similarity!r} is not one of {SIMILARITIES}")
-        if a.curiosity_error not in CURIOSITY_ERRORS:
-            raise ValueError(f"agent.curiosity_error: {a.curiosity_error!r} is not one of {CURIOSITY_ERRORS}")
-        if a.curiosity_query not in ("online", "target"):
-            raise ValueError(f"agent.curiosity_query: must be online or target, got {a.curiosity_query!r}")
-        if not 0 <= a.curl_weight <= 1:
-            raise ValueError(f"agent.curl_weight: must be in [0, 1], got {a.curl_weight}")
-        if a.intrinsic_weight < 0 or a.intrinsic_decay < 0:
-            raise ValueError("agent.intrinsic_weight / agent.intrinsic_decay: must be >= 0")
-        if a.fdm_init not in FDM_INITS:
-            raise ValueError(f"agent.fdm_init: {a.fdm_init!r} is not one of {FDM_INITS}")
-        if a.obs_type != "pixels":
-            raise ValueError("agent.obs_type: CCFDM learns a pixel encoder; use pixels")
-        if a.curiosity and not a.fdm:
-            raise ValueError("agent.curiosity: needs agent.fdm=true (the intrinsic reward is the FDM's prediction "
-                             "error); the no-FDM ablation sets agent.curiosity=false too")
 
     # ---- views ---------------------------------------------------------------------------------
     def make_context(self, batch, env_step):

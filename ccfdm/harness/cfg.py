@@ -14,12 +14,10 @@ import torch
 from omegaconf import DictConfig
 
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.augment import AUGMENTATIONS, CROP_OFFSETS
+from ccfdm.harness.agent_config import typed_agent_config
 from ccfdm.harness.configs import CONFIG_DIR, compose, method_label, register_resolvers  # noqa: F401 (cfg.compose)
 from ccfdm.harness.envs import configure_gl, split_task
-from ccfdm.harness.nets import CONV_INITS, TANH_LOG_DETS
 from ccfdm.harness.registry import agent_names  # noqa: F401  (cfg.agent_names: the registry)
-from ccfdm.harness.sac import SCHEDULES
 
 
 class ConfigError(ValueError):
@@ -74,8 +72,8 @@ def validate(cfg: DictConfig) -> None:
     budget = _positive_int(cfg.env_steps, "env_steps")
     if budget % ar:
         raise ValueError(f"env_steps: {budget} is not a multiple of action_repeat {ar}")
-    t, a, e = cfg.train, cfg.agent, cfg.env
-    batch = _positive_int(a.batch_size, "agent.batch_size")
+    t, e = cfg.train, cfg.env
+    batch = typed_agent_config(cfg.agent).batch_size  # every agent.* field: types, ranges, combinations
     cap = _positive_int(t.replay_capacity, "train.replay_capacity")
     if cap < batch:
         raise ValueError(f"train.replay_capacity: {cap} is smaller than agent.batch_size {batch}")
@@ -91,34 +89,6 @@ def validate(cfg: DictConfig) -> None:
     _positive_int(e.frame_stack, "env.frame_stack")
     if e.shadow_size is not None:
         _positive_int(e.shadow_size, "env.shadow_size")
-    if a.obs_type not in ("pixels", "state"):
-        raise ValueError(f"agent.obs_type: must be pixels or state, got {a.obs_type!r}")
-    if a.augmentation not in AUGMENTATIONS:
-        raise ValueError(f"agent.augmentation: {a.augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
-    for field, choices in (("crop_offsets", tuple(CROP_OFFSETS)), ("conv_init", CONV_INITS),
-                           ("tanh_log_det", TANH_LOG_DETS), ("update_schedule", SCHEDULES)):
-        if a[field] not in choices:
-            raise ValueError(f"agent.{field}: {a[field]!r} is not one of {', '.join(choices)}")
-    if a.double_encoder_step and a.update_schedule == "merged":
-        raise ValueError("agent.double_encoder_step: needs a sequential update_schedule (code or aux_first); "
-                         "under merged the critic's optimizer steps the encoder")
-    if a.obs_type == "pixels" and a.augmentation != "crop" and a.render_size != a.crop_size:
-        raise ValueError(f"agent.crop_size: {a.crop_size} must equal agent.render_size {a.render_size} "
-                         f"without random crops (augmentation {a.augmentation})")
-    if a.obs_type == "pixels" and a.augmentation == "crop" and a.render_size < a.crop_size:
-        raise ValueError(f"agent.render_size: {a.render_size} is smaller than agent.crop_size {a.crop_size}")
-    for field in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature"):
-        if not a[field] > 0:
-            raise ValueError(f"agent.{field}: must be > 0, got {a[field]}")
-    for field in ("critic_tau", "encoder_tau"):
-        if not 0 < a[field] <= 1:
-            raise ValueError(f"agent.{field}: must be in (0, 1], got {a[field]}")
-    if not 0 < a.discount <= 1:
-        raise ValueError(f"agent.discount: must be in (0, 1], got {a.discount}")
-    for field in ("hidden_dim", "feature_dim"):
-        _positive_int(a[field], f"agent.{field}")
-    for field in ("actor_update_every", "target_update_every", "num_target_augs", "num_q_augs", "aux_update_every"):
-        _positive_int(a[field], f"agent.{field}")
     compute_lib.validate(cfg.compute)
     check_device(cfg.device, "device")
     if t.replay_device != "auto":
@@ -126,11 +96,9 @@ def validate(cfg: DictConfig) -> None:
     run_dir = Path(str(cfg.run_dir))
     if run_dir.exists() and not run_dir.is_dir():
         raise ValueError(f"run_dir: {run_dir} is a file, not a directory")
-    validate_agent = getattr(hydra.utils.get_class(a._target_), "validate_config", None)
-    if validate_agent is not None:
-        validate_agent(a)
 
 
 def instantiate_agent(cfg: DictConfig, obs_shape, action_shape, device):
-    return hydra.utils.instantiate(cfg.agent, obs_shape=tuple(obs_shape), action_shape=tuple(action_shape),
-                                   device=device, _convert_="all")
+    """The agent `cfg.agent` names, built from its typed settings (validated by `typed_agent_config`)."""
+    config = typed_agent_config(cfg.agent)
+    return hydra.utils.get_class(config._target_)(tuple(obs_shape), tuple(action_shape), device, config)

@@ -36,13 +36,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ccfdm.harness.agent_config import SCHEDULES, SACConfig  # noqa: F401 (sac.SCHEDULES: the schedules above)
 from ccfdm.harness.augment import AUGMENTATIONS, center_crop
 from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, gaussian_entropy, make_encoder,
                                 soft_update, weight_init)
 from ccfdm.harness.replay import Batch
 
-# The order of the steps of one update (module docstring); the conv passes each costs are in docs/presets.md.
-SCHEDULES = ("code", "aux_first", "merged")
 
 
 class Due(NamedTuple):
@@ -87,93 +86,56 @@ class SACAgent:
 
     uses_aux = False  # agents with an auxiliary loss set this
 
-    # Every setting is keyword-only and has no default here: its one definition is the agent's config
-    # (ccfdm/config/agent/_sac_core.yaml and the agent's own file), which hydra passes in whole.
-    def __init__(
-        self,
-        obs_shape,
-        action_shape,
-        device,
-        *,
-        name: str,
-        obs_type: str,
-        render_size: int,
-        crop_size: int,
-        augmentation: str,
-        crop_offsets: str,
-        conv_init: str,
-        tanh_log_det: str,
-        batch_size: int,
-        discount: float,
-        hidden_dim: int,
-        feature_dim: int,
-        encoder_tanh: bool,
-        actor_lr: float,
-        critic_lr: float,
-        actor_betas: tuple[float, float],
-        critic_betas: tuple[float, float],
-        alpha_lr: float,
-        alpha_betas: tuple[float, float],
-        init_temperature: float,
-        actor_log_std_min: float,
-        actor_log_std_max: float,
-        actor_update_every: int,
-        target_update_every: int,
-        critic_tau: float,
-        encoder_tau: float,
-        num_target_augs: int,
-        num_q_augs: int,
-        aux_update_every: int,
-        aux_lr: float,
-        update_schedule: str,
-        double_encoder_step: bool,
-    ):
-        if augmentation not in AUGMENTATIONS:
-            raise ValueError(f"agent.augmentation: {augmentation!r} is not one of {sorted(AUGMENTATIONS)}")
-        if update_schedule not in SCHEDULES:
-            raise ValueError(f"agent.update_schedule: {update_schedule!r} is not one of {SCHEDULES}")
-        self.name = name
+    Config = SACConfig  # the typed settings this agent is built from (ccfdm.harness.agent_config)
+
+    # Every setting is in `config`, typed and checked before this runs; its values are the agent's YAML file
+    # (ccfdm/config/agent/_sac_core.yaml and the agent's own), so nothing here has a default or re-checks a field.
+    def __init__(self, obs_shape, action_shape, device, config: SACConfig):
+        c = self.config = config
+        self.name = c.name
         self.device = torch.device(device)
-        self.obs_type = obs_type
-        self.augmentation = augmentation
-        self.crop_offsets = crop_offsets
-        self.crop_size = crop_size
-        self.batch_size = batch_size
-        self.discount = discount
-        self.actor_update_every, self.target_update_every = actor_update_every, target_update_every
-        self.aux_update_every, self.update_schedule = aux_update_every, update_schedule
-        self.double_encoder_step = double_encoder_step
-        self.critic_tau, self.encoder_tau = critic_tau, encoder_tau
-        self.num_target_augs, self.num_q_augs = num_target_augs, num_q_augs
+        self.obs_type = c.obs_type
+        self.augmentation = c.augmentation
+        self.crop_offsets = c.crop_offsets
+        self.crop_size = crop_size = c.crop_size
+        self.batch_size = c.batch_size
+        self.discount = c.discount
+        self.actor_update_every, self.target_update_every = c.actor_update_every, c.target_update_every
+        self.aux_update_every, self.update_schedule = c.aux_update_every, c.update_schedule
+        self.double_encoder_step = c.double_encoder_step
+        self.critic_tau, self.encoder_tau = c.critic_tau, c.encoder_tau
+        self.num_target_augs, self.num_q_augs = c.num_target_augs, c.num_q_augs
         self.target_entropy = -float(np.prod(action_shape))
         self.num_updates = 0
 
         # The network sees the crop (84) when frames are rendered larger (100) and cropped.
-        self.crops = obs_type == "pixels" and obs_shape[-1] > crop_size
+        self.crops = c.obs_type == "pixels" and obs_shape[-1] > crop_size
         net_obs_shape = (obs_shape[0], crop_size, crop_size) if self.crops else tuple(obs_shape)
         action_dim = int(np.prod(action_shape))
 
         def encoder():
-            return make_encoder(obs_type, net_obs_shape, feature_dim, encoder_tanh)
+            return make_encoder(c.obs_type, net_obs_shape, c.feature_dim, c.encoder_tanh)
 
-        self.critic = Critic(encoder(), action_dim, hidden_dim)
-        self.critic_target = Critic(encoder(), action_dim, hidden_dim)
+        self.critic = Critic(encoder(), action_dim, c.hidden_dim)
+        self.critic_target = Critic(encoder(), action_dim, c.hidden_dim)
         trunk = self.critic.encoder.trunk
-        actor_head = Head(trunk.out_dim, feature_dim, encoder_tanh) if obs_type == "pixels" else Identity(trunk.out_dim)
-        self.actor = Actor(actor_head, action_dim, hidden_dim, actor_log_std_min, actor_log_std_max, tanh_log_det)
+        actor_head = (Head(trunk.out_dim, c.feature_dim, c.encoder_tanh) if c.obs_type == "pixels"
+                      else Identity(trunk.out_dim))
+        self.actor = Actor(actor_head, action_dim, c.hidden_dim, c.actor_log_std_min, c.actor_log_std_max,
+                           c.tanh_log_det)
         for net in (self.critic, self.actor):
-            net.apply(lambda m: weight_init(m, conv_init))
+            net.apply(lambda m: weight_init(m, c.conv_init))
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic.to(self.device)
         self.critic_target.to(self.device)
         self.actor.to(self.device)
-        self.log_alpha = torch.tensor(np.log(init_temperature), dtype=torch.float32, device=self.device,
+        self.log_alpha = torch.tensor(np.log(c.init_temperature), dtype=torch.float32, device=self.device,
                                       requires_grad=True)
 
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, betas=tuple(actor_betas))
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr, betas=tuple(critic_betas))
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr, betas=tuple(alpha_betas))
-        self.aux_lr = aux_lr
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, betas=c.actor_betas)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, betas=c.critic_betas)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.alpha_lr, betas=c.alpha_betas)
+        self.aux_lr = c.aux_lr
         self.aux_opts: list[torch.optim.Optimizer] = []
 
     def set_conv_compute(self, compute: ConvCompute) -> None:

@@ -118,7 +118,10 @@ def test_key_encoder_gets_no_gradient_and_moves_only_by_ema(preset, monkeypatch)
 
 @pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
 def test_actor_never_changes_the_conv(preset):
-    agent = make(preset, critic_lr=0.0, aux_lr=0.0)
+    agent = make(preset)
+    for opt in [agent.critic_opt, *agent.aux_opts]:  # frozen critic and FDM: any conv change would be the actor's
+        for group in opt.param_groups:
+            group["lr"] = 0.0
     conv = copy.deepcopy(agent.critic.encoder.trunk.state_dict())
     actor = copy.deepcopy(agent.actor.state_dict())
     metrics = agent.update(FixedBatchReplay(batch()), env_step=0)

@@ -1,12 +1,14 @@
 """The SAC core on fixed batches: the critic learns, the actor never moves the conv, EMA arithmetic."""
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
 
+from ccfdm.harness.agent_config import typed_agent_config
 from ccfdm.harness.cfg import compose
 from ccfdm.harness.nets import soft_update
 from ccfdm.harness.replay import Batch, FixedBatchReplay
@@ -30,10 +32,10 @@ def make_agent(**kw):
     """The SAC core with its config's settings (ccfdm/config/agent/_sac_core.yaml), small and without augmentation."""
     torch.manual_seed(0)
     args = OmegaConf.to_container(compose(["agent=sac_pixel"]).agent, resolve=True)
-    del args["_target_"]
-    args.update(name="sac", crop_size=56, augmentation="none", hidden_dim=64, batch_size=16)
-    args.update(kw)
-    return SACAgent(OBS, (1,), "cpu", **args)
+    args.update(_target_="ccfdm.harness.sac.SACAgent", name="sac", render_size=56, crop_size=56, augmentation="none",
+                hidden_dim=64, batch_size=16)
+    # `kw` may leave the valid range on purpose (critic_lr=0 freezes the critic): replace skips the check
+    return SACAgent(OBS, (1,), "cpu", dataclasses.replace(typed_agent_config(args), **kw))
 
 
 def critic_loss_on(agent, batch):
