@@ -144,6 +144,12 @@ def resolve(setting, trunk, batch_size: int, device: torch.device,
     return chosen, {"source": f"measured ({path})", "key": key, "seconds": entry["seconds"]}
 
 
+def check_threads(threads, field: str) -> None:
+    """A thread count: auto or an integer >= 1 (ValueError naming `field`)."""
+    if threads != "auto" and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ValueError(f"{field}: must be auto or an integer >= 1, got {threads!r}")
+
+
 def validate(setting) -> None:
     """Field checks of the `compute` config section (ValueError naming the field)."""
     chunk = setting.conv_chunk
@@ -153,9 +159,7 @@ def validate(setting) -> None:
         raise ValueError(f"compute.channels_last: must be auto, true or false, got {setting.channels_last!r}")
     if setting.precision not in PRECISIONS:
         raise ValueError(f"compute.precision: {setting.precision!r} is not one of {', '.join(PRECISIONS)}")
-    threads = setting.get("threads", "auto")
-    if threads != "auto" and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
-        raise ValueError(f"compute.threads: must be auto or an integer >= 1, got {threads!r}")
+    check_threads(setting.get("threads", "auto"), "compute.threads")
     for lever in LEVERS:
         if not isinstance(setting.get(lever, False), bool):
             raise ValueError(f"compute.{lever}: must be true or false, got {setting.get(lever)!r}")

@@ -35,7 +35,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from ccfdm.harness.checkpoints import save_final_agent
-from ccfdm.harness.compute import cache_dir
+from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
                                    STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, read_rows, run_threads)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
@@ -84,8 +84,7 @@ def settings(sweep: str) -> dict:
     workers, threads = section.get("workers", 1), section.get("threads", "auto")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"queue.workers: must be an integer >= 1, got {workers!r}")
-    if threads != "auto" and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
-        raise ValueError(f"queue.threads: must be auto or an integer >= 1, got {threads!r}")
+    check_threads(threads, "queue.threads")  # what compute.threads accepts: each new run gets it
     return {"workers": workers, "threads": threads}
 
 

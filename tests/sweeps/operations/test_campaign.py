@@ -9,6 +9,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from omegaconf import OmegaConf
 
 from sweeps.operations import campaign
 from sweeps.common import flock, lock_holder_pid
@@ -31,6 +32,17 @@ def test_queue_runs_the_specs_order_first_then_seed_by_seed_in_its_method_order(
     assert all("env_steps=100000" in c.overrides and c.task == "cartpole_swingup" for c in cells)
     assert all(Path(c.run_dir).is_relative_to(tmp_path / "runs") for c in cells)
     assert campaign.settings("cpu_campaign") == {"workers": 2, "threads": 1}
+
+
+@pytest.mark.parametrize("queue, message", [
+    ({"workers": 0}, r"queue\.workers: must be an integer >= 1, got 0"),
+    ({"threads": 0}, r"queue\.threads: must be auto or an integer >= 1, got 0"),  # compute.threads' own check
+    ({"threads": True}, r"queue\.threads: must be auto or an integer >= 1, got True"),
+])
+def test_bad_queue_settings_are_refused_naming_the_field(monkeypatch, queue, message):
+    monkeypatch.setattr(campaign, "load_sweep_config", lambda name: OmegaConf.create({"queue": queue}))
+    with pytest.raises(ValueError, match=message):
+        campaign.settings("cpu_campaign")
 
 
 def test_the_worker_trains_as_many_runs_at_once_as_its_slots_new_ones_at_the_campaigns_threads(
