@@ -27,30 +27,15 @@ import re
 import shutil
 import subprocess
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
 
 from ccfdm.harness.records import PROJECT_ROOT
+from sweeps.operations.wheels import PROJECT_PACKAGES, build_project_wheel, pip, platform_tags
 
 ROOT = PROJECT_ROOT  # the checkout
-PROJECT_PACKAGES = ("ccfdm", "baselines", "sweeps", "analysis")
 TARGET_PYTHON = "3.12"
 MAX_BUNDLE_BYTES = 40 * 2**20
-OLDEST_GLIBC = "2.28"  # the oldest glibc of the machines the wheels must run on (CUDA images: 2.28 and newer)
-
-
-def platform_tags(glibc: str = OLDEST_GLIBC) -> tuple[str, ...]:
-    """pip's --platform tags of the x86_64 Linux wheels that run on every glibc from `glibc` up: the one list of
-    the bundle and the wheelhouse (`--glibc` of either raises or lowers the floor)."""
-    major, minor = (int(x) for x in glibc.split("."))
-    if major != 2 or minor < 17:
-        raise ValueError(f"--glibc: {glibc!r}: wheels are manylinux, glibc 2.17 or newer")
-    return (*(f"manylinux_2_{m}_x86_64" for m in range(minor, 16, -1)), "manylinux2014_x86_64", "manylinux1_x86_64",
-            "linux_x86_64", "any")
-
-
-
 # What the GPU image already has (the lent machines' 'cuda' image: Python 3.12, torch 2.11 and the scientific
 # stack; a cluster node's PyTorch environment usually holds the same). The bundle brings none of these.
 IMAGE_PACKAGES = (
@@ -106,10 +91,6 @@ def pinned_versions() -> dict[str, str]:
             name, _, ver = line.strip().partition("==")
             pins[canonical(name)] = ver
     return pins
-
-
-def pip(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pip", *args], capture_output=True, text=True, cwd=cwd)
 
 
 def wheel_name_matches(path: Path, name: str, version: str) -> bool:
@@ -218,24 +199,6 @@ def fetch_debs(cache: Path) -> list[Path]:
     return [have[name] for name in GL_DEBS]
 
 
-def build_project_wheel(out_dir: Path, isolated: bool = False) -> Path:
-    """This project as a wheel, built from a clean copy of its sources (setuptools reuses an in-tree build/
-    folder, which keeps modules since moved or deleted); by default with the setuptools already installed."""
-    for old in out_dir.glob("ccfdm_suite-*.whl"):
-        old.unlink()
-    with tempfile.TemporaryDirectory() as tmp:
-        src = Path(tmp) / "src"
-        for pkg in PROJECT_PACKAGES:
-            shutil.copytree(ROOT / pkg, src / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        for name in ("pyproject.toml", "README.md", "LICENSE"):
-            shutil.copy2(ROOT / name, src / name)
-        built = pip("wheel", "-q", "--no-deps", *([] if isolated else ["--no-build-isolation"]),
-                    "-w", str(out_dir.resolve()), str(src))
-    if built.returncode != 0:
-        raise RuntimeError(f"this project's wheel: {(built.stderr.strip().splitlines() or ['?'])[-1]}")
-    return next(out_dir.glob("ccfdm_suite-*.whl"))
-
-
 # ---- the import check ------------------------------------------------------------------------------
 def project_imports() -> dict[str, set[str]]:
     """Top-level third-party module names the project imports anywhere -> the project modules importing them."""
@@ -323,7 +286,7 @@ echo "device bundle ready: PYTHONPATH=$SITE, MUJOCO_GL=$MUJOCO_GL"
 """
 
 
-def build(out: Path) -> Path:
+def build(out: Path, max_bytes: int = MAX_BUNDLE_BYTES) -> Path:
     cache = downloads_dir()
     cache.mkdir(parents=True, exist_ok=True)
     pins = pinned_versions()
@@ -375,8 +338,9 @@ def build(out: Path) -> Path:
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
     total = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
-    if total > MAX_BUNDLE_BYTES:
-        raise RuntimeError(f"the bundle is {total / 2**20:.1f} MiB, over its {MAX_BUNDLE_BYTES / 2**20:.0f} MiB limit")
+    if total > max_bytes:
+        raise RuntimeError(f"the bundle is {total / 2**20:.1f} MiB, over its {max_bytes / 2**20:.0f} MiB limit "
+                           "(--max-mib)")
     return out
 
 
@@ -445,13 +409,19 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "device-bundle", help="the bundle folder (replaced)")
     p.add_argument("--verify", type=Path, default=None, metavar="MANIFEST",
                    help="instead of building: check an installed bundle (imports, every kept task renders); JSON out")
+    p.add_argument("--max-mib", type=float, default=MAX_BUNDLE_BYTES / 2**20,
+                   help=f"refuse a bundle over this size (default {MAX_BUNDLE_BYTES // 2**20} MiB: with the checkout, "
+                        "within the 64 MiB that may travel to a lent machine)")
     args = p.parse_args(argv)
+    if not args.max_mib > 0:
+        print(f"error: --max-mib: must be > 0, got {args.max_mib}", file=sys.stderr)
+        return 2
     if args.verify is not None:
         report = verify(args.verify)
         print(json.dumps(report, indent=1))
         return 1 if report["failed"] else 0
     try:
-        out = build(args.out.resolve())
+        out = build(args.out.resolve(), max_bytes=int(args.max_mib * 2**20))
     except RuntimeError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

@@ -14,17 +14,12 @@ into universal wheels. torch is left out unless asked for (GPU nodes bring their
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 from pathlib import Path
 
-from sweeps.operations.device_bundle import OLDEST_GLIBC, build_project_wheel, platform_tags
+from sweeps.operations.wheels import OLDEST_GLIBC, build_project_wheel, pip, platform_tags
 
 SKIP = ("torch", "ccfdm-suite", "ccfdm_suite", "nvidia-", "triton", "pip", "setuptools", "wheel")
-
-
-def pip(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pip", *args], capture_output=True, text=True)
 
 
 def frozen_requirements() -> list[str]:

@@ -116,7 +116,4 @@ def test_no_tool_imports_another_tool():
     tools = TOOLS | SWEEP_TOOLS
     for module in tools:
         other = {t for t in graph.get(module, ()) if t in tools and t != module}
-        # the wheelhouse builds the project wheel with the bundle's builder: one offline-install tool in two commands
-        if module == "sweeps.operations.wheelhouse":
-            other -= {"sweeps.operations.device_bundle"}
         assert not other, f"{module} imports the tool(s) {sorted(other)}"
