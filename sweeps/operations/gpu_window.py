@@ -13,7 +13,8 @@
    with one thread. A run starts only if its estimate ends before the deadline (where the next cell in table
    order would not, a later, shorter one may); at the deadline the rest are stopped (status interrupted).
 4. The finished runs' records (config.yaml, meta.json, eval.csv, train.csv) with the window's provenance,
-   paths relative to the project, packed into at most 7 archives of at most 16 MiB each, plus window.json:
+   paths relative to the project, packed into at most 7 archives of at most 16 MiB each (`--archives`,
+   `--archive-mib`: what the lent machines return), plus window.json:
    <out>/records-<k>.tar.gz. `python -m sweeps.operations.import_records <archive>` lands them in results/runs.
 
 `--tiny` is the same path end to end on a CPU in a few minutes: a few thousand env steps per run at small
@@ -55,8 +56,10 @@ from sweeps.grid import expand, load_spec, make_plan
 ROOT = PROJECT_ROOT  # the checkout
 WINDOW_SPEC = "gpu_window"
 CONCURRENCY_LEVELS = (1, 2, 4, 8, 12)
+# What comes back from the lent machines: at most 8 files (7 archives plus window.json), each of at most 16 MiB;
+# another arrangement passes --archives / --archive-mib.
 ARCHIVE_MAX_BYTES = 16 * 2**20
-ARCHIVE_MAX_FILES = 7                    # plus window.json: at most 8 files come back from a window
+ARCHIVE_MAX_FILES = 7
 SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "unknown")
 # Tiny mode: the queue's first task, two seeds, 1000 env steps per run, the tiny profile (small batches and frames).
 TINY = {"tasks": ["cartpole_swingup"], "seeds": [1, 2], "budget": 1000,
@@ -416,7 +419,7 @@ def pack(runs: list[dict[str, bytes]], window: dict, out: Path, max_bytes: int =
 
 # ---- the window --------------------------------------------------------------------------------------
 def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, work: Path | None = None,
-           log=print) -> dict:
+           log=print, max_archives: int = ARCHIVE_MAX_FILES, archive_bytes: int = ARCHIVE_MAX_BYTES) -> dict:
     start = time.time()
     deadline = start + minutes * 60
     pack_reserve = 10 if tiny else 30
@@ -495,7 +498,7 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
                "stopped_at_deadline": [str(Path(p).relative_to(work / "runs")) for p in outcome["stopped"]],
                "not_started": len(outcome["not_started"]), "work": str(work),
                "wall_s": round(time.time() - start, 1)}
-    archives = pack(packed, summary, out)
+    archives = pack(packed, summary, out, max_bytes=archive_bytes, max_files=max_archives)
     summary["archives"] = [p.name for p in archives]
     (out / "window.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
     log(f"[window] {len(packed)} finished runs in {', '.join(str(p) for p in archives)}; "
@@ -512,12 +515,20 @@ def main(argv=None) -> int:
     p.add_argument("--tiny", action="store_true", help="the CPU path end to end: tiny runs, same archives")
     p.add_argument("--work", type=Path, default=None, help="scratch for the runs' checkpoints (default: a temp dir)")
     p.add_argument("--keep-work", action="store_true", help="leave the scratch folder (checkpoints, logs) behind")
+    p.add_argument("--archives", type=int, default=ARCHIVE_MAX_FILES,
+                   help=f"at most this many record archives (default {ARCHIVE_MAX_FILES}: with window.json, the 8 files "
+                        "a lent machine returns)")
+    p.add_argument("--archive-mib", type=float, default=ARCHIVE_MAX_BYTES / 2**20,
+                   help=f"at most this size per archive (default {ARCHIVE_MAX_BYTES // 2**20} MiB)")
     args = p.parse_args(argv)
-    if not args.minutes > 0:
-        print(f"error: --minutes: must be > 0, got {args.minutes}", file=sys.stderr)
-        return 2
+    for field, value in (("--minutes", args.minutes), ("--archives", args.archives),
+                         ("--archive-mib", args.archive_mib)):
+        if not value > 0:
+            print(f"error: {field}: must be > 0, got {value}", file=sys.stderr)
+            return 2
     try:
-        summary = window(args.minutes, args.out, args.device, args.tiny, args.work)
+        summary = window(args.minutes, args.out, args.device, args.tiny, args.work, max_archives=args.archives,
+                         archive_bytes=int(args.archive_mib * 2**20))
     except WindowError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

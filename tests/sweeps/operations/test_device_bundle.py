@@ -17,7 +17,10 @@ import pytest
 from sweeps.operations import device_bundle as bundle
 
 ROOT = Path(__file__).resolve().parents[3]
-PYTHON312 = Path("/root/.pyenv/versions/3.12.1/bin/python3.12")
+# The interpreter of the offline-install test: CCFDM_TEST_PYTHON312, else pyenv's 3.12, else python3.12 on PATH.
+PYTHON312 = Path(os.environ.get("CCFDM_TEST_PYTHON312")
+                 or next(iter(sorted(Path.home().glob(".pyenv/versions/3.12*/bin/python3.12"))), None)
+                 or shutil.which("python3.12") or "python3.12")
 
 
 def test_every_import_is_covered_by_the_bundle_or_the_image():

@@ -81,6 +81,16 @@ def test_a_window_without_a_gpu_is_refused_at_once(tmp_path):
     assert proc.returncode == 2 and "--tiny" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("flag", ["--archives", "--archive-mib"])
+def test_the_archive_limits_are_checked_before_anything_runs(tmp_path, flag):
+    proc = subprocess.run([sys.executable, "-m", "sweeps.operations.gpu_window", "--minutes", "3", "--tiny",
+                           "--out", str(tmp_path / "o"), flag, "0"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip() == f"error: {flag}: must be > 0, got 0" + (
+        ".0" if flag == "--archive-mib" else "")
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_software_renderer_on_a_gpu_stops_the_preflight(monkeypatch):
     import torch
 
