@@ -8,6 +8,7 @@ averaging itself lives in the core (`num_target_augs`, `num_q_augs`).
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.sac import SACAgent
@@ -15,10 +16,7 @@ from ccfdm.harness.sac import SACAgent
 
 @dataclass
 class DrQConfig(SACConfig):
-    def check(self) -> None:
-        super().check()
-        if self.augmentation != "shift":
-            raise ValueError(f"agent.augmentation: drq uses random shift, got {self.augmentation!r}")
+    pinned: ClassVar[dict[str, tuple[object, str]]] = {"augmentation": ("shift", "drq uses random shift")}
 
 
 class DrQAgent(SACAgent):

@@ -5,6 +5,7 @@ obs and next_obs per sample (CURL without its contrastive loss). Settings in age
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.sac import SACAgent
@@ -12,10 +13,7 @@ from ccfdm.harness.sac import SACAgent
 
 @dataclass
 class RADConfig(SACConfig):
-    def check(self) -> None:
-        super().check()
-        if self.augmentation != "crop":
-            raise ValueError(f"agent.augmentation: rad is the random-crop agent, got {self.augmentation!r}")
+    pinned: ClassVar[dict[str, tuple[object, str]]] = {"augmentation": ("crop", "rad is the random-crop agent")}
 
 
 class RADAgent(SACAgent):

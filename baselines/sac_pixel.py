@@ -5,6 +5,7 @@ The paper's "SAC-Pixel" column. Relative to the SAC core: nothing but the settin
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.sac import SACAgent
@@ -12,11 +13,8 @@ from ccfdm.harness.sac import SACAgent
 
 @dataclass
 class SACPixelConfig(SACConfig):
-    def check(self) -> None:
-        super().check()
-        if self.augmentation != "none":
-            raise ValueError(f"agent.augmentation: sac_pixel uses no augmentation, got {self.augmentation!r} "
-                             "(that is RAD/DrQ)")
+    pinned: ClassVar[dict[str, tuple[object, str]]] = {
+        "augmentation": ("none", "sac_pixel uses no augmentation (RAD and DrQ augment)")}
 
 
 class SACPixelAgent(SACAgent):

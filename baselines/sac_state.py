@@ -5,6 +5,7 @@ identity encoder and actor head, so both nets are the 1024x2 MLPs alone.
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.sac import SACAgent
@@ -12,10 +13,7 @@ from ccfdm.harness.sac import SACAgent
 
 @dataclass
 class SACStateConfig(SACConfig):
-    def check(self) -> None:
-        super().check()
-        if self.obs_type != "state":
-            raise ValueError(f"agent.obs_type: sac_state needs state observations, got {self.obs_type!r}")
+    pinned: ClassVar[dict[str, tuple[object, str]]] = {"obs_type": ("state", "sac_state needs state observations")}
 
 
 class SACStateAgent(SACAgent):

@@ -7,13 +7,14 @@ the combinations; the agent is built from that object, so no constructor checks 
 `config.yaml` (and its fingerprint) stays the composed YAML: the typed object is what the agent reads.
 
 An agent class names its dataclass in `Config`; a method that adds fields subclasses `SACConfig` next to its agent
-(`ccfdm/agent.py`), a baseline that pins a field overrides `check`.
+(`ccfdm/agent.py`), a baseline that fixes a field names it in `pinned`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import ClassVar
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -101,10 +102,17 @@ class SACConfig:
     update_schedule: str = one_of(*SCHEDULES)
     double_encoder_step: bool = field()
 
+    # What an agent's paper fixes, {field: (value, why)}: a baseline's dataclass sets it (e.g. rad's crop).
+    pinned: ClassVar[dict[str, tuple[object, str]]] = {}
+
     def check(self) -> None:
-        """Every field's range, then the combinations; the first problem raises ValueError naming it."""
+        """Every field's range, what the agent pins, then the combinations; the first problem raises ValueError
+        naming it."""
         for f in fields(self):
             _check_field(f.name, getattr(self, f.name), f.metadata)
+        for name, (value, why) in self.pinned.items():
+            if getattr(self, name) != value:
+                raise ValueError(f"agent.{name}: {why}, got {getattr(self, name)!r}")
         for name in ("actor_betas", "critic_betas", "alpha_betas"):
             betas = getattr(self, name)
             if len(betas) != 2 or not all(0 <= b < 1 for b in betas):
