@@ -20,8 +20,8 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness.presets import config_label
 from ccfdm.harness.records import (  # noqa: F401
-    CONFIG_NAME, EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_meta, find_runs, read_eval, read_meta,
-    run_threads, training_commits)
+    CONFIG_NAME, EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_finished_digests, check_meta, find_runs,
+    read_eval, read_meta, run_threads, training_commits)
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [
@@ -96,6 +96,11 @@ def load_runs(roots: list[Path]) -> RunSet:
             where = display_path(run_dir)
             try:
                 meta = check_meta(read_meta(run_dir / META_NAME))
+            except ValueError as err:
+                skipped.append(Skipped(where, str(err)))
+                continue
+            try:
+                check_finished_digests(run_dir, meta)
             except ValueError as err:
                 skipped.append(Skipped(where, str(err)))
                 continue

@@ -3,27 +3,28 @@
 Validates the command line (one line, exit 2, on bad input), then runs the one training loop
 (`ccfdm.harness.loop`). Re-running the same command with the same run_dir resumes the run exactly from its last
 checkpoint; a finished run is left as it is. Exit codes: 0 finished, 1 failed (a non-finite loss), 2 bad input,
-3 stopped as asked (<run_dir>/STOP, checkpointed).
+3 stopped as asked (<run_dir>/STOP, checkpointed), 4 no space left (the previous checkpoint intact), 130 / 143
+interrupted by SIGINT / SIGTERM (the last checkpoint kept).
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
-import hydra
-from hydra.errors import HydraException
-from omegaconf import DictConfig
-from omegaconf.errors import OmegaConfBaseException
-
-from ccfdm.harness import cfg as config_lib
-from ccfdm.harness.cfg import ConfigError
-from ccfdm.harness.loop import RunFailed, RunStopped, run
+# The imports below them wait until the signal handlers are in place (main): a SIGTERM or Ctrl-C while torch and
+# dm_control load is one line too.
 
 
 def check_command_line(args: list[str]) -> str | None:
     """An unknown agent or key as one line (Hydra's own report is several, with exit 1); None if it composes.
     Hydra's flags (--help, -m, ...) and hydra.* overrides are left to Hydra."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from ccfdm.harness import cfg as config_lib
+
     if any(a.startswith("-") or a.lstrip("+~").startswith("hydra") for a in args):
         return None
     try:
@@ -36,7 +37,23 @@ def check_command_line(args: list[str]) -> str | None:
     return None
 
 
-def main() -> None:
+def interrupt(signum, frame) -> None:
+    """SIGTERM as SIGINT is: KeyboardInterrupt, which the loop records as status "interrupted" (Python's default
+    for SIGTERM ends the process at once, leaving meta.json at "running")."""
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def exit_code(cause: str) -> int:
+    return 128 + (signal.SIGTERM if "SIGTERM" in cause else signal.SIGINT)
+
+
+def train_command() -> None:
+    import hydra
+    from omegaconf import DictConfig
+
+    from ccfdm.harness.cfg import ConfigError
+    from ccfdm.harness.loop import RunFailed, RunInterrupted, RunOutOfSpace, RunStopped, run
+
     problem = check_command_line(sys.argv[1:])
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
@@ -49,15 +66,31 @@ def main() -> None:
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             sys.exit(2)
+        except RunOutOfSpace as err:  # status interrupted, the previous checkpoint intact
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(RunOutOfSpace.exit_code)
         except RunFailed as err:  # a non-finite loss: recorded in meta.json, the last good checkpoint kept
             print(f"error: {err}", file=sys.stderr)
             sys.exit(1)
         except RunStopped as err:
             print(f"{cfg.run_dir}: {err}", file=sys.stderr)
             sys.exit(3)
+        except RunInterrupted as err:  # SIGTERM, SIGINT while training: one line, no traceback
+            print(f"{cfg.run_dir}: {err}", file=sys.stderr)
+            sys.exit(exit_code(str(err)))
         print(record.dir)
 
     _main()
+
+
+def main() -> None:
+    signal.signal(signal.SIGTERM, interrupt)
+    try:
+        train_command()
+    except KeyboardInterrupt as err:  # before training started: nothing was written
+        cause = str(err) or "SIGINT"
+        print(f"interrupted by {cause} before training started; nothing was recorded", file=sys.stderr)
+        sys.exit(exit_code(cause))
 
 
 if __name__ == "__main__":

@@ -3,12 +3,14 @@ evaluation (view, generalize) with its config and checkpoint checked against eac
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
 
 from ccfdm.harness import cfg as config_lib
+from ccfdm.harness import faults
 from ccfdm.harness.nets import ConvCompute
 from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME, RunRecord, atomic_write,
                                    config_fingerprint, run_threads)
@@ -17,7 +19,24 @@ from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME,
 def save_checkpoint(record: RunRecord, state: dict) -> None:
     """torch.save, atomically: a kill leaves the old checkpoint or the new one."""
     record.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write(record.checkpoint_path, lambda f: torch.save(state, f))
+    def write(f):
+        torch.save(state, f)
+        faults.hit("checkpoint.write")  # the bytes written, not yet renamed in (make soak kills here)
+
+    atomic_write(record.checkpoint_path, write)
+
+
+def read_torch_file(path: Path, map_location=None):
+    """torch.load of a checkpoint after checking every member's CRC-32 (torch.save writes a zip with them, and
+    torch.load does not check them: a flipped bit would load as other weights). ValueError naming the file."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise ValueError(f"{path} is not a whole checkpoint ({type(exc).__name__}: {exc})") from None
+    if bad is not None:
+        raise ValueError(f"{path} is damaged: {bad} does not match its CRC-32")
+    return torch.load(path, map_location=map_location, weights_only=False)
 
 
 def save_final_agent(run_dir: Path) -> Path | None:
@@ -28,7 +47,7 @@ def save_final_agent(run_dir: Path) -> Path | None:
     latest, final = run_dir / CHECKPOINT_DIR / CHECKPOINT_NAME, run_dir / FINAL_AGENT_NAME
     if final.exists() or not latest.exists():
         return None
-    state = torch.load(latest, map_location="cpu", weights_only=False)
+    state = read_torch_file(latest, map_location="cpu")
     agent = {k: v for k, v in state["agent"].items() if k != "optimizers"}
     networks = {"fingerprint": state["fingerprint"], "agent": agent, "env_step": state["counters"]["env_step"]}
     atomic_write(final, lambda f: torch.save(networks, f))
@@ -37,7 +56,7 @@ def save_final_agent(run_dir: Path) -> Path | None:
 
 def load_checkpoint(record: RunRecord, map_location=None) -> dict:
     try:
-        return torch.load(record.checkpoint_path, map_location=map_location, weights_only=False)
+        return read_torch_file(record.checkpoint_path, map_location=map_location)
     except Exception as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ValueError(
@@ -75,7 +94,7 @@ def load_run(run_dir: Path, checkpoint: Path | None):
     if cfg.get("agent", {}).get("name") not in config_lib.agent_names():
         raise RunLoadError(f"{config_path}: unknown agent {cfg.get('agent', {}).get('name')!r}")
     try:
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        state = read_torch_file(ckpt, map_location="cpu")
         agent_state = state["agent"]
         counters = state.get("counters") or {"env_step": state["env_step"]}  # final_agent.pt: networks only
     except Exception as exc:

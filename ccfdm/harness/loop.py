@@ -30,7 +30,8 @@ from ccfdm.harness.cfg import ConfigError
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
-from ccfdm.harness.records import RunRecord, atomic_write_text, config_fingerprint, now_iso, run_threads
+from ccfdm.harness.records import (DISK_FULL_ERRNOS, RunRecord, atomic_write_text, check_record_digests,
+                                   config_fingerprint, now_iso, record_digests, run_threads)
 from ccfdm.harness.replay import FrameReplay
 from ccfdm.harness.runtime import (base_meta, global_rng_state, resolve_device, retain_freed_memory, seed_everything,
                                    set_global_rng_state)
@@ -42,6 +43,19 @@ class RunFailed(RuntimeError):
 
 class AlreadyFinished(Exception):
     pass
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """SIGINT, or SIGTERM (Slurm's) as `ccfdm.train` raises it (KeyboardInterrupt("SIGTERM")): the run stopped at
+    once with status "interrupted", its last checkpoint kept; the same command resumes it. One line for the user.
+    A KeyboardInterrupt still, for callers that stop on one (sweeps.tune marks the trial interrupted)."""
+
+
+class RunOutOfSpace(RunFailed):
+    """A write of the run found no space left: status "interrupted", the previous checkpoint intact; once space is
+    freed the same command resumes it. The message names the path. `ccfdm.train` exits with `exit_code`."""
+
+    exit_code = 4
 
 
 class RunStopped(Exception):
@@ -183,6 +197,7 @@ class Trainer:
         return evaluate_policy(self.agent, self.eval_env, self.cfg.train.eval_episodes)
 
     def _record_eval(self) -> None:
+        self._check_finite()  # a policy made of NaN weights would only meet the physics' refusal
         rng_before = self.eval_env.rng_state() if self.eval_hooks else None
         returns = self.evaluate()
         for hook in self.eval_hooks:  # e.g. train.rerun_eval: the first episode again, into <run_dir>/rerun/
@@ -219,6 +234,7 @@ class Trainer:
             "metric_window": self.metrics.state_dict(),
             "action_rng": self.action_rng.bit_generator.state,
             "env_rng": [e.rng_state() for e in (self.env, self.eval_env)],
+            "records": record_digests(self.record.dir),  # what a resume checks its record files against
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
         self.last_checkpoint_step = self.env_step
@@ -233,6 +249,7 @@ class Trainer:
         state = load_checkpoint(self.record, map_location=self.device)
         if state.get("fingerprint") != self.fingerprint:
             raise ValueError(f"checkpoint: {self.record.checkpoint_path} belongs to another config")
+        check_record_digests(self.record.dir, state.get("records"), state["counters"]["env_step"])
         self.agent.load_state_dict(state["agent"])
         self.replay.load_snapshots(self.record.replay_dir, state["replay"])
         c = state["counters"]
@@ -245,21 +262,30 @@ class Trainer:
         self.action_rng.bit_generator.state = state["action_rng"]
         for env, s in zip((self.env, self.eval_env), state["env_rng"]):
             env.set_rng_state(s)
-        self.record.eval.truncate_after(self.env_step)  # rows past the checkpoint are recomputed
-        self.record.train.truncate_after(self.env_step)
+        records = state.get("records")  # rows written after the checkpoint are recomputed
+        for log in (self.record.eval, self.record.train):
+            if records:
+                log.truncate_to(records[log.path.name]["bytes"])
+            else:  # a checkpoint from before the digests
+                log.truncate_after(self.env_step)
         self.last_checkpoint_step = self.env_step
         return True
 
-    def _check_finite(self, means: dict[str, float] | None = None) -> None:
-        """A non-finite loss (any update since the last row: NaN and inf survive the sums) fails the run."""
-        for name, v in (self.metrics.means(reset=False) if means is None else means).items():
-            if not math.isfinite(v):
-                self.record.write_meta(
-                    status="failed", end_time=now_iso(),
-                    failure={"env_step": self.env_step, "update": self.agent.num_updates, "loss": name, "value": v,
-                             "last_good_checkpoint_env_step": self.last_checkpoint_step},
-                )
-                raise RunFailed(f"non-finite {name}={v} at env_step {self.env_step}; last good checkpoint kept")
+    def _check_finite(self, means: dict[str, float] | None = None, action: np.ndarray | None = None) -> None:
+        """A non-finite loss (any update since the last row: NaN and inf survive the sums) fails the run, named;
+        so does a non-finite action (the loss that made the weights so is named when the window holds it)."""
+        found = [(n, v) for n, v in (self.metrics.means(reset=False) if means is None else means).items()
+                 if not math.isfinite(v)]
+        if not found and action is not None and not np.isfinite(action).all():
+            found = [("action", float(action[~np.isfinite(action)][0]))]
+        for name, v in found[:1]:
+            self.record.write_meta(
+                status="failed", end_time=now_iso(),
+                failure={"env_step": self.env_step, "update": self.agent.num_updates, "loss": name, "value": v,
+                         "last_good_checkpoint_env_step": self.last_checkpoint_step},
+            )
+            raise RunFailed(f"non-finite {name}={v} at env_step {self.env_step} (update {self.agent.num_updates}); "
+                            f"last good checkpoint (env step {self.last_checkpoint_step}) kept")
 
     # ---- the loop ------------------------------------------------------------------------------
     def _log_train(self, steps_per_s: float) -> None:
@@ -321,6 +347,8 @@ class Trainer:
                 action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
             else:
                 action = self.agent.act(obs, eval_mode=False)
+                if not np.isfinite(action).all():  # NaN weights: fail naming the loss before the physics refuses it
+                    self._check_finite(action=action)
                 self.metrics.add(self.agent.update(self.replay, self.env_step))
                 if self.agent.num_updates % tc.log_every_updates == 0:
                     self._log_train((self.env_step - seg_step) / max(time.time() - seg_t, 1e-9))
@@ -354,7 +382,7 @@ class Trainer:
         if self.last_checkpoint_step != self.env_step:
             self.checkpoint()
         self.record.write_meta(status="finished", end_time=now_iso(), wall_time_s=round(self.wall_time(), 1),
-                               final_eval=self.last_eval)
+                               final_eval=self.last_eval, records=record_digests(self.record.dir))
         self.board.close()
         return self.record
 
@@ -396,9 +424,22 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
         raise
     except BaseException as exc:
         trainer.board.close()  # what it holds past the checkpoint is rebuilt from the CSVs on resume
+        full = isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
+        stopped = isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) or full
         if trainer.record.exists() and trainer.record.meta.get("status") == "running":
-            status = ("pruned" if isinstance(exc, RunPruned) else
-                      "interrupted" if isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) else "failed")
-            trainer.record.write_meta(status=status, end_time=now_iso(),
-                                      failure={"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}"})
+            status = "pruned" if isinstance(exc, RunPruned) else "interrupted" if stopped else "failed"
+            failure = {"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}",
+                       "last_good_checkpoint_env_step": trainer.last_checkpoint_step}
+            try:
+                trainer.record.write_meta(status=status, end_time=now_iso(), failure=failure)
+            except OSError:  # no room for meta.json either: it keeps its last state (written atomically)
+                pass
+        resume = (f"the checkpoint at env step {trainer.last_checkpoint_step} is kept: run the same command to "
+                  "resume")
+        if full:
+            raise RunOutOfSpace(f"{exc.filename or trainer.record.dir}: no space left on the device at env step "
+                                f"{trainer.env_step}; {resume} once space is freed") from None
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM as ccfdm.train turns it into one
+            cause = str(exc) or "SIGINT"
+            raise RunInterrupted(f"interrupted by {cause} at env step {trainer.env_step}; {resume}") from None
         raise

@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
+import errno
 import hashlib
 import io
 import json
 import math
 import os
 import re
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -61,15 +63,48 @@ def now_iso() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
 
 
+# The errors of a write that ran out of room (a full device, a quota).
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+_LOW_SPACE_BYTES = 64 * 1024
+
+
+class DiskFull(OSError):
+    """A write that ran out of space, with the path it was writing (its `filename`)."""
+
+    def __init__(self, path: Path):
+        super().__init__(errno.ENOSPC, "no space left on the device", str(path))
+
+
+def out_of_space(exc: BaseException, directory: Path) -> bool:
+    """Whether a failed write ran out of space: ENOSPC / EDQUOT, or (writers such as torch.save that report a
+    failed write without its errno) an error while the directory's device has all but no space left."""
+    if isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS:
+        return True
+    if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+        return False
+    try:
+        return shutil.disk_usage(directory).free < _LOW_SPACE_BYTES
+    except OSError:
+        return False
+
+
 def atomic_write(path: Path, write, tmp_name: str | None = None) -> None:
     """The one atomic write of the suite: `write(f)` into a temporary file beside `path`, fsync, rename. A kill
-    leaves the old file or the new one, never a part. `tmp_name`: another temporary name (writers that may run at
-    once, or a suffix a library insists on)."""
+    leaves the old file or the new one, never a part. A write that fails removes its temporary file (a full disk
+    gets its room back) and leaves the old file; out of space, it raises DiskFull naming `path`. `tmp_name`:
+    another temporary name (writers that may run at once, or a suffix a library insists on)."""
     tmp = path.with_name(tmp_name or path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException as exc:
+        full = out_of_space(exc, path.parent)
+        tmp.unlink(missing_ok=True)
+        if full:
+            raise DiskFull(path) from exc
+        raise
     os.replace(tmp, path)
 
 
@@ -126,7 +161,18 @@ class CSVLog:
         self.path = path
         self.fields = fields
 
+    def truncate_to(self, nbytes: int) -> None:
+        """Keep the first `nbytes`, what the checkpoint resumed from recorded (`record_digests`): every row written
+        after it goes, including a row of the checkpoint's own env step logged by the update that followed it."""
+        if not self.path.exists():
+            return
+        if self.path.stat().st_size > nbytes:
+            os.truncate(self.path, nbytes)
+        with open(self.path, newline="") as f:
+            self.fields = next(csv.reader(f), None) or self.fields  # empty now: the header comes with the next row
+
     def truncate_after(self, env_step: int) -> None:
+        """Drop rows past `env_step` (checkpoints written before they recorded their bytes)."""
         if not self.path.exists():
             return
         with open(self.path, newline="") as f:
@@ -154,12 +200,20 @@ class CSVLog:
         new = not self.path.exists() or self.path.stat().st_size == 0
         if self.fields is None:
             self.fields = list(row)
-        with open(self.path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-            f.flush()
+        size = 0 if new else self.path.stat().st_size
+        try:
+            with open(self.path, "a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
+                if new:
+                    writer.writeheader()
+                writer.writerow(row)
+                f.flush()
+        except OSError as exc:  # no part of a row stays behind (a full disk, a quota)
+            if self.path.exists():
+                os.truncate(self.path, size)
+            if exc.errno in DISK_FULL_ERRNOS:
+                raise DiskFull(self.path) from exc
+            raise
 
 
 class RunRecord:
@@ -194,6 +248,53 @@ class RunRecord:
         self.meta.update(updates)
         self.dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.meta_path, json.dumps(self.meta, indent=2, default=str) + "\n")
+
+
+# The record files a checkpoint vouches for: their bytes when it was written (the CSVs then grow past them).
+DIGESTED_RECORDS = (CONFIG_NAME, EVAL_NAME, TRAIN_NAME)
+
+
+def record_digests(run_dir: Path) -> dict[str, dict]:
+    """{file: {bytes, sha256}} of the run's config.yaml, eval.csv and train.csv as they stand (kept in each
+    checkpoint, so a resume can tell a damaged record from the one the checkpoint continues)."""
+    digests = {}
+    for name in DIGESTED_RECORDS:
+        path = Path(run_dir) / name
+        data = path.read_bytes() if path.exists() else b""  # not written yet: 0 bytes
+        digests[name] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    return digests
+
+
+def check_record_digests(run_dir: Path, digests: dict[str, dict] | None, env_step: int) -> None:
+    """Each record file must begin with the bytes the checkpoint (at `env_step`) recorded; config.yaml must be
+    them. ValueError naming the file otherwise. Checkpoints written before digests existed pass."""
+    for name, want in (digests or {}).items():
+        path = Path(run_dir) / name
+        data = path.read_bytes() if path.exists() else b""
+        whole = name == CONFIG_NAME
+        if len(data) < want["bytes"] or (whole and len(data) != want["bytes"]):
+            problem = f"holds {len(data)} bytes, the checkpoint at env step {env_step} recorded {want['bytes']}"
+        elif hashlib.sha256(data[:want["bytes"]]).hexdigest() != want["sha256"]:
+            problem = f"differs from what the checkpoint at env step {env_step} recorded (sha256)"
+        else:
+            continue
+        raise ValueError(f"{name}: {path} {problem}: it is damaged. Nothing was changed: restore it, or move the "
+                         "run dir aside to start again")
+
+
+def check_finished_digests(run_dir: Path, meta: dict, names=(EVAL_NAME, TRAIN_NAME)) -> None:
+    """A finished run's record files must be what meta.json's `records` (written as it finished) says; ValueError
+    naming the first that is not. Runs finished before the digests existed pass. config.yaml is left out by
+    default: landing in results/ rewrites its paths."""
+    for name in names:
+        want = (meta.get("records") or {}).get(name)
+        if want is None:
+            continue
+        path = Path(run_dir) / name
+        data = path.read_bytes() if path.exists() else b""
+        if len(data) != want["bytes"] or hashlib.sha256(data).hexdigest() != want["sha256"]:
+            raise ValueError(f"{name}: {len(data)} bytes that differ from what meta.json recorded as the run "
+                             f"finished ({want['bytes']} bytes, sha256): damaged")
 
 
 def portable_argv(argv: list[str]) -> list[str]:

@@ -109,6 +109,46 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     assert untimed[0] == untimed[1]
 
 
+STATE_ARGS = ["profile=tiny", "agent=sac_state", "task=cartpole_swingup", "train.progress=false",
+              "train.tensorboard=false"]
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_sigterm_and_sigint_end_the_run_as_interrupted_in_one_line_and_it_resumes(tmp_path, sig, code):
+    run_dir = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "ccfdm.train", *STATE_ARGS, "env_steps=400000",
+                             f"run_dir={run_dir}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (run_dir / "eval.csv").exists():  # training has started
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(sig)
+    sent = time.time()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code and time.time() - sent < 10
+    assert "Traceback" not in err.decode()
+    assert f"interrupted by {sig.name} at env step" in err.decode().strip().splitlines()[-1]
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "interrupted" and meta["failure"]["last_good_checkpoint_env_step"] is not None
+
+
+@pytest.mark.integration
+def test_a_nan_critic_loss_fails_the_run_naming_it_before_the_physics_sees_a_nan_action(tmp_path):
+    # The failpoint poisons the loss itself, so the weights turn NaN too: the next action is NaN, which the physics
+    # would refuse (mjWARN_BADCTRL) before any train.csv row showed the loss.
+    run_dir = tmp_path / "nan"
+    env = {**os.environ, "CCFDM_FAILPOINT": "critic_loss@30"}
+    proc = subprocess.run([sys.executable, "-m", "ccfdm.train", *STATE_ARGS, "env_steps=3000", f"run_dir={run_dir}"],
+                          cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "non-finite critic_loss=nan" in proc.stderr.strip().splitlines()[-1]
+    failure = json.loads((run_dir / "meta.json").read_text())["failure"]
+    assert failure["loss"] == "critic_loss" and failure["update"] >= 30
+    state = torch.load(run_dir / "checkpoints" / "latest.pt", weights_only=False)
+    assert state["counters"]["env_step"] == failure["last_good_checkpoint_env_step"]
+
+
 @pytest.mark.parametrize("override, field", [
     ("agent.batch_size=0", "agent.batch_size"),
     ("agent.batch_size=-4", "agent.batch_size"),

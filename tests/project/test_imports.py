@@ -13,7 +13,8 @@ METHODS = {"ccfdm.agent": "ccfdm", "ccfdm.reference_update": "ccfdm"}
 TOOLS = {"ccfdm.train", "ccfdm.view", "ccfdm.bench", "ccfdm.generalize", "ccfdm.board"}
 # The command-line tools of the sweeps: they stand beside ccfdm's, on one floor above the harness.
 SWEEP_TOOLS = {"sweeps.launch", "sweeps.tune", "sweeps.job", "sweeps.operations.campaign", "sweeps.operations.gpu_window",
-               "sweeps.operations.import_records", "sweeps.operations.device_bundle", "sweeps.operations.wheelhouse"}
+               "sweeps.operations.import_records", "sweeps.operations.device_bundle", "sweeps.operations.wheelhouse",
+               "sweeps.operations.soak"}
 
 
 def project_modules() -> dict[str, Path]:
@@ -79,7 +80,7 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
-STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.records"}
+STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.records", "ccfdm.harness.faults"}
 # The harness modules that read the suite's config (OmegaConf and Hydra, no torch): the analysis composes a
 # run's preset with them to tell which label its recorded config earns.
 CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.configs", "ccfdm.harness.presets"}

@@ -1,6 +1,10 @@
-"""Provenance: a run's `dirty` flag says whether the code differs from the commit, not the records beside it."""
+"""Provenance: a run's `dirty` flag says whether the code differs from the commit, not the records beside it; writes
+that run out of space leave no part; the digests a checkpoint keeps name a damaged record."""
 
+import errno
 import subprocess
+
+import pytest
 
 from ccfdm.harness import records
 
@@ -23,3 +27,67 @@ def test_records_pages_and_docs_leave_a_checkout_clean_and_code_does_not(tmp_pat
     assert records.git_state()["dirty"] is False
     (tmp_path / "ccfdm/loop.py").write_text("x = 2\n")
     assert records.git_state()["dirty"] is True
+
+
+def test_a_failed_atomic_write_leaves_the_old_file_and_no_part(tmp_path):
+    path = tmp_path / "meta.json"
+    path.write_text("old")
+
+    def full(f):
+        f.write(b"new, half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(records.DiskFull) as caught:
+        records.atomic_write(path, full)
+    assert caught.value.filename == str(path) and caught.value.errno == errno.ENOSPC
+    assert path.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["meta.json"]
+
+
+def test_a_csv_row_that_does_not_fit_leaves_no_part_behind(tmp_path, monkeypatch):
+    log = records.CSVLog(tmp_path / "eval.csv", ["env_step", "mean_return"])
+    log.write({"env_step": 0, "mean_return": 1.0})
+    before = (tmp_path / "eval.csv").read_bytes()
+    real_open = open
+
+    class FullFile:
+        def __init__(self, *a, **k):
+            self.f = real_open(*a, **k)
+
+        def write(self, text):
+            self.f.write(text[:3])
+            self.f.flush()
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def __getattr__(self, name):
+            return getattr(self.f, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+    monkeypatch.setattr("builtins.open", FullFile)
+    with pytest.raises(records.DiskFull):
+        log.write({"env_step": 1000, "mean_return": 2.0})
+    monkeypatch.undo()
+    assert (tmp_path / "eval.csv").read_bytes() == before
+
+
+def test_record_digests_name_a_damaged_record_and_truncate_to_drops_later_rows(tmp_path):
+    (tmp_path / "config.yaml").write_text("seed: 1\n")
+    log = records.CSVLog(tmp_path / "train.csv")
+    log.write({"env_step": 1000, "critic_loss": 0.5})
+    digests = records.record_digests(tmp_path)  # as a checkpoint at env step 1000 keeps them
+    assert digests["eval.csv"] == {"bytes": 0, "sha256": records.hashlib.sha256(b"").hexdigest()}
+    log.write({"env_step": 1000, "critic_loss": 0.4})  # logged by the update after the checkpoint
+    records.check_record_digests(tmp_path, digests, 1000)  # rows after the checkpoint are no damage
+    log.truncate_to(digests["train.csv"]["bytes"])
+    assert [r["critic_loss"] for r in records.read_rows(tmp_path / "train.csv")] == ["0.5"]
+    (tmp_path / "config.yaml").write_text("seed: 2\n")
+    with pytest.raises(ValueError, match=r"config\.yaml: .* differs from what the checkpoint at env step 1000"):
+        records.check_record_digests(tmp_path, digests, 1000)
+    (tmp_path / "config.yaml").write_text("seed: 1\n")
+    (tmp_path / "train.csv").write_bytes((tmp_path / "train.csv").read_bytes()[:10])
+    with pytest.raises(ValueError, match=r"train\.csv: .* holds 10 bytes, the checkpoint at env step 1000 recorded"):
+        records.check_record_digests(tmp_path, digests, 1000)

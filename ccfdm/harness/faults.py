@@ -1,0 +1,46 @@
+"""Failpoints: named places in the harness where a test-only setting makes a run fail as a real fault would, at
+an exact moment (`make soak` and the tests use them; databases test crash recovery the same way).
+
+    CCFDM_FAILPOINT=<name>@<n>    the n-th time (1-based) the run passes <name>
+
+    checkpoint.write     the checkpoint's bytes are written but not yet renamed in: the process kills itself (SIGKILL)
+    evaluation.episode   an evaluation episode has ended, its row not yet written: the process kills itself (SIGKILL)
+    critic_loss          the critic loss of that update becomes NaN (the run must fail, naming it)
+
+Unset, as in every real run, `hit` is one dictionary lookup. Standard library only.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+
+FAILPOINT_ENV = "CCFDM_FAILPOINT"
+FAILPOINTS = ("checkpoint.write", "evaluation.episode", "critic_loss")
+_hits: dict[str, int] = {}
+
+
+def armed() -> tuple[str, int] | None:
+    """The failpoint this process is set to trip, or None; a malformed setting raises ValueError naming it."""
+    setting = os.environ.get(FAILPOINT_ENV)
+    if not setting:
+        return None
+    name, _, count = setting.partition("@")
+    if name not in FAILPOINTS or not count.isdigit() or int(count) < 1:
+        raise ValueError(f"{FAILPOINT_ENV}: {setting!r} is not <name>@<n> with a name of {', '.join(FAILPOINTS)}")
+    return name, int(count)
+
+
+_ARMED = armed()
+
+
+def hit(name: str) -> bool:
+    """Count a pass through `name`; True when this pass is the one set to trip (then SIGKILL for the kill points)."""
+    if _ARMED is None or _ARMED[0] != name:
+        return False
+    _hits[name] = _hits.get(name, 0) + 1
+    if _hits[name] != _ARMED[1]:
+        return False
+    if name != "critic_loss":
+        os.kill(os.getpid(), signal.SIGKILL)
+    return True
