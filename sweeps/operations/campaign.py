@@ -36,6 +36,7 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
+from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
                                    STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, read_rows, run_threads)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
@@ -147,6 +148,8 @@ def start(store: Path, sweep: str, selection: dict) -> int:
             return 2
     known.write_text(json.dumps({"sweep": sweep, "selection": selection, "runs": [c.run_dir for c in cells]},
                                 indent=1) + "\n")
+    for line in found_unfinished(cells):
+        print(f"campaign: found {line}")
     with flock(store / "campaign.lock") as got:
         if not got:
             print(f"campaign: a worker is already running on {store}; nothing started (make campaign-status)")
@@ -162,6 +165,23 @@ def start(store: Path, sweep: str, selection: dict) -> int:
     print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
           f"({len(cells)} runs in the queue, {plan['workers']} at once); log {store / 'campaign.log'}")
     return 0
+
+
+def found_unfinished(cells: list[Cell]) -> list[str]:
+    """What a start finds of the runs that did not finish, one line each: a run left "running" with no process
+    holding it (its worker was lost, e.g. killed), interrupted or failed; where its last checkpoint stands."""
+    lines = []
+    for cell in cells:
+        run = read_run(Path(cell.run_dir))
+        if run is None or run.status == "finished" or is_locked(cell.run_dir):
+            continue
+        segments = run.meta.get("segments") or [{}]
+        checkpoint = (segments[-1].get("env_steps") or [0, 0])[1]
+        what = {"running": "left running by a lost process", "failed": "failed (not retried)"}.get(run.status,
+                                                                                                  run.status)
+        action = "skipped" if run.status == "failed" else f"resumes from its checkpoint at env step {checkpoint}"
+        lines.append(f"{Path(cell.run_dir).relative_to(Path(cell.run_dir).parents[3])}: {what}; {action}")
+    return lines
 
 
 def lowest_priority() -> None:
@@ -212,7 +232,11 @@ def worker(store: Path, results: Path = RESULTS) -> int:
 
         def slot() -> None:
             while (cell := next_cell()) is not None:
-                train_cell(cell, store, results, plan["threads"], children)
+                if train_cell(cell, store, results, plan["threads"], children) == RunOutOfSpace.exit_code:
+                    # every run after it would fail the same way: the running ones end, no slot takes another
+                    print(f"[campaign] {time.strftime('%F %T')} no space left on {store}; stopping: free space and "
+                          "`make campaign` resumes", flush=True)
+                    stopping.set()
 
         signal.signal(signal.SIGTERM, on_sigterm)
         slots = [threading.Thread(target=slot, daemon=True) for _ in range(plan["workers"])]
@@ -225,13 +249,16 @@ def worker(store: Path, results: Path = RESULTS) -> int:
             stop_path(store).unlink()
             print(f"[campaign] {time.strftime('%F %T')} stopped as asked; `make campaign` resumes", flush=True)
             return 0
+        if stopping.is_set():  # a run found no space left on the store
+            print(f"[campaign] {time.strftime('%F %T')} stopped: no space left on {store}", flush=True)
+            return 1
         print(f"[campaign] {time.strftime('%F %T')} queue done", flush=True)
     return 0
 
 
-def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -> None:
+def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -> int | None:
     """One run of the queue, start to end: trained (or resumed) unless finished, failed or committed already,
-    then its networks kept and its generalization evaluated."""
+    then its networks kept and its generalization evaluated. The training process's exit code (None: none ran)."""
     run = read_run(Path(cell.run_dir))
     if run is not None and run.status == "finished":
         finalize(Path(cell.run_dir))
@@ -262,6 +289,7 @@ def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -
     if run is not None and run.status == "finished":
         finalize(Path(cell.run_dir))
         generalize(Path(cell.run_dir))
+    return rc
 
 
 def finalize(run_dir: Path) -> None:
@@ -443,7 +471,11 @@ def harvest(store: Path, results: Path = RESULTS) -> list[Path]:
             continue
         rel = run_dir.relative_to(store / "runs")
         target_rel = f"results/runs/{rel}"  # the record's name in the project, wherever `results` is
-        landed = land(results / rel, portable_records(run_dir, target_rel))
+        try:
+            landed = land(results / rel, portable_records(run_dir, target_rel))
+        except ValueError as err:  # a damaged record: nothing of the run lands
+            print(f"campaign: {target_rel} not harvested: {err}")
+            continue
         if landed == "other run":
             print(f"campaign: {target_rel} holds another run; left as it is (not harvested: {run_dir})")
         elif landed == "updated":  # the same run: evaluations made after it finished (generalization)

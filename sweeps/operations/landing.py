@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ccfdm.harness.records import META_NAME, PROJECT_ROOT, SMALL_RECORDS
+from ccfdm.harness.records import DIGESTED_RECORDS, META_NAME, PROJECT_ROOT, SMALL_RECORDS, check_finished_digests
 
 RESULTS_RUNS = PROJECT_ROOT / "results" / "runs"  # where finished runs' records are committed
 SCRATCH_PLACEHOLDER = "<window scratch>"
@@ -25,7 +25,11 @@ def portable(text: str, run_dir: Path, target_rel: str) -> str:
 
 
 def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None) -> dict[str, bytes]:
-    """The run's small records (those it has) as the project will hold them at `target_rel`."""
+    """The run's small records (those it has) as the project will hold them at `target_rel`. A finished run whose
+    record files differ from the digests its meta.json recorded raises ValueError naming the file."""
+    meta_path = Path(run_dir) / META_NAME
+    if meta_path.exists():
+        check_finished_digests(run_dir, json.loads(meta_path.read_text()), DIGESTED_RECORDS)
     files = {}
     for name in SMALL_RECORDS:
         src = Path(run_dir) / name

@@ -45,6 +45,19 @@ def test_bad_queue_settings_are_refused_naming_the_field(monkeypatch, queue, mes
         campaign.settings("cpu_campaign")
 
 
+def test_a_start_says_what_it_finds_of_the_runs_that_did_not_finish(tmp_path):
+    cells = campaign.queue(tmp_path, "cpu_campaign", {"methods": ["rad", "curl", "sac_pixel"], "seeds": [1]})
+    for cell, status in zip(cells, ("running", "interrupted", "failed")):
+        Path(cell.run_dir).mkdir(parents=True)
+        (Path(cell.run_dir) / "meta.json").write_text(json.dumps({"status": status, "segments": [
+            {"env_steps": [0, 20000]}]}))
+    assert campaign.found_unfinished(cells) == [
+        "cartpole_swingup/rad/100k/seed1: left running by a lost process; resumes from its checkpoint at env step "
+        "20000",
+        "cartpole_swingup/curl/100k/seed1: interrupted; resumes from its checkpoint at env step 20000",
+        "cartpole_swingup/sac_pixel/100k/seed1: failed (not retried); skipped"]
+
+
 def test_the_worker_trains_as_many_runs_at_once_as_its_slots_new_ones_at_the_campaigns_threads(
         tmp_path, monkeypatch):
     store, results = tmp_path / "store", tmp_path / "results_runs"

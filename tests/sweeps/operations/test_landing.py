@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from sweeps.operations import landing
 
 
@@ -37,3 +39,17 @@ def test_a_scratch_folder_is_named_not_recorded(tmp_path):
     (run / "config.yaml").write_text(f"cache: {scratch}/cache\n")
     files = landing.portable_records(run, "results/runs/seed1", scratch=scratch)
     assert files["config.yaml"].decode() == f"cache: {landing.SCRATCH_PLACEHOLDER}/cache\n"
+
+
+def test_a_finished_run_whose_records_differ_from_its_digests_is_not_landed(tmp_path):
+    from ccfdm.harness.records import record_digests
+
+    run = a_run(tmp_path / "run")
+    (run / "config.yaml").write_text(f"run_dir: {run}\n")
+    meta = json.loads((run / "meta.json").read_text())
+    meta.update(status="finished", records=record_digests(run))  # as the trainer writes it when the run ends
+    (run / "meta.json").write_text(json.dumps(meta))
+    assert "eval.csv" in landing.portable_records(run, "results/runs/t/m/100k/seed1")
+    (run / "eval.csv").write_text("env_step\n0\n1000\n")
+    with pytest.raises(ValueError, match=r"^eval\.csv: .* differ from what meta\.json recorded as the run finished"):
+        landing.portable_records(run, "results/runs/t/m/100k/seed1")
