@@ -59,6 +59,14 @@ test-all: test test-integration test-system
 # packages are installed when missing (as root, with apt-get); where they cannot be, the target says so
 # and skips.
 CLUSTER_PROGRAMS := munged mungekey slurmctld slurmd sbatch
+# make soak [SOAK_ARGS="--kills 100"]   SIGKILL, SIGTERM/SIGINT, a full disk, damaged files, a NaN loss, a killed
+#                      study worker and campaign worker, against real tiny runs (about 15 min here); the report:
+#                      results/soak/soak-<date>.json (docs/runs.md "Faults, and what survives them")
+SOAK_ARGS ?=
+.PHONY: soak
+soak: $(STAMP)
+	$(PY) -m sweeps.operations.soak $(SOAK_ARGS)
+
 .PHONY: test-cluster cluster-deps
 cluster-deps:
 	@missing=""; for p in $(CLUSTER_PROGRAMS); do command -v $$p >/dev/null || missing="$$missing $$p"; done; \

@@ -1,0 +1,608 @@
+"""`make soak`: faults injected into real runs (tiny profile, real dm_control frames), and what survived them, as a
+record: results/soak/soak-<date>.json and a one-screen summary.
+
+Scenarios (each against real `ccfdm.train` processes, compared with an uninterrupted run of the same command):
+
+    kill9     SIGKILL at random moments of one pixel run and one sac_state run, and at the failpoints inside a
+              checkpoint write and inside an evaluation (ccfdm.harness.faults); after each kill the same command
+              resumes, and the finished run's eval.csv and train.csv (timing columns aside) equal the reference's.
+              Steps lost per kill: the furthest env step its CSVs had reached less the checkpoint it resumed from.
+    signals   SIGTERM and SIGINT at random moments: the run exits within seconds as `interrupted`, one line, no
+              traceback, and resumes to the reference's records.
+    disk_full the run directory on a size-limited tmpfs that fills while the run writes: one line naming the path
+              and the cause, the previous checkpoint loads, and after the tmpfs grows the same command resumes to
+              the reference's records (needs root to mount; skipped, saying so, without it).
+    damaged   an interrupted run's latest.pt, eval.csv, meta.json and config.yaml truncated or bit-flipped: the same
+              command refuses in one line naming the file, and changes no file of the run; a finished run's eval.csv
+              and train.csv damaged: `make table` skips the run naming the file, the campaign's harvest refuses it.
+    nonfinite a NaN injected into the critic loss (failpoint): the run fails naming the loss and the update, and
+              keeps its last good checkpoint.
+    study_journal, study_postgresql
+              an Optuna worker (`sweeps.tune`, journal file; PostgreSQL with --postgres URL) killed with SIGKILL
+              mid-trial: the same command finishes the study, the killed trial FAIL and retried once with its
+              parameters in its run dirs (resumed from their checkpoint), no trial counted twice.
+    campaign  the campaign's worker and its run killed with SIGKILL while the worker holds the store's lock: the
+              next start says what it found, and the run resumes from its checkpoint.
+    campaign_disk_full
+              the campaign's store on a tmpfs that fills: the worker stops the queue saying so, the run keeps its
+              previous checkpoint, and once the tmpfs grows the next start resumes it.
+
+    python -m sweeps.operations.soak [--kills 20] [--signals 6] [--seed 0] [--out results/soak] [--work DIR]
+                                     [--postgres postgresql://...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import os
+import platform
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ccfdm.harness.faults import FAILPOINT_ENV
+from ccfdm.harness.loop import RunOutOfSpace
+from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT,
+                                   STOP_NAME, TRAIN_NAME, atomic_write_text, git_state, now_iso, read_meta)
+from ccfdm.harness.runtime import cpu_platform, library_versions
+
+SOAK_DIR = PROJECT_ROOT / "results" / "soak"
+COMMON = ["profile=tiny", "task=cartpole_swingup", "compute.conv_chunk=0", "compute.channels_last=false",
+          "train.progress=false", "train.tensorboard=false"]
+RUNS = {"pixel": ["agent=rad", "env_steps=4000"], "state": ["agent=sac_state", "env_steps=40000"]}
+BUDGETS = {"pixel": 4000, "state": 40000}
+STARTUP_S = 4.0  # about what a ccfdm.train process takes here before its first step
+UNTIMED = {EVAL_NAME: {"wall_time_s"}, TRAIN_NAME: {"steps_per_s"}}  # columns that measure the clock, not the run
+EXIT_WITHIN_S = 10.0  # SIGTERM / SIGINT: the process must be gone this soon
+SIGNAL_WINDOW_S = 6.0  # a signal lands at most this long after the run's start-up
+
+
+def command(run_dir: Path, kind: str) -> list[str]:
+    return [sys.executable, "-m", "ccfdm.train", *COMMON, *RUNS[kind], f"run_dir={run_dir}"]
+
+
+def launch(run_dir: Path, kind: str, failpoint: str | None = None) -> subprocess.Popen:
+    env = {k: v for k, v in os.environ.items() if k != FAILPOINT_ENV}
+    if failpoint:
+        env[FAILPOINT_ENV] = failpoint
+    return subprocess.Popen(command(run_dir, kind), cwd=PROJECT_ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def train_to_end(run_dir: Path, kind: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    return subprocess.run(command(run_dir, kind), cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=timeout,
+                          env={k: v for k, v in os.environ.items() if k != FAILPOINT_ENV})
+
+
+def rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k not in UNTIMED[path.name]} for r in csv.DictReader(f)]
+
+
+def meta_of(run_dir: Path) -> dict:
+    try:
+        return read_meta(run_dir / META_NAME)
+    except (OSError, ValueError):
+        return {}
+
+
+def furthest_step(run_dir: Path) -> int:
+    """The furthest env step the run's CSVs reached (what a kill can lose back to the checkpoint)."""
+    steps = [int(r["env_step"]) for name in (EVAL_NAME, TRAIN_NAME) for r in rows(run_dir / name)]
+    return max(steps, default=0)
+
+
+def checkpoint_step(run_dir: Path) -> int | None:
+    import torch
+
+    path = run_dir / CHECKPOINT_DIR / CHECKPOINT_NAME
+    if not path.exists():
+        return None
+    return int(torch.load(path, map_location="cpu", weights_only=False)["counters"]["env_step"])
+
+
+def same_records(run_dir: Path, reference: Path) -> list[str]:
+    """The record files whose rows differ from the reference's (timing columns aside); [] if all equal."""
+    return [name for name in (EVAL_NAME, TRAIN_NAME) if rows(run_dir / name) != rows(reference / name)]
+
+
+def digest(run_dir: Path) -> dict[str, str]:
+    return {str(p.relative_to(run_dir)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(run_dir.rglob("*")) if p.is_file() and not p.name.startswith(".")}
+
+
+def finish(run_dir: Path, kind: str, reference: Path, result: dict) -> None:
+    """Resume to the end and compare with the reference; failures named in `result`."""
+    done = train_to_end(run_dir, kind)
+    status = meta_of(run_dir).get("status")
+    if done.returncode != 0 or status != "finished":
+        result["failures"].append(f"{run_dir.name}: the last resume exited {done.returncode} with status {status}: "
+                                  f"{(done.stderr.strip().splitlines() or ['?'])[-1]}")
+        return
+    differ = same_records(run_dir, reference)
+    if differ:
+        result["failures"].append(f"{run_dir.name}: {', '.join(differ)} differ from the uninterrupted run's")
+
+
+def new_result(name: str) -> dict:
+    return {"scenario": name, "injections": 0, "passes": 0, "failures": [], "env_steps_lost": [], "seconds": 0.0}
+
+
+# ---- scenarios -------------------------------------------------------------------------------------------
+def scenario_kill9(work: Path, references: dict[str, Path], kills: int, rng: random.Random) -> dict:
+    result = new_result("kill9")
+    per_kind = {"pixel": kills - kills // 2, "state": kills // 2}
+    for kind, count in per_kind.items():
+        run_dir = work / f"kill9-{kind}"
+        span = references[kind + "_seconds"]
+        # first at the failpoints (inside a checkpoint write, inside an evaluation), then at random moments of what
+        # is left of the run (so the kills spread over all of it)
+        plan = ["checkpoint.write@2", "evaluation.episode@2"][:count] + [None] * max(0, count - 2)
+        done_before = result["injections"]
+        for failpoint in plan:
+            left = 1 - (checkpoint_step(run_dir) or 0) / BUDGETS[kind]
+            proc = launch(run_dir, kind, failpoint)
+            if failpoint is None:
+                time.sleep(rng.uniform(1.0, STARTUP_S + max(span - STARTUP_S, 1.0) * left))
+                if proc.poll() is None:
+                    proc.kill()
+            proc.wait(timeout=900)
+            if proc.returncode != -signal.SIGKILL:  # finished before the moment came: no injection
+                continue
+            result["injections"] += 1
+            reached, resumed_from = furthest_step(run_dir), checkpoint_step(run_dir)
+            result["env_steps_lost"].append(reached - (resumed_from or 0))
+            result.setdefault("points", []).append(failpoint or "random")
+        injected, before = result["injections"] - done_before, len(result["failures"])
+        finish(run_dir, kind, references[kind], result)
+        if len(result["failures"]) == before:
+            result["passes"] += injected
+    return result
+
+
+def scenario_signals(work: Path, references: dict[str, Path], count: int, rng: random.Random) -> dict:
+    result = new_result("signals")
+    run_dir = work / "signals-pixel"
+    for k in range(count):
+        sig = signal.SIGTERM if k % 2 == 0 else signal.SIGINT
+        if meta_of(run_dir).get("status") == "finished":
+            break
+        proc = launch(run_dir, "pixel")
+        # early enough that the run outlives every signal: some land while it starts, most while it trains
+        time.sleep(rng.uniform(1.0, STARTUP_S + SIGNAL_WINDOW_S))
+        if proc.poll() is not None:
+            continue
+        had_meta = (run_dir / META_NAME).exists()
+        proc.send_signal(sig)
+        sent = time.time()
+        try:
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        took = time.time() - sent
+        result["injections"] += 1
+        status = meta_of(run_dir).get("status")
+        last = (err.strip().splitlines() or [""])[-1]
+        problems = [p for p, bad in [
+            (f"exit {proc.returncode}", proc.returncode not in (130, 143)),
+            (f"{took:.1f} s to exit", took > EXIT_WITHIN_S),
+            ("a traceback", "Traceback" in err),
+            (f"status {status}", status != "interrupted" if had_meta else status is not None),
+            (f"last line {last!r}", f"interrupted by {sig.name}" not in last)] if bad]
+        result.setdefault("exit_seconds", []).append(round(took, 2))
+        if problems:
+            result["failures"].append(f"{sig.name}: {', '.join(problems)}")
+        reached, resumed_from = furthest_step(run_dir), checkpoint_step(run_dir)
+        result["env_steps_lost"].append(reached - (resumed_from or 0))
+    failed_signals = len(result["failures"])
+    finish(run_dir, "pixel", references["pixel"], result)
+    resumed_exactly = len(result["failures"]) == failed_signals
+    result["passes"] = result["injections"] - failed_signals if resumed_exactly else 0
+    return result
+
+
+def scenario_disk_full(work: Path, references: dict[str, Path]) -> dict:
+    result = new_result("disk_full")
+    mount = work / "small-fs"
+    mount.mkdir()
+    peak = sum(p.stat().st_size for p in references["pixel"].rglob("*") if p.is_file())
+    size = int(peak * 0.6)
+    got = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount)], capture_output=True,
+                         text=True)
+    if got.returncode != 0:
+        result["skipped"] = f"cannot mount a tmpfs here ({(got.stderr.strip().splitlines() or ['?'])[-1]})"
+        return result
+    try:
+        run_dir = mount / "run"
+        result["injections"] = 1
+        full = train_to_end(run_dir, "pixel")
+        last = (full.stderr.strip().splitlines() or [""])[-1]
+        resumed_from = checkpoint_step(run_dir)  # the previous checkpoint must load
+        problems = [p for p, bad in [
+            (f"exit {full.returncode}", full.returncode != RunOutOfSpace.exit_code),
+            (f"last line {last!r}", "no space left" not in last or str(mount) not in last),
+            ("a traceback", "Traceback" in full.stderr),
+            ("no loadable checkpoint", resumed_from is None)] if bad]
+        result["tmpfs_bytes"], result["reference_run_bytes"] = size, peak
+        result["message"] = last.replace(str(work), "<work>")
+        result["env_steps_lost"].append(furthest_step(run_dir) - (resumed_from or 0))
+        subprocess.run(["mount", "-o", f"remount,size={peak * 4}", str(mount)], check=True)
+        before = len(result["failures"])
+        finish(run_dir, "pixel", references["pixel"], result)
+        if problems:
+            result["failures"].append("; ".join(problems))
+        result["passes"] = 1 if len(result["failures"]) == before and not problems else 0
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+    return result
+
+
+def damage(path: Path, how: str) -> None:
+    """Truncated to half, or one bit flipped in the middle of the file."""
+    data = path.read_bytes()
+    if how == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    else:
+        i = len(data) // 2
+        path.write_bytes(data[:i] + bytes([data[i] ^ 0x10]) + data[i + 1:])
+
+
+def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
+    result = new_result("damaged")
+    base = work / "damaged-base"
+    base.mkdir()
+    (base / STOP_NAME).touch()  # stopped at its first episode end, right after a checkpoint: every byte vouched for
+    stopped = train_to_end(base, "pixel")
+    if stopped.returncode != 3:
+        raise RuntimeError(f"the run to damage did not stop as asked (exit {stopped.returncode})")
+    targets = {"latest.pt": Path(CHECKPOINT_DIR) / CHECKPOINT_NAME, "eval.csv": Path(EVAL_NAME),
+               "meta.json": Path(META_NAME), "config.yaml": Path(CONFIG_NAME)}
+    for label, rel in targets.items():
+        for how in ("truncated", "bit-flipped"):
+            run_dir = work / f"damaged-{label}-{how}"
+            shutil.copytree(base, run_dir)
+            damage(run_dir / rel, how)
+            before = digest(run_dir)
+            got = train_to_end(run_dir, "pixel", timeout=300)
+            result["injections"] += 1
+            last = (got.stderr.strip().splitlines() or [""])[-1]
+            problems = [p for p, bad in [
+                (f"exit {got.returncode}", got.returncode != 2),
+                (f"the message does not name {label}: {last!r}", label not in last),
+                ("a file of the run changed", digest(run_dir) != before)] if bad]
+            if problems:
+                result["failures"].append(f"{label} {how}: {'; '.join(problems)}")
+            else:
+                result["passes"] += 1
+            shutil.rmtree(run_dir, ignore_errors=True)
+    # a finished run's records, as `make table` and the campaign's harvest read them
+    from analysis.runs import load_runs
+    from sweeps.operations.landing import portable_records
+
+    for label in (EVAL_NAME, TRAIN_NAME):
+        for how in ("truncated", "bit-flipped"):
+            root = work / f"finished-{label}-{how}"
+            run_dir = root / "cartpole_swingup" / "rad" / "4k" / "seed1"
+            shutil.copytree(references["pixel"], run_dir)
+            damage(run_dir / label, how)
+            result["injections"] += 1
+            skipped = [s.reason for s in load_runs([root]).skipped]
+            try:
+                portable_records(run_dir, "results/runs/x")
+                harvest = "harvested"
+            except ValueError as err:
+                harvest = str(err)
+            problems = [p for p, bad in [
+                (f"make table: {skipped}", not any(r.startswith(label) for r in skipped)),
+                (f"the harvest: {harvest}", not harvest.startswith(label))] if bad]
+            if problems:
+                result["failures"].append(f"finished {label} {how}: {'; '.join(problems)}")
+            else:
+                result["passes"] += 1
+            shutil.rmtree(root, ignore_errors=True)
+    return result
+
+
+def scenario_nonfinite(work: Path) -> dict:
+    result = new_result("nonfinite")
+    run_dir = work / "nonfinite-pixel"
+    env = {**os.environ, FAILPOINT_ENV: "critic_loss@150"}
+    got = subprocess.run(command(run_dir, "pixel"), cwd=PROJECT_ROOT, capture_output=True, text=True, env=env,
+                         timeout=900)
+    result["injections"] = 1
+    meta = meta_of(run_dir)
+    failure = meta.get("failure") or {}
+    last = (got.stderr.strip().splitlines() or [""])[-1]
+    problems = [p for p, bad in [
+        (f"exit {got.returncode}", got.returncode != 1),
+        (f"status {meta.get('status')}", meta.get("status") != "failed"),
+        (f"failure names {failure.get('loss')!r}", failure.get("loss") != "critic_loss"),
+        ("no update named", not failure.get("update")),
+        ("no loadable last good checkpoint", checkpoint_step(run_dir) != failure.get("last_good_checkpoint_env_step")),
+        ("a traceback", "Traceback" in got.stderr)] if bad]
+    result["message"] = last.replace(str(work), "<work>")
+    if problems:
+        result["failures"].append("; ".join(problems))
+    else:
+        result["passes"] = 1
+    return result
+
+
+def wait_for(condition, timeout: float, proc: subprocess.Popen | None = None) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if condition():
+            return True
+        if proc is not None and proc.poll() is not None:
+            return False
+        time.sleep(0.25)
+    return False
+
+
+def scenario_study(work: Path, rng: random.Random, storage: str | None = None) -> dict:
+    """An Optuna worker killed with SIGKILL mid-trial; the same command finishes the study."""
+    import optuna
+
+    result = new_result("study_postgresql" if storage else "study_journal")
+    study_dir = work / ("study-pg" if storage else "study")
+    trials = 3
+    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--budget", "2000", "--trials",
+           str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", "soak"]
+    if storage:
+        cmd += ["--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
+    proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    victim = study_dir / "trials" / "0001" / "seed1"
+    if not wait_for(lambda: (victim / EVAL_NAME).exists(), 600, proc):
+        proc.kill()
+        result["failures"].append(f"the study never reached trial 1 (exit {proc.wait()})")
+        return result
+    time.sleep(rng.uniform(0.5, 4.0))
+    reached = furthest_step(victim)
+    proc.kill()
+    proc.wait()
+    result["injections"] = 1
+    result["env_steps_lost"].append(max(reached, furthest_step(victim)) - (checkpoint_step(victim) or 0))
+    if storage:
+        time.sleep(8)  # past the grace period: the dead worker's trial has no heartbeat
+    again = subprocess.run(cmd, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=900)
+    if again.returncode != 0:
+        result["failures"].append(f"the same command exited {again.returncode}: "
+                                  f"{(again.stderr.strip().splitlines() or ['?'])[-1]}")
+        return result
+    if storage:
+        backend = optuna.storages.RDBStorage(storage)
+    else:
+        from optuna.storages import JournalStorage
+        from optuna.storages.journal import JournalFileBackend
+
+        backend = JournalStorage(JournalFileBackend(str(study_dir / "journal.log")))
+    study = optuna.load_study(study_name="soak", storage=backend)
+    states = [t.state.name for t in study.trials]
+    complete = [t for t in study.trials if t.state.name == "COMPLETE"]
+    killed = study.trials[1]
+    retries = [t for t in study.trials if t.user_attrs.get("retry_of") == 1]
+    meta = meta_of(victim)
+    problems = [p for p, bad in [
+        (f"states {states}", len(complete) != trials),
+        (f"the killed trial is {killed.state.name}", killed.state.name != "FAIL"),
+        (f"{len(retries)} retries of it", len(retries) != 1),
+        ("the retry has other parameters", bool(retries) and retries[0].params != killed.params),
+        ("the retry did not resume the killed trial's run", meta.get("resumed_at_env_step") is None),
+        ("a trial number twice", len({t.number for t in study.trials}) != len(study.trials))] if bad]
+    result["trial_states"] = states
+    if problems:
+        result["failures"].append("; ".join(problems))
+    else:
+        result["passes"] = 1
+    return result
+
+
+def campaign_command(store: Path, *args: str) -> list[str]:
+    return [sys.executable, "-m", "sweeps.operations.campaign", *args, "--store", str(store)]
+
+
+def scenario_campaign(work: Path, rng: random.Random) -> dict:
+    """The campaign's worker (and its run) killed with SIGKILL while it holds the store's lock; the next start
+    says what it found and the run resumes from its checkpoint."""
+    result = new_result("campaign")
+    store = work / "campaign-store"
+    start = campaign_command(store, "start", "--methods", "sac_pixel", "--seeds", "1", "--budget", "4000",
+                             "--override", "profile=tiny", "--override", "train.tensorboard=false")
+    run_dir = store / "runs" / "cartpole_swingup" / "sac_pixel" / "4k" / "seed1"
+    got = subprocess.run(start, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
+    if got.returncode != 0 or not wait_for(lambda: checkpoint_step(run_dir) not in (None, 0), 600):
+        result["failures"].append(f"the campaign did not train (exit {got.returncode}: {got.stdout.strip()[-200:]})")
+        return result
+    holder = lock_holder(store / "campaign.lock")
+    time.sleep(rng.uniform(0.5, 3.0))
+    reached_at_kill = furthest_step(run_dir)
+    os.killpg(holder, signal.SIGKILL)  # the worker's session: the worker and its run, as a lost machine
+    wait_for(lambda: not pid_alive(holder), 30)
+    result["injections"] = 1
+    resumed_from = checkpoint_step(run_dir)
+    result["env_steps_lost"].append(max(reached_at_kill, furthest_step(run_dir)) - (resumed_from or 0))
+    again = subprocess.run(start, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
+    found = [line for line in again.stdout.splitlines() if line.startswith("campaign: found")]
+    resumed = wait_for(lambda: resumed_at(run_dir, resumed_from), 300)
+    stopped = subprocess.run(campaign_command(store, "stop", "--timeout", "300"), cwd=PROJECT_ROOT,
+                             capture_output=True, text=True, timeout=400)
+    meta = meta_of(run_dir)
+    problems = [p for p, bad in [
+        (f"the second start exited {again.returncode}", again.returncode != 0),
+        ("it did not say what it found", not any("left running by a lost process" in f for f in found)),
+        ("the run did not resume from its checkpoint", not resumed),
+        (f"stop exited {stopped.returncode}", stopped.returncode != 0)] if bad]
+    result["message"] = (found or [""])[0].replace(str(work), "<work>")
+    if problems:
+        result["failures"].append("; ".join(problems))
+    else:
+        result["passes"] = 1
+    return result
+
+
+def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict:
+    """The campaign's store on a tmpfs that fills: the worker stops the queue (one line in its log), the run keeps
+    its previous checkpoint, and after the tmpfs grows the next start resumes it."""
+    result = new_result("campaign_disk_full")
+    mount = work / "small-store"
+    mount.mkdir()
+    peak = sum(p.stat().st_size for p in references["pixel"].rglob("*") if p.is_file())
+    got = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={int(peak * 0.6)}", "tmpfs", str(mount)],
+                         capture_output=True, text=True)
+    if got.returncode != 0:
+        result["skipped"] = f"cannot mount a tmpfs here ({(got.stderr.strip().splitlines() or ['?'])[-1]})"
+        return result
+    try:
+        store = mount / "store"
+        start = campaign_command(store, "start", "--methods", "rad", "--seeds", "1", "--budget", "4000",
+                                 "--override", "profile=tiny", "--override", "train.tensorboard=false")
+        run_dir = store / "runs" / "cartpole_swingup" / "rad" / "4k" / "seed1"
+        subprocess.run(start, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
+        result["injections"] = 1
+        began = wait_for(lambda: (run_dir / META_NAME).exists(), 300)
+        worker_done = began and wait_for(lambda: not lock_holder_or_none(store / "campaign.lock"), 900)
+        log = (store / "campaign.log").read_text(errors="replace") if (store / "campaign.log").exists() else ""
+        meta = meta_of(run_dir)
+        resumed_from = checkpoint_step(run_dir)
+        result["env_steps_lost"].append(furthest_step(run_dir) - (resumed_from or 0))
+        subprocess.run(["mount", "-o", f"remount,size={peak * 4}", str(mount)], check=True)
+        again = subprocess.run(start, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
+        resumed = wait_for(lambda: resumed_at(run_dir, resumed_from), 300)
+        subprocess.run(campaign_command(store, "stop", "--timeout", "300"), cwd=PROJECT_ROOT, capture_output=True,
+                       text=True, timeout=400)
+        problems = [p for p, bad in [
+            ("the worker did not stop", not worker_done),
+            ("its log does not say the store is full", "no space left" not in log),
+            (f"the run's status is {meta.get('status')}", meta.get("status") != "interrupted"),
+            ("no loadable checkpoint", resumed_from is None),
+            ("the next start did not say what it found", "campaign: found" not in again.stdout),
+            ("the run did not resume from its checkpoint", not resumed),
+        ] if bad]
+        result["message"] = next((line for line in log.splitlines() if "no space left" in line), "")
+        result["message"] = result["message"].replace(str(work), "<work>")
+        if problems:
+            result["failures"].append("; ".join(problems))
+        else:
+            result["passes"] = 1
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+    return result
+
+
+def lock_holder_or_none(path: Path) -> int | None:
+    from sweeps.common import lock_holder_pid
+
+    return lock_holder_pid(path)
+
+
+def resumed_at(run_dir: Path, env_step: int | None) -> bool:
+    """Whether a new launch of the run resumed from the checkpoint at `env_step` (and trains or has finished)."""
+    meta = meta_of(run_dir)
+    return env_step is not None and meta.get("resumed_at_env_step") == env_step and \
+        meta.get("status") in ("running", "finished")
+
+
+def lock_holder(path: Path) -> int:
+    pid = lock_holder_or_none(path)
+    if pid is None:
+        raise RuntimeError(f"{path}: no live holder")
+    return pid
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+# ---- the soak --------------------------------------------------------------------------------------------
+def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None = None) -> dict:
+    rng = random.Random(seed)
+    references: dict = {}
+    for kind in RUNS:
+        t = time.time()
+        ref = work / f"reference-{kind}"
+        done = train_to_end(ref, kind)
+        if done.returncode != 0:
+            last = (done.stderr.strip().splitlines() or ["?"])[-1]
+            raise RuntimeError(f"the uninterrupted {kind} run failed: {last}")
+        references[kind], references[kind + "_seconds"] = ref, time.time() - t
+    scenarios = []
+    for name, run in [("kill9", lambda: scenario_kill9(work, references, kills, rng)),
+                      ("signals", lambda: scenario_signals(work, references, signals, rng)),
+                      ("disk_full", lambda: scenario_disk_full(work, references)),
+                      ("damaged", lambda: scenario_damaged(work, references)),
+                      ("nonfinite", lambda: scenario_nonfinite(work)),
+                      ("study_journal", lambda: scenario_study(work, rng)),
+                      *([("study_postgresql", lambda: scenario_study(work, rng, postgres))] if postgres else []),
+                      ("campaign", lambda: scenario_campaign(work, rng)),
+                      ("campaign_disk_full", lambda: scenario_campaign_disk_full(work, references))]:
+        t = time.time()
+        try:
+            result = run()
+        except Exception as exc:  # a scenario that breaks is a failure of the soak, recorded, not a crash
+            result = new_result(name)
+            result["failures"].append(f"the scenario itself raised {type(exc).__name__}: {exc}")
+        result["seconds"] = round(time.time() - t, 1)
+        scenarios.append(result)
+        print(summary_line(result), flush=True)
+    return {"date": now_iso(), **git_state(), "host": platform.node(), "cpu_platform": cpu_platform(),
+            "seed": seed, "runs": {k: " ".join(COMMON + v) for k, v in RUNS.items()},
+            "reference_seconds": {k: round(references[k + "_seconds"], 1) for k in RUNS},
+            "versions": library_versions(), "scenarios": scenarios,
+            "passed": all(not s["failures"] for s in scenarios)}
+
+
+def summary_line(s: dict) -> str:
+    if s.get("skipped"):
+        return f"{s['scenario']:<18} skipped: {s['skipped']}"
+    lost = s["env_steps_lost"]
+    lost_text = f", env steps lost per injection {min(lost)}-{max(lost)}" if lost else ""
+    line = (f"{s['scenario']:<18} {s['passes']}/{s['injections']} passed{lost_text} ({s['seconds']:.0f} s)")
+    return line + "".join(f"\n{'':19}FAILED {f}" for f in s["failures"])
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--kills", type=int, default=20, help="SIGKILLs across the pixel and the state run (default 20)")
+    p.add_argument("--signals", type=int, default=6, help="SIGTERMs and SIGINTs, alternating (default 6)")
+    p.add_argument("--seed", type=int, default=0, help="the seed of the injection moments")
+    p.add_argument("--out", type=Path, default=SOAK_DIR, help="where soak-<date>.json goes (default results/soak)")
+    p.add_argument("--work", type=Path, default=None, help="scratch for the runs (default: a temp dir, deleted)")
+    p.add_argument("--postgres", default=None, metavar="URL",
+                   help="also kill a study's worker on this PostgreSQL database (postgresql://...; left out without)")
+    args = p.parse_args(argv)
+    for field, value in (("--kills", args.kills), ("--signals", args.signals)):
+        if value < 1:
+            print(f"error: {field}: must be >= 1, got {value}", file=sys.stderr)
+            return 2
+    work = Path(args.work or tempfile.mkdtemp(prefix="ccfdm-soak-")).resolve()
+    if any(work.iterdir()) if work.exists() else False:
+        print(f"error: --work: {work} is not empty", file=sys.stderr)
+        return 2
+    work.mkdir(parents=True, exist_ok=True)
+    report = soak(args.kills, args.signals, args.seed, work, args.postgres)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"soak-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    atomic_write_text(path, json.dumps(report, indent=1) + "\n")
+    print(f"{'passed' if report['passed'] else 'FAILED'}: {path}")
+    if args.work is None:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0 if report["passed"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
