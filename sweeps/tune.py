@@ -195,8 +195,10 @@ def open_storage(spec: str | None, study_dir: Path, heartbeat: float = 60.0, gra
                 try:
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                        # pool_pre_ping: a connection the server dropped (a restart) is replaced before use
                         storage = RDBStorage(url, heartbeat_interval=heartbeat, grace_period=grace_period,
-                                             heartbeat_stale_trial_callback=_retry_callback()(max_retry=3))
+                                             heartbeat_stale_trial_callback=_retry_callback()(max_retry=3),
+                                             engine_kwargs={"pool_pre_ping": True})
                     storage.get_all_studies()  # connects now
                     return storage
                 except sqlalchemy.exc.IntegrityError:

@@ -96,3 +96,20 @@ def test_two_workers_share_a_study_and_a_killed_workers_trial_is_retried(postgre
     best = json.loads((study_dir / "best.json").read_text())["best"]
     assert best["number"] == study.best_trial.number and best["value"] == study.best_value
     assert "ccfdm-test" not in (study_dir / "study.json").read_text()  # the password is not recorded
+
+
+def test_a_server_restart_under_a_running_study_costs_no_trial_and_prints_no_traceback(postgres, tmp_path):
+    from tests.sweeps.cluster.cluster_services import _as_server_user, postgres_bin
+
+    study_dir, log = tmp_path / "study", tmp_path / "worker.log"
+    cmd = tune_command(postgres.url, study_dir, 0) + ["--study-name", "restarted"]  # the last one counts
+    worker = start(cmd, log)
+    wait_for(lambda: True if "env step 1000:" in log.read_text() else None, "a trial's first evaluation", 600)
+    restarted = _as_server_user([str(postgres_bin() / "pg_ctl"), "-D", str(postgres.data), "-l",
+                                 str(postgres.data.parent / "postgres.log"), "-w", "-m", "fast", "restart"],
+                                timeout=120, stdin=subprocess.DEVNULL)
+    assert restarted.returncode == 0, restarted.stderr
+    assert worker.wait(timeout=600) == 0
+    assert "Traceback" not in log.read_text(), "the pooled connections the restart dropped are replaced (pre-ping)"
+    study = optuna.load_study(study_name="restarted", storage=rdb_url(postgres.url))
+    assert [t.state.name for t in study.trials] == ["COMPLETE"] * TRIALS
