@@ -21,6 +21,9 @@ Scenarios (each against real `ccfdm.train` processes, compared with an uninterru
               an Optuna worker (`sweeps.tune`, journal file; PostgreSQL with --postgres URL) killed with SIGKILL
               mid-trial: the same command finishes the study, the killed trial FAIL and retried once with its
               parameters in its run dirs (resumed from their checkpoint), no trial counted twice.
+    postgres_restart
+              with --postgres and --postgres-restart COMMAND: the server restarted under a running study; its worker
+              goes on or exits with one line, and the same command finishes the study, no trial counted twice.
     campaign  the campaign's worker and its run killed with SIGKILL while the worker holds the store's lock: the
               next start says what it found, and the run resumes from its checkpoint.
     campaign_disk_full
@@ -28,7 +31,7 @@ Scenarios (each against real `ccfdm.train` processes, compared with an uninterru
               previous checkpoint, and once the tmpfs grows the next start resumes it.
 
     python -m sweeps.operations.soak [--kills 20] [--signals 6] [--seed 0] [--out results/soak] [--work DIR]
-                                     [--postgres postgresql://...]
+                                     [--postgres postgresql://... [--postgres-restart COMMAND]]
 """
 
 from __future__ import annotations
@@ -356,9 +359,9 @@ def scenario_study(work: Path, rng: random.Random, storage: str | None = None) -
 
     result = new_result("study_postgresql" if storage else "study_journal")
     study_dir = work / ("study-pg" if storage else "study")
-    trials = 3
+    trials, name = 3, f"soak-{int(time.time())}"  # a shared database may hold the studies of earlier soaks
     cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--budget", "2000", "--trials",
-           str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", "soak"]
+           str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name]
     if storage:
         cmd += ["--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
     proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -387,7 +390,7 @@ def scenario_study(work: Path, rng: random.Random, storage: str | None = None) -
         from optuna.storages.journal import JournalFileBackend
 
         backend = JournalStorage(JournalFileBackend(str(study_dir / "journal.log")))
-    study = optuna.load_study(study_name="soak", storage=backend)
+    study = optuna.load_study(study_name=name, storage=backend)
     states = [t.state.name for t in study.trials]
     complete = [t for t in study.trials if t.state.name == "COMPLETE"]
     killed = study.trials[1]
@@ -401,6 +404,53 @@ def scenario_study(work: Path, rng: random.Random, storage: str | None = None) -
         ("the retry did not resume the killed trial's run", meta.get("resumed_at_env_step") is None),
         ("a trial number twice", len({t.number for t in study.trials}) != len(study.trials))] if bad]
     result["trial_states"] = states
+    if problems:
+        result["failures"].append("; ".join(problems))
+    else:
+        result["passes"] = 1
+    return result
+
+
+def scenario_postgres_restart(work: Path, storage: str, restart: str) -> dict:
+    """PostgreSQL restarted (`restart`, a shell command) under a running study: its worker goes on or exits with one
+    line, and the same command then finishes the study without counting a trial twice."""
+    import optuna
+
+    result = new_result("postgres_restart")
+    study_dir = work / "study-pg-restart"
+    trials, name = 3, f"soak-restart-{int(time.time())}"
+    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--budget", "2000", "--trials",
+           str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name,
+           "--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
+    proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if not wait_for(lambda: (study_dir / "trials" / "0001" / "seed1" / EVAL_NAME).exists(), 600, proc):
+        proc.kill()
+        result["failures"].append(f"the study never reached trial 1 (exit {proc.wait()})")
+        return result
+    # no pipes: the restarted server would hold them open
+    restarted = subprocess.run(restart, shell=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               timeout=120)
+    result["injections"] = 1
+    if restarted.returncode != 0:
+        proc.kill()
+        result["failures"].append(f"the restart command exited {restarted.returncode}")
+        return result
+    try:
+        _, err = proc.communicate(timeout=900)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+    result["first_worker"] = {"exit": proc.returncode, "last_line": (err.strip().splitlines() or [""])[-1][-300:]}
+    time.sleep(8)  # past the grace period, for a trial the first worker left running
+    again = subprocess.run(cmd, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=900)
+    study = optuna.load_study(study_name=name, storage=optuna.storages.RDBStorage(storage))
+    states = [t.state.name for t in study.trials]
+    result["trial_states"] = states
+    problems = [p for p, bad in [
+        ("the first worker printed a traceback", "Traceback" in err),
+        (f"the same command exited {again.returncode}", again.returncode != 0),
+        (f"states {states}", states.count("COMPLETE") != trials),
+        ("a trial number twice", len({t.number for t in study.trials}) != len(study.trials))] if bad]
     if problems:
         result["failures"].append("; ".join(problems))
     else:
@@ -529,7 +579,8 @@ def pid_alive(pid: int) -> bool:
 
 
 # ---- the soak --------------------------------------------------------------------------------------------
-def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None = None) -> dict:
+def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None = None,
+         postgres_restart: str | None = None) -> dict:
     rng = random.Random(seed)
     references: dict = {}
     for kind in RUNS:
@@ -548,6 +599,8 @@ def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None =
                       ("nonfinite", lambda: scenario_nonfinite(work)),
                       ("study_journal", lambda: scenario_study(work, rng)),
                       *([("study_postgresql", lambda: scenario_study(work, rng, postgres))] if postgres else []),
+                      *([("postgres_restart", lambda: scenario_postgres_restart(work, postgres, postgres_restart))]
+                        if postgres and postgres_restart else []),
                       ("campaign", lambda: scenario_campaign(work, rng)),
                       ("campaign_disk_full", lambda: scenario_campaign_disk_full(work, references))]:
         t = time.time()
@@ -584,6 +637,8 @@ def main(argv=None) -> int:
     p.add_argument("--work", type=Path, default=None, help="scratch for the runs (default: a temp dir, deleted)")
     p.add_argument("--postgres", default=None, metavar="URL",
                    help="also kill a study's worker on this PostgreSQL database (postgresql://...; left out without)")
+    p.add_argument("--postgres-restart", default=None, metavar="COMMAND",
+                   help="with --postgres: a shell command that restarts that server, run under a running study")
     args = p.parse_args(argv)
     for field, value in (("--kills", args.kills), ("--signals", args.signals)):
         if value < 1:
@@ -594,7 +649,7 @@ def main(argv=None) -> int:
         print(f"error: --work: {work} is not empty", file=sys.stderr)
         return 2
     work.mkdir(parents=True, exist_ok=True)
-    report = soak(args.kills, args.signals, args.seed, work, args.postgres)
+    report = soak(args.kills, args.signals, args.seed, work, args.postgres, args.postgres_restart)
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"soak-{time.strftime('%Y%m%d-%H%M%S')}.json"
     atomic_write_text(path, json.dumps(report, indent=1) + "\n")
