@@ -247,7 +247,7 @@ class RunRecord:
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)
         self.dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(self.meta_path, json.dumps(self.meta, indent=2, default=str) + "\n")
+        atomic_write_text(self.meta_path, sealed_meta_text(self.meta))
 
 
 # The record files a checkpoint vouches for: their bytes when it was written (the CSVs then grow past them).
@@ -308,14 +308,30 @@ class EvalFormatError(ValueError):
     """An eval.csv that cannot be trusted (truncated, missing columns, non-numeric, duplicates)."""
 
 
+META_SEAL = "meta_sha256"  # meta.json's digest of its own other fields: a flipped bit that keeps it JSON shows
+
+
+def _meta_digest(body: dict) -> str:
+    return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def sealed_meta_text(meta: dict) -> str:
+    """meta.json's text: its fields and their digest (`meta_sha256`, checked by `read_meta`)."""
+    body = {k: v for k, v in meta.items() if k != META_SEAL}
+    return json.dumps({**body, META_SEAL: _meta_digest(body)}, indent=2, default=str) + "\n"
+
+
 def read_meta(path: Path) -> dict:
-    """meta.json as a dict; ValueError saying what is wrong with it."""
+    """meta.json as a dict; ValueError saying what is wrong with it (not JSON, not an object, or fields that no
+    longer match its own digest; files written before the digest existed carry none and pass)."""
     try:
         meta = json.loads(Path(path).read_text())
     except (ValueError, UnicodeDecodeError) as err:
         raise ValueError(f"meta.json is not valid JSON: {err}") from None
     if not isinstance(meta, dict):
         raise ValueError("meta.json is not a JSON object")
+    if META_SEAL in meta and meta[META_SEAL] != _meta_digest({k: v for k, v in meta.items() if k != META_SEAL}):
+        raise ValueError(f"meta.json is damaged: its fields do not match its own digest ({META_SEAL})")
     return meta
 
 

@@ -47,7 +47,7 @@ from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.cfg import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
-from ccfdm.harness.records import META_NAME, PROJECT_ROOT, TRAIN_NAME
+from ccfdm.harness.records import META_NAME, PROJECT_ROOT, TRAIN_NAME, sealed_meta_text
 from ccfdm.harness.runtime import library_versions
 from sweeps.operations.landing import RESULTS_RUNS, portable_records
 from sweeps.common import compose_run, read_run
@@ -374,7 +374,7 @@ def record_files(run_dir: Path, target_rel: str, provenance: dict, work: Path) -
     files = portable_records(run_dir, target_rel, scratch=work)
     meta = json.loads(files[META_NAME])
     meta["window"] = provenance
-    files[META_NAME] = (json.dumps(meta, indent=2, default=str) + "\n").encode()
+    files[META_NAME] = sealed_meta_text(meta).encode()  # sealed again with the window's provenance in it
     return {f"{target_rel.removeprefix('results/')}/{name}": data for name, data in files.items()}
 
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ccfdm.harness.records import DIGESTED_RECORDS, META_NAME, PROJECT_ROOT, SMALL_RECORDS, check_finished_digests
+from ccfdm.harness.records import (DIGESTED_RECORDS, META_NAME, META_SEAL, PROJECT_ROOT, SMALL_RECORDS,
+                                   check_finished_digests, read_meta, sealed_meta_text)
 
 RESULTS_RUNS = PROJECT_ROOT / "results" / "runs"  # where finished runs' records are committed
 SCRATCH_PLACEHOLDER = "<window scratch>"
@@ -28,8 +29,9 @@ def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None
     """The run's small records (those it has) as the project will hold them at `target_rel`. A finished run whose
     record files differ from the digests its meta.json recorded raises ValueError naming the file."""
     meta_path = Path(run_dir) / META_NAME
-    if meta_path.exists():
-        check_finished_digests(run_dir, json.loads(meta_path.read_text()), DIGESTED_RECORDS)
+    meta = read_meta(meta_path) if meta_path.exists() else None  # its own digest checked
+    if meta is not None:
+        check_finished_digests(run_dir, meta, DIGESTED_RECORDS)
     files = {}
     for name in SMALL_RECORDS:
         src = Path(run_dir) / name
@@ -37,6 +39,8 @@ def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None
             text = portable(src.read_text(), Path(run_dir), target_rel)
             if scratch is not None:
                 text = text.replace(str(scratch), SCRATCH_PLACEHOLDER)
+            if name == META_NAME and META_SEAL in meta:  # its paths changed: sealed again, as the project holds it
+                text = sealed_meta_text(json.loads(text))
             files[name] = text.encode()
     return files
 

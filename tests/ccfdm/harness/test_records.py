@@ -91,3 +91,15 @@ def test_record_digests_name_a_damaged_record_and_truncate_to_drops_later_rows(t
     (tmp_path / "train.csv").write_bytes((tmp_path / "train.csv").read_bytes()[:10])
     with pytest.raises(ValueError, match=r"train\.csv: .* holds 10 bytes, the checkpoint at env step 1000 recorded"):
         records.check_record_digests(tmp_path, digests, 1000)
+
+
+def test_meta_json_carries_its_own_digest_and_a_bit_flip_that_keeps_it_json_is_named(tmp_path):
+    record = records.RunRecord(tmp_path)
+    record.write_meta(status="running", task="cartpole_swingup")
+    assert records.read_meta(record.meta_path)["status"] == "running"
+    text = record.meta_path.read_text()
+    record.meta_path.write_text(text.replace('"running"', '"runnimg"'))  # still JSON
+    with pytest.raises(ValueError, match=r"meta\.json is damaged: its fields do not match its own digest"):
+        records.read_meta(record.meta_path)
+    record.meta_path.write_text('{"status": "finished"}')  # written before the digest existed: read as it is
+    assert records.read_meta(record.meta_path) == {"status": "finished"}

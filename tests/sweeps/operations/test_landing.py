@@ -53,3 +53,13 @@ def test_a_finished_run_whose_records_differ_from_its_digests_is_not_landed(tmp_
     (run / "eval.csv").write_text("env_step\n0\n1000\n")
     with pytest.raises(ValueError, match=r"^eval\.csv: .* differ from what meta\.json recorded as the run finished"):
         landing.portable_records(run, "results/runs/t/m/100k/seed1")
+
+
+def test_a_sealed_meta_json_is_sealed_again_once_its_paths_are_portable(tmp_path):
+    from ccfdm.harness.records import RunRecord, read_meta
+
+    run = tmp_path / "store" / "runs" / "t" / "m" / "100k" / "seed1"
+    RunRecord(run).write_meta(run_dir=str(run), status="running")
+    files = landing.portable_records(run, "results/runs/t/m/100k/seed1")
+    (tmp_path / "landed.json").write_bytes(files["meta.json"])
+    assert read_meta(tmp_path / "landed.json")["run_dir"] == "results/runs/t/m/100k/seed1"
