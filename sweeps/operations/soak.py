@@ -146,30 +146,39 @@ def scenario_kill9(work: Path, references: dict[str, Path], kills: int, rng: ran
     result = new_result("kill9")
     per_kind = {"pixel": kills - kills // 2, "state": kills // 2}
     for kind, count in per_kind.items():
-        run_dir = work / f"kill9-{kind}"
         span = references[kind + "_seconds"]
         # first at the failpoints (inside a checkpoint write, inside an evaluation), then at random moments of what
-        # is left of the run (so the kills spread over all of it)
+        # is left of the run (so the kills spread over all of it); a run that finishes first is compared with the
+        # reference and the rest land on a new one
         plan = ["checkpoint.write@2", "evaluation.episode@2"][:count] + [None] * max(0, count - 2)
-        done_before = result["injections"]
-        for failpoint in plan:
-            left = 1 - (checkpoint_step(run_dir) or 0) / BUDGETS[kind]
-            proc = launch(run_dir, kind, failpoint)
-            if failpoint is None:
-                time.sleep(rng.uniform(1.0, STARTUP_S + max(span - STARTUP_S, 1.0) * left))
-                if proc.poll() is None:
-                    proc.kill()
-            proc.wait(timeout=900)
-            if proc.returncode != -signal.SIGKILL:  # finished before the moment came: no injection
-                continue
-            result["injections"] += 1
-            reached, resumed_from = furthest_step(run_dir), checkpoint_step(run_dir)
-            result["env_steps_lost"].append(reached - (resumed_from or 0))
-            result.setdefault("points", []).append(failpoint or "random")
-        injected, before = result["injections"] - done_before, len(result["failures"])
-        finish(run_dir, kind, references[kind], result)
-        if len(result["failures"]) == before:
-            result["passes"] += injected
+        attempt, runs = 0, 0
+        while plan and attempt < 3 * count:
+            attempt += 1
+            run_dir = work / f"kill9-{kind}-{runs}"
+            done_before = result["injections"]
+            while plan and meta_of(run_dir).get("status") != "finished":
+                failpoint = plan[0]
+                left = 1 - (checkpoint_step(run_dir) or 0) / BUDGETS[kind]
+                proc = launch(run_dir, kind, failpoint)
+                if failpoint is None:
+                    time.sleep(rng.uniform(1.0, STARTUP_S + max(span - STARTUP_S, 1.0) * left))
+                    if proc.poll() is None:
+                        proc.kill()
+                proc.wait(timeout=900)
+                if proc.returncode != -signal.SIGKILL:  # finished before the moment came: no injection
+                    continue
+                plan.pop(0)
+                result["injections"] += 1
+                reached, resumed_from = furthest_step(run_dir), checkpoint_step(run_dir)
+                result["env_steps_lost"].append(reached - (resumed_from or 0))
+                result.setdefault("points", []).append(failpoint or "random")
+            injected, before = result["injections"] - done_before, len(result["failures"])
+            finish(run_dir, kind, references[kind], result)
+            if len(result["failures"]) == before:
+                result["passes"] += injected
+            runs += 1
+        if plan:
+            result["failures"].append(f"{kind}: {len(plan)} of {count} kills never landed")
     return result
 
 
@@ -582,6 +591,7 @@ def pid_alive(pid: int) -> bool:
 def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None = None,
          postgres_restart: str | None = None) -> dict:
     rng = random.Random(seed)
+    provenance = {"date": now_iso(), **git_state(), "host": platform.node(), "cpu_platform": cpu_platform()}
     references: dict = {}
     for kind in RUNS:
         t = time.time()
@@ -612,8 +622,7 @@ def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None =
         result["seconds"] = round(time.time() - t, 1)
         scenarios.append(result)
         print(summary_line(result), flush=True)
-    return {"date": now_iso(), **git_state(), "host": platform.node(), "cpu_platform": cpu_platform(),
-            "seed": seed, "runs": {k: " ".join(COMMON + v) for k, v in RUNS.items()},
+    return {**provenance, "seed": seed, "runs": {k: " ".join(COMMON + v) for k, v in RUNS.items()},
             "reference_seconds": {k: round(references[k + "_seconds"], 1) for k in RUNS},
             "versions": library_versions(), "scenarios": scenarios,
             "passed": all(not s["failures"] for s in scenarios)}
