@@ -13,7 +13,7 @@ import os
 import signal
 import sys
 
-# The imports below them wait until the signal handlers are in place (main): a SIGTERM or Ctrl-C while torch and
+# The imports below them wait until the signals are held back (main): a SIGTERM or Ctrl-C while torch and
 # dm_control load is one line too.
 
 
@@ -47,7 +47,7 @@ def exit_code(cause: str) -> int:
     return 128 + (signal.SIGTERM if "SIGTERM" in cause else signal.SIGINT)
 
 
-def train_command() -> None:
+def train_command(held: HeldSignals) -> None:
     import hydra
     from omegaconf import DictConfig
 
@@ -62,7 +62,7 @@ def train_command() -> None:
     @hydra.main(config_path="config", config_name="config", version_base="1.3")
     def _main(cfg: DictConfig) -> None:
         try:
-            record = run(cfg)
+            record = run(cfg, on_start=held.release)
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             sys.exit(2)
@@ -83,14 +83,34 @@ def train_command() -> None:
     _main()
 
 
+class HeldSignals:
+    """SIGINT and SIGTERM held back while the process starts (imports, config, environments, networks): a
+    KeyboardInterrupt inside the C code of an import or of MuJoCo's GL set-up leaves torn objects and can make Python
+    end with -SIGINT whatever exit code was asked for. `release` (right before training) lets the first held
+    signal through as KeyboardInterrupt, which the loop records as status "interrupted"."""
+
+    def __init__(self):
+        self.held: list[int] = []
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda signum, frame: self.held.append(signum))
+
+    def release(self) -> None:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, interrupt)
+        if self.held:
+            raise KeyboardInterrupt(signal.Signals(self.held[0]).name)
+
+
 def main() -> None:
-    signal.signal(signal.SIGTERM, interrupt)
+    held = HeldSignals()
     try:
-        train_command()
+        train_command(held)
     except KeyboardInterrupt as err:  # before training started: nothing was written
         cause = str(err) or "SIGINT"
         print(f"interrupted by {cause} before training started; nothing was recorded", file=sys.stderr)
         sys.exit(exit_code(cause))
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 if __name__ == "__main__":

@@ -399,8 +399,9 @@ def _progress(cfg, initial: int):
                 desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
 
 
-def run(cfg: DictConfig, on_eval=None) -> RunRecord:
-    """Validate, build, train; a failure after start is recorded in meta.json.
+def run(cfg: DictConfig, on_eval=None, on_start: Callable[[], None] | None = None) -> RunRecord:
+    """Validate, build, train; a failure after start is recorded in meta.json. `on_start` runs once everything is
+    built, right before training (ccfdm.train releases the signals it held back while the process started).
 
     Bad input (a field, the run dir, a checkpoint that does not fit or does not load) raises ConfigError
     before anything trains and leaves the run dir as it was; a fault during training keeps its traceback."""
@@ -419,6 +420,8 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
     except ValueError as err:
         raise ConfigError(str(err)) from None
     try:
+        if on_start is not None:  # everything is built: e.g. ccfdm.train lets the signals it held back through
+            on_start()
         return trainer.train(resumed=resumed)
     except RunFailed:
         raise
@@ -435,7 +438,7 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
             except OSError:  # no room for meta.json either: it keeps its last state (written atomically)
                 pass
         resume = (f"the checkpoint at env step {trainer.last_checkpoint_step} is kept: run the same command to "
-                  "resume")
+                  "resume" if trainer.last_checkpoint_step >= 0 else "no checkpoint yet: the same command starts it")
         if full:
             raise RunOutOfSpace(f"{exc.filename or trainer.record.dir}: no space left on the device at env step "
                                 f"{trainer.env_step}; {resume} once space is freed") from None
