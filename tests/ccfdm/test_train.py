@@ -14,6 +14,7 @@ import torch
 
 from ccfdm.harness.cfg import compose, validate
 from ccfdm.harness.loop import RunFailed, run
+from ccfdm.harness.records import sealed_meta_text
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -311,8 +312,8 @@ def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_
     run(make_tiny_cfg(run_dir, agent="sac_state"))
     meta_path = run_dir / "meta.json"
     meta = json.loads(meta_path.read_text())
-    meta["status"] = "running"  # as a killed run leaves it
-    meta_path.write_text(json.dumps(meta))
+    meta["status"] = "running"  # as a killed run leaves it (sealed, as the trainer writes it)
+    meta_path.write_text(sealed_meta_text(meta))
     ckpt = run_dir / "checkpoints" / "latest.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])
     before = meta_path.read_text()
