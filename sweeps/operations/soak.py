@@ -37,7 +37,6 @@ Scenarios (each against real `ccfdm.train` processes, compared with an uninterru
 from __future__ import annotations
 
 import argparse
-import csv
 import hashlib
 import json
 import os
@@ -54,8 +53,10 @@ from pathlib import Path
 from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT,
-                                   STOP_NAME, TRAIN_NAME, atomic_write_text, git_state, now_iso, read_meta)
+                                   STOP_NAME, TRAIN_NAME, atomic_write_text, git_state, now_iso, read_meta,
+                                   read_rows)
 from ccfdm.harness.runtime import cpu_platform, library_versions
+from sweeps.common import lock_holder_pid
 
 SOAK_DIR = PROJECT_ROOT / "results" / "soak"
 COMMON = ["profile=tiny", "task=cartpole_swingup", "compute.conv_chunk=0", "compute.channels_last=false",
@@ -86,10 +87,8 @@ def train_to_end(run_dir: Path, kind: str, timeout: float = 900) -> subprocess.C
 
 
 def rows(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return [{k: v for k, v in r.items() if k not in UNTIMED[path.name]} for r in csv.DictReader(f)]
+    """The record CSV's rows without the columns that measure the clock."""
+    return [{k: v for k, v in r.items() if k not in UNTIMED[path.name]} for r in read_rows(path)]
 
 
 def meta_of(run_dir: Path) -> dict:
@@ -530,7 +529,7 @@ def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict
         subprocess.run(start, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
         result["injections"] = 1
         began = wait_for(lambda: (run_dir / META_NAME).exists(), 300)
-        worker_done = began and wait_for(lambda: not lock_holder_or_none(store / "campaign.lock"), 900)
+        worker_done = began and wait_for(lambda: not lock_holder_pid(store / "campaign.lock"), 900)
         log = (store / "campaign.log").read_text(errors="replace") if (store / "campaign.log").exists() else ""
         meta = meta_of(run_dir)
         resumed_from = checkpoint_step(run_dir)
@@ -559,12 +558,6 @@ def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict
     return result
 
 
-def lock_holder_or_none(path: Path) -> int | None:
-    from sweeps.common import lock_holder_pid
-
-    return lock_holder_pid(path)
-
-
 def resumed_at(run_dir: Path, env_step: int | None) -> bool:
     """Whether a new launch of the run resumed from the checkpoint at `env_step` (and trains or has finished)."""
     meta = meta_of(run_dir)
@@ -573,7 +566,7 @@ def resumed_at(run_dir: Path, env_step: int | None) -> bool:
 
 
 def lock_holder(path: Path) -> int:
-    pid = lock_holder_or_none(path)
+    pid = lock_holder_pid(path)
     if pid is None:
         raise RuntimeError(f"{path}: no live holder")
     return pid
