@@ -223,39 +223,59 @@ def scenario_signals(work: Path, references: dict[str, Path], count: int, rng: r
     return result
 
 
+class SmallFilesystem:
+    """A tmpfs of `size` bytes mounted at `path` for a disk-full scenario (needs root): `grow(size)` gives it room,
+    leaving the `with` unmounts it. `skipped` says why it could not be mounted (then nothing is mounted)."""
+
+    def __init__(self, path: Path, size: int):
+        self.path, self.size, self.skipped = path, size, None
+
+    def __enter__(self) -> SmallFilesystem:
+        self.path.mkdir()
+        got = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={self.size}", "tmpfs", str(self.path)],
+                             capture_output=True, text=True)
+        if got.returncode != 0:
+            self.skipped = f"cannot mount a tmpfs here ({(got.stderr.strip().splitlines() or ['?'])[-1]})"
+        return self
+
+    def grow(self, size: int) -> None:
+        subprocess.run(["mount", "-o", f"remount,size={size}", str(self.path)], check=True)
+
+    def __exit__(self, *exc) -> None:
+        if self.skipped is None:
+            subprocess.run(["umount", "-l", str(self.path)], capture_output=True)
+
+
+def run_bytes(run_dir: Path) -> int:
+    return sum(p.stat().st_size for p in run_dir.rglob("*") if p.is_file())
+
+
 def scenario_disk_full(work: Path, references: dict[str, Path]) -> dict:
     result = new_result("disk_full")
-    mount = work / "small-fs"
-    mount.mkdir()
-    peak = sum(p.stat().st_size for p in references["pixel"].rglob("*") if p.is_file())
-    size = int(peak * 0.6)
-    got = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount)], capture_output=True,
-                         text=True)
-    if got.returncode != 0:
-        result["skipped"] = f"cannot mount a tmpfs here ({(got.stderr.strip().splitlines() or ['?'])[-1]})"
-        return result
-    try:
-        run_dir = mount / "run"
+    peak = run_bytes(references["pixel"])
+    with SmallFilesystem(work / "small-fs", int(peak * 0.6)) as small:
+        if small.skipped:
+            result["skipped"] = small.skipped
+            return result
+        run_dir = small.path / "run"
         result["injections"] = 1
         full = train_to_end(run_dir, "pixel")
         last = (full.stderr.strip().splitlines() or [""])[-1]
         resumed_from = checkpoint_step(run_dir)  # the previous checkpoint must load
         problems = [p for p, bad in [
             (f"exit {full.returncode}", full.returncode != RunOutOfSpace.exit_code),
-            (f"last line {last!r}", "no space left" not in last or str(mount) not in last),
+            (f"last line {last!r}", "no space left" not in last or str(small.path) not in last),
             ("a traceback", "Traceback" in full.stderr),
             ("no loadable checkpoint", resumed_from is None)] if bad]
-        result["tmpfs_bytes"], result["reference_run_bytes"] = size, peak
+        result["tmpfs_bytes"], result["reference_run_bytes"] = small.size, peak
         result["message"] = last.replace(str(work), "<work>")
         result["env_steps_lost"].append(furthest_step(run_dir) - (resumed_from or 0))
-        subprocess.run(["mount", "-o", f"remount,size={peak * 4}", str(mount)], check=True)
+        small.grow(peak * 4)
         before = len(result["failures"])
         finish(run_dir, "pixel", references["pixel"], result)
         if problems:
             result["failures"].append("; ".join(problems))
         result["passes"] = 1 if len(result["failures"]) == before and not problems else 0
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
     return result
 
 
@@ -513,16 +533,12 @@ def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict
     """The campaign's store on a tmpfs that fills: the worker stops the queue (one line in its log), the run keeps
     its previous checkpoint, and after the tmpfs grows the next start resumes it."""
     result = new_result("campaign_disk_full")
-    mount = work / "small-store"
-    mount.mkdir()
-    peak = sum(p.stat().st_size for p in references["pixel"].rglob("*") if p.is_file())
-    got = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={int(peak * 0.6)}", "tmpfs", str(mount)],
-                         capture_output=True, text=True)
-    if got.returncode != 0:
-        result["skipped"] = f"cannot mount a tmpfs here ({(got.stderr.strip().splitlines() or ['?'])[-1]})"
-        return result
-    try:
-        store = mount / "store"
+    peak = run_bytes(references["pixel"])
+    with SmallFilesystem(work / "small-store", int(peak * 0.6)) as small:
+        if small.skipped:
+            result["skipped"] = small.skipped
+            return result
+        store = small.path / "store"
         start = campaign_command(store, "start", "--methods", "rad", "--seeds", "1", "--budget", "4000",
                                  "--override", "profile=tiny", "--override", "train.tensorboard=false")
         run_dir = store / "runs" / "cartpole_swingup" / "rad" / "4k" / "seed1"
@@ -534,7 +550,7 @@ def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict
         meta = meta_of(run_dir)
         resumed_from = checkpoint_step(run_dir)
         result["env_steps_lost"].append(furthest_step(run_dir) - (resumed_from or 0))
-        subprocess.run(["mount", "-o", f"remount,size={peak * 4}", str(mount)], check=True)
+        small.grow(peak * 4)
         again = subprocess.run(start, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
         resumed = wait_for(lambda: resumed_at(run_dir, resumed_from), 300)
         subprocess.run(campaign_command(store, "stop", "--timeout", "300"), cwd=PROJECT_ROOT, capture_output=True,
@@ -553,8 +569,6 @@ def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict
             result["failures"].append("; ".join(problems))
         else:
             result["passes"] = 1
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
     return result
 
 
