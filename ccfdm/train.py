@@ -13,8 +13,10 @@ import os
 import signal
 import sys
 
-# The imports below them wait until the signals are held back (main): a SIGTERM or Ctrl-C while torch and
-# dm_control load is one line too.
+from ccfdm.harness import interrupts
+
+# The heavy imports wait inside train_command, after main defers the signals: a SIGTERM or Ctrl-C while torch
+# and dm_control load is one line too.
 
 
 def check_command_line(args: list[str]) -> str | None:
@@ -37,17 +39,11 @@ def check_command_line(args: list[str]) -> str | None:
     return None
 
 
-def interrupt(signum, frame) -> None:
-    """SIGTERM as SIGINT is: KeyboardInterrupt, which the loop records as status "interrupted" (Python's default
-    for SIGTERM ends the process at once, leaving meta.json at "running")."""
-    raise KeyboardInterrupt(signal.Signals(signum).name)
-
-
 def exit_code(cause: str) -> int:
     return 128 + (signal.SIGTERM if "SIGTERM" in cause else signal.SIGINT)
 
 
-def train_command(held: HeldSignals) -> None:
+def train_command() -> None:
     import hydra
     from omegaconf import DictConfig
 
@@ -62,7 +58,7 @@ def train_command(held: HeldSignals) -> None:
     @hydra.main(config_path="config", config_name="config", version_base="1.3")
     def _main(cfg: DictConfig) -> None:
         try:
-            record = run(cfg, on_start=held.release)
+            record = run(cfg)
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             sys.exit(2)
@@ -83,34 +79,18 @@ def train_command(held: HeldSignals) -> None:
     _main()
 
 
-class HeldSignals:
-    """SIGINT and SIGTERM held back while the process starts (imports, config, environments, networks): a
-    KeyboardInterrupt inside the C code of an import or of MuJoCo's GL set-up leaves torn objects and can make Python
-    end with -SIGINT whatever exit code was asked for. `release` (right before training) lets the first held
-    signal through as KeyboardInterrupt, which the loop records as status "interrupted"."""
-
-    def __init__(self):
-        self.held: list[int] = []
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda signum, frame: self.held.append(signum))
-
-    def release(self) -> None:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, interrupt)
-        if self.held:
-            raise KeyboardInterrupt(signal.Signals(self.held[0]).name)
-
-
 def main() -> None:
-    held = HeldSignals()
+    # SIGTERM (Slurm's, the campaign's) and SIGINT wait for the loop's next safe point (ccfdm.harness.interrupts),
+    # which records the run as "interrupted"; Python's default for SIGTERM would end it at once, at "running".
+    interrupts.defer()
     try:
-        train_command(held)
-    except KeyboardInterrupt as err:  # before training started: nothing was written
+        train_command()
+    except KeyboardInterrupt as err:  # a second signal before training reached a safe point: nothing was written
         cause = str(err) or "SIGINT"
         print(f"interrupted by {cause} before training started; nothing was recorded", file=sys.stderr)
         sys.exit(exit_code(cause))
     finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        interrupts.restore()
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from tqdm import tqdm
 from ccfdm.harness import board as board_lib
 from ccfdm.harness import cfg as config_lib
 from ccfdm.harness import compute as compute_lib
+from ccfdm.harness import interrupts
 from ccfdm.harness.cfg import ConfigError
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
@@ -302,6 +303,7 @@ class Trainer:
         cfg, tc = self.cfg, self.cfg.train
         if resumed is None:
             resumed = self.restore()
+        interrupts.check()  # a signal while the process started: nothing written yet
         if not resumed:
             self.record.dir.mkdir(parents=True, exist_ok=True)
             atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
@@ -343,6 +345,7 @@ class Trainer:
         bar = _progress(cfg, initial=self.env_step)
         seg_t, seg_step = time.time(), self.env_step
         while self.env_step < cfg.env_steps:
+            interrupts.check()  # the safe point of training: between env steps, no write under way
             if self.agent_step < tc.warmup_agent_steps:
                 action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
             else:
@@ -399,9 +402,9 @@ def _progress(cfg, initial: int):
                 desc=f"{cfg.agent.name} {cfg.task} s{cfg.seed}", file=sys.stderr)
 
 
-def run(cfg: DictConfig, on_eval=None, on_start: Callable[[], None] | None = None) -> RunRecord:
-    """Validate, build, train; a failure after start is recorded in meta.json. `on_start` runs once everything is
-    built, right before training (ccfdm.train releases the signals it held back while the process started).
+def run(cfg: DictConfig, on_eval=None) -> RunRecord:
+    """Validate, build, train; a failure after start is recorded in meta.json. A SIGTERM or SIGINT deferred
+    (ccfdm.harness.interrupts) ends it as "interrupted" at the loop's next safe point.
 
     Bad input (a field, the run dir, a checkpoint that does not fit or does not load) raises ConfigError
     before anything trains and leaves the run dir as it was; a fault during training keeps its traceback."""
@@ -420,8 +423,6 @@ def run(cfg: DictConfig, on_eval=None, on_start: Callable[[], None] | None = Non
     except ValueError as err:
         raise ConfigError(str(err)) from None
     try:
-        if on_start is not None:  # everything is built: e.g. ccfdm.train lets the signals it held back through
-            on_start()
         return trainer.train(resumed=resumed)
     except RunFailed:
         raise
