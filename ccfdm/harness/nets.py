@@ -60,9 +60,11 @@ class ConvCompute:
 class ConvTrunk(nn.Module):
     def __init__(self, obs_shape: tuple[int, ...], num_filters: int = 32, num_layers: int = 4):
         super().__init__()
-        layers = [nn.Conv2d(obs_shape[0], num_filters, 3, stride=2), nn.ReLU()]
+        # In-place ReLUs: a conv's backward reads its input and weights, never its output, so the ReLU may
+        # overwrite it (the same numbers, one activation buffer fewer per layer).
+        layers = [nn.Conv2d(obs_shape[0], num_filters, 3, stride=2), nn.ReLU(inplace=True)]
         for _ in range(num_layers - 1):
-            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
+            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU(inplace=True)]
         self.convs = nn.Sequential(*layers)
         self.in_shape = tuple(obs_shape)
         self.compute = ConvCompute()
@@ -72,22 +74,40 @@ class ConvTrunk(nn.Module):
     def set_compute(self, compute: ConvCompute) -> None:
         """Choose chunking, memory format and precision (before the optimizers take their first step)."""
         self.compute = compute
-        self.convs.to(memory_format=torch.channels_last if compute.channels_last else torch.contiguous_format)
+        self.convs.to(memory_format=self._memory_format)
+
+    @property
+    def _memory_format(self) -> torch.memory_format:
+        return torch.channels_last if self.compute.channels_last else torch.contiguous_format
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """[B, C, H, W] frames (uint8, 0-255) -> [B, out_dim] features, in NCHW order whatever the compute."""
         chunk = self.compute.chunk
         if not chunk or obs.shape[0] <= chunk:
-            return self._forward(obs)
-        return torch.cat([self._forward(part) for part in obs.split(chunk)])
+            return self._convolve(obs).float().flatten(1)
+        # Each chunk's maps go straight into their rows of the output, in NCHW order: one copy does the layout
+        # change and the join (a flatten, then a cat, would be two).
+        out, start = None, 0
+        for part in obs.split(chunk):
+            maps = self._convolve(part)
+            if out is None:
+                out = torch.empty(obs.shape[0], self.out_dim, device=obs.device)
+            out[start:start + len(part)].view(len(part), *maps.shape[1:]).copy_(maps)
+            start += len(part)
+        return out
 
-    def _forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.float() / 255.0
-        if self.compute.channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
+    def scaled(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs / 255 as float32 in the trunk's memory format: one copy, then an in-place division (the same
+        numbers as obs.float() / 255)."""
+        x = torch.empty(obs.shape, dtype=torch.float32, device=obs.device, memory_format=self._memory_format)
+        return x.copy_(obs).div_(255.0)
+
+    def _convolve(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self.scaled(obs)
         if self.compute.autocast == "bf16":
             with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
-                return self.convs(x).float().flatten(1)
-        return self.convs(x).flatten(1)
+                return self.convs(x)
+        return self.convs(x)
 
 
 class Head(nn.Module):

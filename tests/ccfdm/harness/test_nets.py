@@ -99,6 +99,38 @@ def test_chunked_and_channels_last_passes_equal_the_plain_pass(compute):
         assert torch.allclose(g, g2, atol=1e-4 * g.abs().max().item())
 
 
+def straightforward_pass(trunk, obs, compute):
+    """The trunk written plainly: obs.float() / 255, the layout asked for, ReLUs out of place, each chunk flattened,
+    then joined by torch.cat."""
+    net = copy.deepcopy(trunk)
+    net.set_compute(compute)
+    layers = [torch.nn.ReLU() if isinstance(m, torch.nn.ReLU) else m for m in net.convs]
+    fmt = torch.channels_last if compute.channels_last else torch.contiguous_format
+
+    def one(part):
+        x = (part.float() / 255.0).contiguous(memory_format=fmt)
+        for layer in layers:
+            x = layer(x)
+        return x.flatten(1)
+
+    out = torch.cat([one(part) for part in obs.split(compute.chunk)]) if compute.chunk else one(obs)
+    (out * torch.linspace(-1, 1, out.shape[1])).sum().backward()
+    return out.detach(), [p.grad.detach().contiguous() for p in net.parameters()]
+
+
+@pytest.mark.parametrize("compute", [ConvCompute(), ConvCompute(chunk=16), ConvCompute(chunk=24, channels_last=True)])
+def test_the_trunk_equals_its_straightforward_pass_exactly(compute):
+    # In-place ReLUs, the one-copy scaling and the chunks copied straight into the output change no number.
+    torch.manual_seed(0)
+    trunk = ConvTrunk((9, 64, 64))
+    trunk.apply(weight_init)
+    x = torch.randint(0, 256, (64, 9, 64, 64), dtype=torch.uint8)
+    out, grads = trunk_grads(trunk, x, compute)
+    ref, ref_grads = straightforward_pass(trunk, x, compute)
+    assert torch.equal(out, ref)
+    assert all(torch.equal(g, r) for g, r in zip(grads, ref_grads))
+
+
 def test_bf16_autocast_changes_the_numbers_a_little():
     torch.manual_seed(0)
     trunk = ConvTrunk((9, 64, 64))
