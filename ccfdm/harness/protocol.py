@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from ccfdm.harness import interrupts
+from ccfdm.harness.interrupts import check as check_interrupts
 from ccfdm.harness.faults import hit as failpoint
 
 # Action repeat per task (PlaNet / CURL / CCFDM protocol). Scores count env (physics) steps,
@@ -58,7 +58,7 @@ def evaluate_policy(agent, env, episodes: int, before_episode: Callable[[int], N
             before_episode(i)
         obs, done, total = env.reset(), False, 0.0
         while not done:
-            interrupts.check()  # a deferred SIGTERM / SIGINT ends the evaluation here, its row unwritten
+            check_interrupts()  # a deferred SIGTERM / SIGINT ends the evaluation here, its row unwritten
             obs, reward, done, _ = env.step(agent.act(obs, eval_mode=True))
             total += reward
         returns.append(total)

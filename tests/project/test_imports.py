@@ -80,7 +80,8 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
-STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.records", "ccfdm.harness.faults"}
+STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.records", "ccfdm.harness.faults",
+                  "ccfdm.harness.interrupts"}
 # The harness modules that read the suite's config (OmegaConf and Hydra, no torch): the analysis composes a
 # run's preset with them to tell which label its recorded config earns.
 CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.configs", "ccfdm.harness.presets"}
