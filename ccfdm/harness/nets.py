@@ -57,6 +57,28 @@ class ConvCompute:
     autocast: str | None = None
 
 
+class JoinMaps(torch.autograd.Function):
+    """The chunks' [n, C, H, W] feature maps (any memory format) as one float32 [B, C*H*W] tensor in NCHW order.
+    Forward: one copy per chunk straight into its rows (a flatten, then a cat, would copy twice); backward: each
+    chunk gets a view of its rows of the gradient (copying into slices of one tensor instead would make autograd
+    clone the whole gradient). Only copies: the numbers are those of torch.cat([m.float().flatten(1), ...])."""
+
+    @staticmethod
+    def forward(ctx, *maps: torch.Tensor) -> torch.Tensor:
+        ctx.shapes, ctx.dtypes = [m.shape for m in maps], [m.dtype for m in maps]
+        out = torch.empty(sum(m.shape[0] for m in maps), maps[0][0].numel(), device=maps[0].device)
+        start = 0
+        for m in maps:
+            out[start:start + len(m)].view(m.shape).copy_(m)
+            start += len(m)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        rows = grad.split([shape[0] for shape in ctx.shapes])
+        return tuple(g.reshape(shape).to(dtype) for g, shape, dtype in zip(rows, ctx.shapes, ctx.dtypes))
+
+
 class ConvTrunk(nn.Module):
     def __init__(self, obs_shape: tuple[int, ...], num_filters: int = 32, num_layers: int = 4):
         super().__init__()
@@ -85,16 +107,7 @@ class ConvTrunk(nn.Module):
         chunk = self.compute.chunk
         if not chunk or obs.shape[0] <= chunk:
             return self._convolve(obs).float().flatten(1)
-        # Each chunk's maps go straight into their rows of the output, in NCHW order: one copy does the layout
-        # change and the join (a flatten, then a cat, would be two).
-        out, start = None, 0
-        for part in obs.split(chunk):
-            maps = self._convolve(part)
-            if out is None:
-                out = torch.empty(obs.shape[0], self.out_dim, device=obs.device)
-            out[start:start + len(part)].view(len(part), *maps.shape[1:]).copy_(maps)
-            start += len(part)
-        return out
+        return JoinMaps.apply(*[self._convolve(part) for part in obs.split(chunk)])
 
     def scaled(self, obs: torch.Tensor) -> torch.Tensor:
         """obs / 255 as float32 in the trunk's memory format: one copy, then an in-place division (the same

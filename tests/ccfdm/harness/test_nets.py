@@ -8,7 +8,7 @@ import torch
 from torch.distributions import Normal
 from torch.distributions.transforms import TanhTransform
 
-from ccfdm.harness.nets import ConvCompute, ConvTrunk, squashed_gaussian_log_prob, weight_init
+from ccfdm.harness.nets import ConvCompute, ConvTrunk, JoinMaps, squashed_gaussian_log_prob, weight_init
 
 GAIN = math.sqrt(2.0)  # calculate_gain("relu")
 
@@ -120,7 +120,7 @@ def straightforward_pass(trunk, obs, compute):
 
 @pytest.mark.parametrize("compute", [ConvCompute(), ConvCompute(chunk=16), ConvCompute(chunk=24, channels_last=True)])
 def test_the_trunk_equals_its_straightforward_pass_exactly(compute):
-    # In-place ReLUs, the one-copy scaling and the chunks copied straight into the output change no number.
+    # In-place ReLUs, the one-copy scaling and the chunks joined by JoinMaps change no number.
     torch.manual_seed(0)
     trunk = ConvTrunk((9, 64, 64))
     trunk.apply(weight_init)
@@ -129,6 +129,23 @@ def test_the_trunk_equals_its_straightforward_pass_exactly(compute):
     ref, ref_grads = straightforward_pass(trunk, x, compute)
     assert torch.equal(out, ref)
     assert all(torch.equal(g, r) for g, r in zip(grads, ref_grads))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_join_maps_equals_cat_of_flattened_maps_forward_and_backward(dtype):
+    torch.manual_seed(0)
+    maps = [torch.randn(n, 4, 5, 5).to(dtype).contiguous(memory_format=torch.channels_last).requires_grad_()
+            for n in (3, 3, 2)]
+    weights = torch.randn(8, 100)
+    joined = JoinMaps.apply(*maps)
+    (joined * weights).sum().backward()
+    grads = [m.grad for m in maps]
+    for m in maps:
+        m.grad = None
+    reference = torch.cat([m.float().flatten(1) for m in maps])
+    (reference * weights).sum().backward()
+    assert joined.dtype == torch.float32 and joined.is_contiguous() and torch.equal(joined, reference)
+    assert all(g.dtype == dtype and torch.equal(g, m.grad) for g, m in zip(grads, maps))
 
 
 def test_bf16_autocast_changes_the_numbers_a_little():
