@@ -224,11 +224,14 @@ def scenario_signals(work: Path, references: dict[str, Path], count: int, rng: r
 
 
 class SmallFilesystem:
-    """A tmpfs of `size` bytes mounted at `path` for a disk-full scenario (needs root): `grow(size)` gives it room,
-    leaving the `with` unmounts it. `skipped` says why it could not be mounted (then nothing is mounted)."""
+    """A tmpfs mounted at `path` for a disk-full scenario (needs root), sized to 60% of what the uninterrupted
+    `reference` run wrote, so it fills while the run writes; `grow()` gives it room for the whole run (4x), leaving
+    the `with` unmounts it. `skipped` says why it could not be mounted (then nothing is mounted)."""
 
-    def __init__(self, path: Path, size: int):
-        self.path, self.size, self.skipped = path, size, None
+    def __init__(self, path: Path, reference: Path):
+        self.path, self.skipped = path, None
+        self.reference_bytes = sum(p.stat().st_size for p in reference.rglob("*") if p.is_file())
+        self.size = int(self.reference_bytes * 0.6)
 
     def __enter__(self) -> SmallFilesystem:
         self.path.mkdir()
@@ -238,22 +241,17 @@ class SmallFilesystem:
             self.skipped = f"cannot mount a tmpfs here ({(got.stderr.strip().splitlines() or ['?'])[-1]})"
         return self
 
-    def grow(self, size: int) -> None:
-        subprocess.run(["mount", "-o", f"remount,size={size}", str(self.path)], check=True)
+    def grow(self) -> None:
+        subprocess.run(["mount", "-o", f"remount,size={self.reference_bytes * 4}", str(self.path)], check=True)
 
     def __exit__(self, *exc) -> None:
         if self.skipped is None:
             subprocess.run(["umount", "-l", str(self.path)], capture_output=True)
 
 
-def run_bytes(run_dir: Path) -> int:
-    return sum(p.stat().st_size for p in run_dir.rglob("*") if p.is_file())
-
-
 def scenario_disk_full(work: Path, references: dict[str, Path]) -> dict:
     result = new_result("disk_full")
-    peak = run_bytes(references["pixel"])
-    with SmallFilesystem(work / "small-fs", int(peak * 0.6)) as small:
+    with SmallFilesystem(work / "small-fs", references["pixel"]) as small:
         if small.skipped:
             result["skipped"] = small.skipped
             return result
@@ -267,10 +265,10 @@ def scenario_disk_full(work: Path, references: dict[str, Path]) -> dict:
             (f"last line {last!r}", "no space left" not in last or str(small.path) not in last),
             ("a traceback", "Traceback" in full.stderr),
             ("no loadable checkpoint", resumed_from is None)] if bad]
-        result["tmpfs_bytes"], result["reference_run_bytes"] = small.size, peak
+        result["tmpfs_bytes"], result["reference_run_bytes"] = small.size, small.reference_bytes
         result["message"] = last.replace(str(work), "<work>")
         result["env_steps_lost"].append(furthest_step(run_dir) - (resumed_from or 0))
-        small.grow(peak * 4)
+        small.grow()
         before = len(result["failures"])
         finish(run_dir, "pixel", references["pixel"], result)
         if problems:
@@ -533,8 +531,7 @@ def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict
     """The campaign's store on a tmpfs that fills: the worker stops the queue (one line in its log), the run keeps
     its previous checkpoint, and after the tmpfs grows the next start resumes it."""
     result = new_result("campaign_disk_full")
-    peak = run_bytes(references["pixel"])
-    with SmallFilesystem(work / "small-store", int(peak * 0.6)) as small:
+    with SmallFilesystem(work / "small-store", references["pixel"]) as small:
         if small.skipped:
             result["skipped"] = small.skipped
             return result
@@ -550,7 +547,7 @@ def scenario_campaign_disk_full(work: Path, references: dict[str, Path]) -> dict
         meta = meta_of(run_dir)
         resumed_from = checkpoint_step(run_dir)
         result["env_steps_lost"].append(furthest_step(run_dir) - (resumed_from or 0))
-        small.grow(peak * 4)
+        small.grow()
         again = subprocess.run(start, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
         resumed = wait_for(lambda: resumed_at(run_dir, resumed_from), 300)
         subprocess.run(campaign_command(store, "stop", "--timeout", "300"), cwd=PROJECT_ROOT, capture_output=True,

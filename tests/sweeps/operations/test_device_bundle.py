@@ -95,7 +95,7 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     assert report["tasks_checked"] == len(kept) and "llvmpipe" in report["gl_renderer"]
     # The standard-library harness modules and the analysis import anywhere; the rest needs torch, which
     # the GPU image has.
-    # (ccfdm.train too: it imports torch only once it holds the signals back, inside main)
+    # (ccfdm.train too: it imports torch only inside main, once it has deferred the signals)
     assert {"ccfdm.harness.envs", "ccfdm.harness.protocol", "ccfdm.harness.records", "ccfdm.harness.registry",
             "analysis.table", "ccfdm.train"} <= set(report["imported"])
     assert {"ccfdm.harness.cfg", "ccfdm.bench", "sweeps.grid"} <= set(report["needs_torch"])
