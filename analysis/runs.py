@@ -21,12 +21,13 @@ from omegaconf import OmegaConf
 from ccfdm.harness.presets import config_label
 from ccfdm.harness.records import (  # noqa: F401
     CONFIG_NAME, EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_finished_digests, check_meta, find_runs,
-    read_eval, read_meta, run_threads, training_commits)
+    read_eval, read_meta, run_threads, training_commits, training_platforms)
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [
     "path", "task", "method", "seed", "budget", "status", "config_fingerprint",
-    "start_time", "end_time", "n_evals", "last_env_step", "commits", "threads", "recorded_method",
+    "start_time", "end_time", "n_evals", "last_env_step", "commits", "threads", "platforms",
+    "recorded_method",
 ]
 # Columns of `RunSet.evals` (one row per run and evaluation).
 EVAL_TIDY_COLUMNS = ["path", "task", "method", "seed", "budget", "status", "env_step", "score"]
@@ -134,6 +135,7 @@ def load_runs(roots: list[Path]) -> RunSet:
                 "last_env_step": int(ev["env_step"].iloc[-1]) if len(ev) else None,
                 "commits": training_commits(meta),
                 "threads": run_threads(meta),
+                "platforms": training_platforms(meta),
                 "recorded_method": meta["method"],
             })
             for step, score in zip(ev["env_step"], ev["mean_return"]):

@@ -271,17 +271,28 @@ def interval_rows(intervals: pd.DataFrame, focus: str | None):
     return iv_rows, poi_header, poi_rows
 
 
-def thread_notes(runs: pd.DataFrame) -> list[str]:
-    """One line per task/method/budget whose finished seeds trained at more than one CPU thread count."""
+def _mixed_cells(runs: pd.DataFrame, column: str, describe) -> list[str]:
+    """One line per task/method/budget whose finished seeds differ in `column`: each value's seeds, described."""
     out = []
-    finished = runs[(runs["status"] == "finished") & runs["threads"].notna()]
-    for (task, method, budget), g in finished.groupby(["task", "method", "budget"], sort=True):
-        if g["threads"].nunique() < 2:
+    for (task, method, budget), g in runs[runs["status"] == "finished"].groupby(["task", "method", "budget"],
+                                                                                sort=True):
+        if g[column].nunique() < 2:
             continue
-        parts = [f"seed{'s' if len(s) > 1 else ''} {', '.join(str(x) for x in sorted(s['seed']))} at {int(t)} "
-                 f"thread{'s' if t > 1 else ''}" for t, s in g.groupby("threads", sort=True)]
+        parts = [f"seed{'s' if len(s) > 1 else ''} {', '.join(str(x) for x in sorted(s['seed']))} {describe(v)}"
+                 for v, s in g.groupby(column, sort=True)]
         out.append(f"{task} / {method} ({budget_label(budget)}): " + "; ".join(parts))
     return out
+
+
+def thread_notes(runs: pd.DataFrame) -> list[str]:
+    """Cells whose finished seeds trained at more than one CPU thread count (unknown counts left out)."""
+    return _mixed_cells(runs[runs["threads"].notna()], "threads",
+                        lambda t: f"at {int(t)} thread{'s' if t > 1 else ''}")
+
+
+def platform_notes(runs: pd.DataFrame) -> list[str]:
+    """Cells whose finished seeds trained on more than one CPU platform, a run that recorded none among them."""
+    return _mixed_cells(runs, "platforms", lambda p: f"on {p.replace(';', ', then ')}" if p else "not recorded")
 
 
 def render_md(columns, cells, intervals, interval_notes, runset, notes, missing, focus, no_runs, ext_files) -> str:
@@ -313,17 +324,21 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
     if runset.skipped:
         md += ["## Skipped (bad input, never averaged in)", ""]
         md += [f"- `{s.path}`: {s.reason}" for s in runset.skipped] + [""]
-    several = runset.runs[runset.runs["commits"].str.contains(";", na=False)]
+    commits = runset.runs["commits"].fillna("")
+    several = runset.runs[commits.str.contains(";") | commits.str.contains("(dirty)", regex=False)]
     if len(several):
-        md += ["## Runs trained across more than one commit", "",
+        md += ["## Runs trained across more than one commit or from a changed tree", "",
                "Each resumed under another commit of the suite (meta.json `segments`); the agents' math was "
-               "unchanged between them (`tests/ccfdm/test_determinism.py`).", ""]
+               "unchanged between them (`tests/ccfdm/test_determinism.py`). '(dirty)': a segment ran from a tree "
+               "whose code differed from that commit (records, docs and Markdown files do not count; meta.json "
+               "keeps no diff).", ""]
         md += [f"- `{r.path}`: {r.commits.replace(';', ', ')}" for r in several.itertuples()] + [""]
-    mixed = thread_notes(runset.runs)
-    if mixed:
-        md += ["## Cells whose seeds trained at different CPU thread counts", "",
-               "CPU floating point follows the thread count (meta.json `threads`), so such seeds differ in their "
-               "summation order, not in their config.", ""] + [f"- {n}" for n in mixed] + [""]
+    threads, platforms = thread_notes(runset.runs), platform_notes(runset.runs)
+    if threads or platforms:
+        md += ["## Cells whose seeds trained at different CPU thread counts or on different CPU platforms", "",
+               "CPU floating point follows the thread count and the platform (vendor and vector ISA; meta.json "
+               "`threads`, `cpu_platform`), so such seeds differ in their summation order, not in their config.",
+               ""] + [f"- threads: {n}" for n in threads] + [f"- CPU platform: {n}" for n in platforms] + [""]
     outside = runset.runs[~runset.runs["task"].isin(TASKS)]
     if len(outside):
         md += [f"{len(outside)} run(s) on tasks outside Table 1 are not shown: "

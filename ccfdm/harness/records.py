@@ -431,10 +431,23 @@ def run_threads(meta: dict) -> int | None:
     return int(found.group(1)) if found else None
 
 
+def _segments(meta: dict) -> list[dict]:
+    return [s for s in meta.get("segments") or [] if isinstance(s, dict)]
+
+
 def training_commits(meta: dict) -> str:
-    """The commits a run trained under, in order, ';'-joined (meta.json segments; else its one commit)."""
-    segments = meta.get("segments") or []
-    commits = [str(s.get("commit"))[:10] for s in segments if isinstance(s, dict) and s.get("commit")]
-    if not commits and meta.get("commit"):
-        commits = [str(meta["commit"])[:10]]
-    return ";".join(dict.fromkeys(commits))
+    """The commits a run trained under, in order, ';'-joined (meta.json segments; else its one commit); a commit
+    that some segment ran from a tree whose code differed from it (`dirty`) is marked ' (dirty)'."""
+    commits: dict[str, bool] = {}
+    for s in [s for s in _segments(meta) if s.get("commit")] or [meta]:
+        if s.get("commit"):
+            commit = str(s["commit"])[:10]
+            commits[commit] = commits.get(commit, False) or bool(s.get("dirty"))
+    return ";".join(c + (" (dirty)" if dirty else "") for c, dirty in commits.items())
+
+
+def training_platforms(meta: dict) -> str:
+    """The CPU platforms a run trained on (`cpu_platform`: vendor, vector ISA, torch), in order, ';'-joined over
+    its segments (else meta.json's own); '' where none is recorded (runs from before the field)."""
+    found = [str(s["cpu_platform"]) for s in [*_segments(meta), meta] if s.get("cpu_platform")]
+    return ";".join(dict.fromkeys(found))

@@ -217,3 +217,22 @@ def test_cells_whose_seeds_trained_at_different_thread_counts_are_noted(tmp_path
     make_run(root, "cartpole_swingup", "rad", 1, 100_000, {100_000: 300.0})  # "device": "cpu": unknown count
     assert thread_notes(load_runs([root]).runs) == [
         "cartpole_swingup / curl (100k): seeds 2, 3 at 1 thread; seed 1 at 2 threads"]
+
+
+def test_cells_whose_seeds_trained_on_different_cpu_platforms_or_from_a_changed_tree_are_noted(tmp_path, make_run):
+    from analysis.runs import load_runs
+    from analysis.table import platform_notes
+
+    root = tmp_path / "runs"
+    intel = "GenuineIntel AVX512 torch 2.13.0+cpu"
+    for seed, segments in ((1, None), (2, [{"commit": "a" * 40, "dirty": True, "cpu_platform": intel},
+                                           {"commit": "b" * 40, "dirty": False, "cpu_platform": intel}])):
+        run = make_run(root, "cartpole_swingup", "curl", seed, 100_000, {100_000: 400.0 + seed})
+        if segments:
+            meta = json.loads((run / "meta.json").read_text())
+            (run / "meta.json").write_text(json.dumps({**meta, "segments": segments}))
+    assert platform_notes(load_runs([root]).runs) == [
+        f"cartpole_swingup / curl (100k): seed 1 not recorded; seed 2 on {intel}"]
+    md = (run_table(tmp_path, root, "--no-external") / "table.md").read_text()
+    assert f"- CPU platform: cartpole_swingup / curl (100k): seed 1 not recorded; seed 2 on {intel}" in md
+    assert "seed_2`: aaaaaaaaaa (dirty), bbbbbbbbbb" in md

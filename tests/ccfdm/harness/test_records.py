@@ -1,5 +1,5 @@
-"""Provenance: a run's `dirty` flag says whether the code differs from the commit, not the records beside it; writes
-that run out of space leave no part; the digests a checkpoint keeps name a damaged record."""
+"""Provenance: a run's `dirty` flag says whether the code differs from the commit, not the records beside it, and
+the commits and CPU platforms a run trained under are read from its segments; writes that run out of space leave no part; the digests a checkpoint keeps name a damaged record."""
 
 import errno
 import subprocess
@@ -28,6 +28,20 @@ def test_records_pages_and_docs_leave_a_checkout_clean_and_code_does_not(tmp_pat
     (tmp_path / "ccfdm/loop.py").write_text("x = 2\n")
     assert records.git_state()["dirty"] is True
 
+
+
+def test_training_commits_and_platforms_come_from_the_segments_in_order_with_dirty_commits_marked():
+    segments = [{"commit": "a" * 40, "dirty": False, "cpu_platform": "AuthenticAMD AVX2 torch 2.13.0+cpu"},
+                {"commit": "b" * 40, "dirty": True, "cpu_platform": "GenuineIntel AVX512 torch 2.13.0+cpu"},
+                {"commit": "b" * 40, "dirty": False, "cpu_platform": "GenuineIntel AVX512 torch 2.13.0+cpu"}]
+    meta = {"commit": "b" * 40, "dirty": False, "cpu_platform": "GenuineIntel AVX512 torch 2.13.0+cpu",
+            "segments": segments}
+    assert records.training_commits(meta) == "aaaaaaaaaa;bbbbbbbbbb (dirty)"
+    assert records.training_platforms(meta) == ("AuthenticAMD AVX2 torch 2.13.0+cpu;"
+                                                "GenuineIntel AVX512 torch 2.13.0+cpu")
+    # A run recorded before segments and platforms: its one commit, no platform.
+    assert records.training_commits({"commit": "c" * 40, "dirty": True}) == "cccccccccc (dirty)"
+    assert records.training_platforms({"commit": "c" * 40, "segments": [{"commit": "c" * 40}]}) == ""
 
 def test_a_failed_atomic_write_leaves_the_old_file_and_no_part(tmp_path):
     path = tmp_path / "meta.json"
