@@ -36,7 +36,9 @@ def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None
     for name in SMALL_RECORDS:
         src = Path(run_dir) / name
         if src.exists():
-            text = portable(src.read_text(), Path(run_dir), target_rel)
+            # Bytes decoded as they are: reading in text mode would turn the CSV module's CRLF rows into LF, and the
+            # records would no longer be those whose digests meta.json keeps.
+            text = portable(src.read_bytes().decode(), Path(run_dir), target_rel)
             if scratch is not None:
                 text = text.replace(str(scratch), SCRATCH_PLACEHOLDER)
             if name == META_NAME and META_SEAL in meta:  # its paths changed: sealed again, as the project holds it

@@ -11,6 +11,7 @@ import psutil
 import pytest
 from omegaconf import OmegaConf
 
+from ccfdm.harness.records import check_finished_digests
 from sweeps.operations import campaign
 from sweeps.common import flock, lock_holder_pid
 
@@ -166,6 +167,7 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
         assert str(tmp_path) not in text and str(campaign.ROOT) not in text, f"{name} has absolute paths"
     meta = json.loads((target / "meta.json").read_text())
     assert meta["status"] == "finished" and len(meta["segments"]) == 1
+    check_finished_digests(target, meta)  # the records landed are those meta.json vouches for: the table takes them
     assert meta["config_fingerprint"] == cells[0].fingerprint(), "the cell names the fingerprint its run records"
     assert campaign.harvest(store, results) == [], "harvested once"
     page = (tmp_path / "campaign.md").read_text()  # beside results_runs/, as results/campaign.md is

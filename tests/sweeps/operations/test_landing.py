@@ -63,3 +63,23 @@ def test_a_sealed_meta_json_is_sealed_again_once_its_paths_are_portable(tmp_path
     files = landing.portable_records(run, "results/runs/t/m/100k/seed1")
     (tmp_path / "landed.json").write_bytes(files["meta.json"])
     assert read_meta(tmp_path / "landed.json")["run_dir"] == "results/runs/t/m/100k/seed1"
+
+
+def test_the_trainers_csv_records_land_byte_for_byte_so_their_digests_still_hold(tmp_path):
+    from ccfdm.harness.records import CSVLog, check_finished_digests, record_digests
+
+    run = a_run(tmp_path / "store" / "seed1")
+    (run / "eval.csv").unlink()
+    for name in ("eval.csv", "train.csv"):  # as the trainer writes them: the csv module ends rows with CRLF
+        log = CSVLog(run / name)
+        for step in (0, 1000):
+            log.write({"env_step": step, "mean_return": 1.5})
+    assert b"\r\n" in (run / "eval.csv").read_bytes()
+    meta = json.loads((run / "meta.json").read_text())
+    meta.update(status="finished", records=record_digests(run))
+    (run / "meta.json").write_text(json.dumps(meta))
+    target = tmp_path / "results" / "runs" / "seed1"
+    assert landing.land(target, landing.portable_records(run, "results/runs/seed1")) == "new"
+    for name in ("eval.csv", "train.csv"):
+        assert (target / name).read_bytes() == (run / name).read_bytes()
+    check_finished_digests(target, json.loads((target / "meta.json").read_text()))  # the table's check passes
