@@ -14,7 +14,8 @@ Scenarios (each against real `ccfdm.train` processes, compared with an uninterru
               the reference's records (needs root to mount; skipped, saying so, without it).
     damaged   an interrupted run's latest.pt, eval.csv, meta.json and config.yaml truncated or bit-flipped: the same
               command refuses in one line naming the file, and changes no file of the run; a finished run's eval.csv
-              and train.csv damaged: `make table` skips the run naming the file, the campaign's harvest refuses it.
+              and train.csv damaged: `make table` skips the run naming the file, the campaign's harvest refuses it;
+              undamaged (the control), it lands as the very records its meta.json's digests vouch for.
     nonfinite a NaN injected into the critic loss (failpoint): the run fails naming the loss and the update, and
               keeps its last good checkpoint.
     study_journal, study_postgresql
@@ -53,8 +54,8 @@ from pathlib import Path
 from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT,
-                                   STOP_NAME, TRAIN_NAME, atomic_write_text, git_state, now_iso, read_meta,
-                                   read_rows)
+                                   STOP_NAME, TRAIN_NAME, atomic_write_text, check_finished_digests, git_state, now_iso,
+                                   read_meta, read_rows)
 from ccfdm.harness.runtime import cpu_platform, library_versions
 from sweeps.common import lock_holder_pid
 
@@ -317,8 +318,18 @@ def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
             shutil.rmtree(run_dir, ignore_errors=True)
     # a finished run's records, as `make table` and the campaign's harvest read them
     from analysis.runs import load_runs
-    from sweeps.operations.landing import portable_records
+    from sweeps.operations.landing import land, portable_records
 
+    # the control: undamaged, the run lands as the records its meta.json vouches for (the table's check passes)
+    landed = work / "landed"
+    land(landed, portable_records(references["pixel"], "results/runs/x"))
+    result["injections"] += 1
+    try:
+        check_finished_digests(landed, read_meta(landed / META_NAME))
+        result["passes"] += 1
+    except ValueError as err:
+        result["failures"].append(f"undamaged: the landed records differ from their digests: {err}")
+    shutil.rmtree(landed, ignore_errors=True)
     for label in (EVAL_NAME, TRAIN_NAME):
         for how in ("truncated", "bit-flipped"):
             root = work / f"finished-{label}-{how}"
