@@ -29,6 +29,7 @@ from analysis import ablations, stats
 from analysis.collect import Column, collect_and_report
 from analysis.generalization import report
 from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.records import DIRTY_MARK
 
 TABLE_COLUMNS = ["task", "method", "env_steps", "mean", "std", "n_seeds", "source", "read_at_env_step",
                  "column", "cell"]
@@ -325,7 +326,7 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
         md += ["## Skipped (bad input, never averaged in)", ""]
         md += [f"- `{s.path}`: {s.reason}" for s in runset.skipped] + [""]
     commits = runset.runs["commits"].fillna("")
-    several = runset.runs[commits.str.contains(";") | commits.str.contains("(dirty)", regex=False)]
+    several = runset.runs[commits.str.contains(";") | commits.str.contains(DIRTY_MARK, regex=False)]
     if len(several):
         md += ["## Runs trained across more than one commit or from a changed tree", "",
                "Each resumed under another commit of the suite (meta.json `segments`); the agents' math was "

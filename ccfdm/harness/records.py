@@ -431,23 +431,27 @@ def run_threads(meta: dict) -> int | None:
     return int(found.group(1)) if found else None
 
 
-def _segments(meta: dict) -> list[dict]:
-    return [s for s in meta.get("segments") or [] if isinstance(s, dict)]
+DIRTY_MARK = " (dirty)"  # after a commit in `training_commits`: some segment ran from a tree whose code differed
+
+
+def _launches_with(meta: dict, key: str) -> list[dict]:
+    """The segments of meta.json that record `key`, in order; else meta.json itself if it does (runs recorded
+    before segments), else none."""
+    found = [s for s in meta.get("segments") or [] if isinstance(s, dict) and s.get(key)]
+    return found or ([meta] if meta.get(key) else [])
 
 
 def training_commits(meta: dict) -> str:
     """The commits a run trained under, in order, ';'-joined (meta.json segments; else its one commit); a commit
-    that some segment ran from a tree whose code differed from it (`dirty`) is marked ' (dirty)'."""
+    that some segment ran from a tree whose code differed from it (`dirty`) is marked with DIRTY_MARK."""
     commits: dict[str, bool] = {}
-    for s in [s for s in _segments(meta) if s.get("commit")] or [meta]:
-        if s.get("commit"):
-            commit = str(s["commit"])[:10]
-            commits[commit] = commits.get(commit, False) or bool(s.get("dirty"))
-    return ";".join(c + (" (dirty)" if dirty else "") for c, dirty in commits.items())
+    for launch in _launches_with(meta, "commit"):
+        commit = str(launch["commit"])[:10]
+        commits[commit] = commits.get(commit, False) or bool(launch.get("dirty"))
+    return ";".join(c + (DIRTY_MARK if dirty else "") for c, dirty in commits.items())
 
 
 def training_platforms(meta: dict) -> str:
     """The CPU platforms a run trained on (`cpu_platform`: vendor, vector ISA, torch), in order, ';'-joined over
     its segments (else meta.json's own); '' where none is recorded (runs from before the field)."""
-    found = [str(s["cpu_platform"]) for s in [*_segments(meta), meta] if s.get("cpu_platform")]
-    return ";".join(dict.fromkeys(found))
+    return ";".join(dict.fromkeys(str(launch["cpu_platform"]) for launch in _launches_with(meta, "cpu_platform")))

@@ -1,5 +1,6 @@
 """Provenance: a run's `dirty` flag says whether the code differs from the commit, not the records beside it, and
-the commits and CPU platforms a run trained under are read from its segments; writes that run out of space leave no part; the digests a checkpoint keeps name a damaged record."""
+the commits and CPU platforms a run trained under are read from its segments; writes that run out of space leave
+no part; the digests a checkpoint keeps name a damaged record."""
 
 import errno
 import subprocess
@@ -29,7 +30,6 @@ def test_records_pages_and_docs_leave_a_checkout_clean_and_code_does_not(tmp_pat
     assert records.git_state()["dirty"] is True
 
 
-
 def test_training_commits_and_platforms_come_from_the_segments_in_order_with_dirty_commits_marked():
     segments = [{"commit": "a" * 40, "dirty": False, "cpu_platform": "AuthenticAMD AVX2 torch 2.13.0+cpu"},
                 {"commit": "b" * 40, "dirty": True, "cpu_platform": "GenuineIntel AVX512 torch 2.13.0+cpu"},
@@ -42,6 +42,7 @@ def test_training_commits_and_platforms_come_from_the_segments_in_order_with_dir
     # A run recorded before segments and platforms: its one commit, no platform.
     assert records.training_commits({"commit": "c" * 40, "dirty": True}) == "cccccccccc (dirty)"
     assert records.training_platforms({"commit": "c" * 40, "segments": [{"commit": "c" * 40}]}) == ""
+
 
 def test_a_failed_atomic_write_leaves_the_old_file_and_no_part(tmp_path):
     path = tmp_path / "meta.json"
