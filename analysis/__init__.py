@@ -17,7 +17,7 @@ Modules:
 from pathlib import Path
 
 from ccfdm.harness.protocol import PAPER_TASKS, TABLE_BUDGETS
-from ccfdm.harness.registry import FOCUS_AGENT, agent_names
+from ccfdm.harness.registry import agent_names, focus_agents
 
 # The paper's six tasks in its row order, and the table's budgets: the protocol's facts.
 TASKS = PAPER_TASKS
@@ -26,8 +26,14 @@ BUDGETS = TABLE_BUDGETS
 # Method labels of our harness that always get a column (a column with no run says "no run",
 # which is the point: it shows what is left to reproduce). Labels found in runs are added after.
 DEFAULT_METHODS = tuple(agent_names())  # the registry
-# The method whose probability of improvement over the others is reported.
-FOCUS_METHOD = FOCUS_AGENT
+# The presets of the method under study (ccfdm, ccfdm_code): the probability of improvement is reported of
+# every label built on one of them (ablations included) over every other method.
+FOCUS_AGENTS = tuple(focus_agents())
+
+
+def is_focus_label(label: str) -> bool:
+    """A method label `<agent>[+<ablation>...]` whose agent is a preset of the method under study."""
+    return label.partition("+")[0] in FOCUS_AGENTS
 
 # Columns of the paper's own numbers (results/reference/paper_table1.csv), in the paper's order.
 PAPER_METHODS = ("CCFDM", "DrQ", "SAC-CURL", "PlaNet", "SAC-AE", "SLAC", "SAC-Pixel", "SAC-State")

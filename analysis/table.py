@@ -4,8 +4,9 @@ Writes, under --out (default results/):
     table.md, table.tex, table.csv   mean ± std over seeds per task, method and budget, beside the
                                      paper's own numbers and published DrQ-v2 curves
     table_intervals.csv              IQM and mean with 95% stratified bootstrap CIs across tasks,
-                                     and the probability of improvement of ccfdm over each method
-                                     (Agarwal et al. 2021); also a section of table.md and table.tex
+                                     and the probability of improvement of each ccfdm / ccfdm_code label
+                                     over each other method (Agarwal et al. 2021); also a section of
+                                     table.md and table.tex
     generalization.md, .csv          returns under the visual perturbations of ccfdm.generalize, with
     figures/generalization.png       the ratio to clean (analysis/generalization.py)
     ablations.md, .csv               each ablation beside its base method, the difference with a bootstrap
@@ -24,7 +25,8 @@ import sys
 import numpy as np
 import pandas as pd
 
-from analysis import BUDGETS, DEFAULT_METHODS, FOCUS_METHOD, MAX_RETURN, TASKS, add_input_options, check_input_options
+from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS, add_input_options,
+                      check_input_options, is_focus_label)
 from analysis import ablations, stats
 from analysis.collect import Column, collect_and_report
 from analysis.generalization import report
@@ -112,8 +114,9 @@ def _per_task(scores: pd.DataFrame, label: str, budget: int) -> dict[str, np.nda
             for t in TASKS if (sel["task"] == t).any()}
 
 
-def build_intervals(scores: pd.DataFrame, labels: list[str], focus: str | None) -> tuple[pd.DataFrame, list[str]]:
-    """IQM and mean (normalised by 1000) with stratified bootstrap CIs; probability of improvement.
+def build_intervals(scores: pd.DataFrame, labels: list[str], focus: list[str]) -> tuple[pd.DataFrame, list[str]]:
+    """IQM and mean (normalised by 1000) with stratified bootstrap CIs; probability of improvement of each
+    `focus` label (a preset of the method under study, or an ablation of one) over each label of another method.
 
     `scores` holds per-run scores with a `column` label (ours and external; the paper gives only
     mean and std, so it cannot enter run-level statistics).
@@ -137,28 +140,30 @@ def build_intervals(scores: pd.DataFrame, labels: list[str], focus: str | None) 
             for name, point in (("iqm", stats.iqm(samples)), ("mean", stats.mean_of_task_means(samples))):
                 low, high = stats.stratified_bootstrap_ci(samples, statistic=name)
                 rows.append({**base, "statistic": name, "value": point, "ci_low": low, "ci_high": high})
-        if focus is None:
+        if not focus:
             continue
-        x_all = _per_task(scores, focus, budget)
-        if not x_all:
-            notes.append(f"{budget_label(budget)}: no finished {focus} run, so no probability of improvement.")
-            continue
-        for label in labels:
-            if label == focus:
-                continue
-            y_all = _per_task(scores, label, budget)
-            common = [t for t in TASKS if t in x_all and t in y_all]
-            if not common:
-                continue
-            xs, ys = [x_all[t] for t in common], [y_all[t] for t in common]
-            low, high = stats.probability_of_improvement_ci(xs, ys)
-            singles = [t for t in common if min(len(x_all[t]), len(y_all[t])) < 2]
-            rows.append({"env_steps": budget, "method": focus, "statistic": "prob_improvement",
-                         "versus": label, "value": stats.probability_of_improvement(xs, ys),
-                         "ci_low": low, "ci_high": high, "n_tasks": len(common),
-                         "n_runs": int(sum(len(x) + len(y) for x, y in zip(xs, ys))),
-                         "tasks": ";".join(common),
-                         "note": ("CI n/a: 1 run on " + ", ".join(singles)) if singles else ""})
+        compared = [(x, _per_task(scores, x, budget)) for x in focus]
+        compared = [(x, x_all) for x, x_all in compared if x_all]
+        if not compared:
+            notes.append(f"{budget_label(budget)}: no finished run of {' or '.join(FOCUS_AGENTS)} (or an ablation "
+                         "of one), so no probability of improvement.")
+        for x, x_all in compared:
+            for label in labels:
+                if is_focus_label(label):
+                    continue
+                y_all = _per_task(scores, label, budget)
+                common = [t for t in TASKS if t in x_all and t in y_all]
+                if not common:
+                    continue
+                xs, ys = [x_all[t] for t in common], [y_all[t] for t in common]
+                low, high = stats.probability_of_improvement_ci(xs, ys)
+                singles = [t for t in common if min(len(x_all[t]), len(y_all[t])) < 2]
+                rows.append({"env_steps": budget, "method": x, "statistic": "prob_improvement",
+                             "versus": label, "value": stats.probability_of_improvement(xs, ys),
+                             "ci_low": low, "ci_high": high, "n_tasks": len(common),
+                             "n_runs": int(sum(len(a) + len(b) for a, b in zip(xs, ys))),
+                             "tasks": ";".join(common),
+                             "note": ("CI n/a: 1 run on " + ", ".join(singles)) if singles else ""})
     return pd.DataFrame(rows, columns=INTERVAL_COLUMNS), notes
 
 
@@ -207,7 +212,7 @@ def tex_quotes(text: str) -> str:
     return re.sub(r"(?<![\w`])'([^']*)'", r"`\1'", text)
 
 
-def rules(focus: str | None) -> list[str]:
+def rules(focus: list[str]) -> list[str]:
     return [
         "Each cell is the mean ± sample standard deviation (ddof=1) over seeds of each run's score, "
         "and n is the number of seeds; '± n/a' means a single seed. A run's score at a step is the mean "
@@ -233,8 +238,9 @@ def rules(focus: str | None) -> list[str]:
         f"stratified bootstrap CIs ({stats.N_RESAMPLES} resamples of runs within each task, seed {stats.SEED}); "
         "CI n/a when some task has a single run. Aggregates over different task sets are not directly "
         "comparable (see 'Tasks'). The paper's columns have no per-run data and are not in this section."
-        + (f" Probability of improvement P({focus} > Y) = Mann-Whitney U / (n_x n_y) per task, averaged over "
-           "the tasks both methods have." if focus else ""),
+        + (" Probability of improvement P(X > Y) = Mann-Whitney U / (n_x n_y) per task, averaged over the tasks "
+           f"both have; X is each label of {' or '.join(FOCUS_AGENTS)} with runs (ablations included), Y each label "
+           "of another method." if focus else ""),
     ]
 
 
@@ -256,7 +262,7 @@ def table_rows(columns: list[Column], cells: pd.DataFrame):
 IV_HEADER = ["Env steps", "Method", "Tasks", "Runs", "IQM [95% CI]", "Mean [95% CI]", "Note"]
 
 
-def interval_rows(intervals: pd.DataFrame, focus: str | None):
+def interval_rows(intervals: pd.DataFrame):
     """IQM / mean rows (text cells), and the probability-of-improvement header and rows."""
     iv_rows = []
     for (budget, method), g in intervals[intervals["statistic"] != "prob_improvement"].groupby(
@@ -266,9 +272,9 @@ def interval_rows(intervals: pd.DataFrame, focus: str | None):
                         _fmt_ci(*g.loc["iqm", ["value", "ci_low", "ci_high"]]),
                         _fmt_ci(*g.loc["mean", ["value", "ci_low", "ci_high"]]), g.loc["iqm", "note"] or ""])
     poi = intervals[intervals["statistic"] == "prob_improvement"]
-    poi_header = ["Env steps", "Y", f"P({focus} > Y) [95% CI]", "Tasks", "Note"]
-    poi_rows = [[budget_label(r.env_steps), r.versus, _fmt_ci(r.value, r.ci_low, r.ci_high), str(r.n_tasks),
-                 r.note] for r in poi.itertuples()]
+    poi_header = ["Env steps", "X", "Y", "P(X > Y) [95% CI]", "Tasks", "Note"]
+    poi_rows = [[budget_label(r.env_steps), r.method, r.versus, _fmt_ci(r.value, r.ci_low, r.ci_high),
+                 str(r.n_tasks), r.note] for r in poi.itertuples()]
     return iv_rows, poi_header, poi_rows
 
 
@@ -308,12 +314,13 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
     header, md_rows, _, _ = table_rows(columns, cells)
     md += ["## Mean ± std over seeds", ""] + _md_table(header, md_rows) + [""]
 
-    iv_md, poi_header, poi_md = interval_rows(intervals, focus)
+    iv_md, poi_header, poi_md = interval_rows(intervals)
     md += ["## Interval estimates (Agarwal et al. 2021)", "",
            "Normalised score (return / 1000), across tasks; ours and external curves (per-run data only).", ""]
     md += (_md_table(IV_HEADER, iv_md) if iv_md else ["No per-run data at 100k or 500k."]) + [""]
-    if focus is None:
-        md += [f"Probability of improvement skipped: no `{FOCUS_METHOD}` runs.", ""]
+    if not focus:
+        md += ["Probability of improvement skipped: no finished run of "
+               + " or ".join(f"`{a}`" for a in FOCUS_AGENTS) + " (or an ablation of one).", ""]
     else:
         md += ["### Probability of improvement", ""]
         md += (_md_table(poi_header, poi_md) if poi_md else ["No method to compare with."]) + [""]
@@ -356,7 +363,7 @@ def render_tex(columns, cells, intervals, runset, notes, focus) -> str:
     labels = [c.label for c in columns]
     kinds = {c.label: c.kind for c in columns}
     _, _, tex_rows, blocks = table_rows(columns, cells)
-    iv_md, poi_header, poi_md = interval_rows(intervals, focus)
+    iv_md, poi_header, poi_md = interval_rows(intervals)
     iv_tex = [[tex_escape(c) for c in row] for row in iv_md]
     tex = ["% Generated by `python -m analysis.table`; do not edit by hand.",
            "% Requires \\usepackage{booktabs,graphicx}."]
@@ -407,8 +414,8 @@ def main(argv=None) -> int:
     runset, columns, ours = data["runset"], data["columns"], data["ours"]
 
     cells = build_cells(columns, ours, data["ext"], data["paper"])
-    focus = FOCUS_METHOD if (ours["method"] == FOCUS_METHOD).any() else None
     labels = [c.label for c in columns if c.kind != "paper"]
+    focus = [label for label in labels if is_focus_label(label) and (ours["method"] == label).any()]
     intervals, interval_notes = build_intervals(data["run_scores"], labels, focus)
     no_runs = ours.empty
     our_cells = cells[cells["source"] == "ours"]

@@ -100,6 +100,28 @@ def test_intervals(tmp_path, fixture_runs):
     assert set(poi["versus"]) == {"curl", "DrQ-v2"}
 
 
+def test_probability_of_improvement_of_each_ccfdm_label_over_each_other_method(tmp_path, make_run, eval_grid):
+    """Both presets of the method under study, and their ablations, against every other method: never against
+    one another (the ablation table compares those)."""
+    root = tmp_path / "runs"
+    for seed, final in ((1, 700.0), (2, 400.0)):
+        make_run(root, "cartpole_swingup", "ccfdm_code", seed, 100_000, eval_grid(final, 100_000))
+    make_run(root, "cartpole_swingup", "ccfdm+batch_size_128", 1, 100_000, eval_grid(650.0, 100_000))
+    for seed, final in ((1, 450.0), (2, 500.0)):
+        make_run(root, "cartpole_swingup", "curl", seed, 100_000, eval_grid(final, 100_000))
+    out = run_table(tmp_path, root, "--no-external")
+    poi = pd.read_csv(out / "table_intervals.csv").query("statistic == 'prob_improvement'")
+    poi = poi.set_index(["method", "versus"])
+    assert set(poi.index) == {("ccfdm_code", "curl"), ("ccfdm+batch_size_128", "curl")}
+    assert poi.loc[("ccfdm_code", "curl"), "value"] == 0.5  # 700 beats both curl seeds, 400 neither
+    assert poi.loc[("ccfdm+batch_size_128", "curl"), "value"] == 1.0
+    low, high = poi.loc[("ccfdm_code", "curl"), ["ci_low", "ci_high"]]
+    assert low <= 0.5 <= high  # two seeds on each side: an interval
+    md = (out / "table.md").read_text()
+    assert "| 100k | ccfdm_code | curl | 0.500 [" in md
+    assert "500k: no finished run of ccfdm or ccfdm_code" in md
+
+
 def test_no_runs_still_writes_everything(tmp_path, capsys):
     empty = tmp_path / "empty"
     empty.mkdir()
