@@ -2,7 +2,8 @@
 
 Writes under --out/figures (default results/figures/):
     curves_<task>.png/.pdf   evaluation return vs environment steps, mean over seeds with a 95%
-                             bootstrap band, one line per method (ours and published curves)
+                             bootstrap band, one line per method (ours and published curves): the
+                             first 100k env steps and the whole axis side by side
     curves_all.png/.pdf      the six tasks in one grid
     fig3_mean_score.png/.pdf mean normalised score over the six tasks at 100k and 500k, per method,
                              with 95% stratified bootstrap CIs (the paper's Fig. 3)
@@ -190,11 +191,16 @@ def main(argv=None) -> int:
     out_dir = args.out / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
+    zoom = min(BUDGETS)  # the sample-efficiency budget, where most runs of a CPU end: its own panel
     for task in TASKS:
-        fig, ax = plt.subplots(figsize=(5, 3.6))
-        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step, ours_labels)
-        ax.set_title(f"{task}\n(mean over seeds; band: 95% bootstrap CI over seeds)", fontsize=9)
-        ax.legend(fontsize=7, loc="best")
+        spans = [zoom, args.max_env_step] if args.max_env_step > zoom else [args.max_env_step]
+        fig, axes = plt.subplots(1, len(spans), figsize=(5 * len(spans), 3.6), squeeze=False)
+        for ax, span in zip(axes[0], spans):
+            plot_task(ax, task, curves, colors, data["paper"], span, ours_labels)
+            ax.set_title(f"{task}, to {budget_label(span)} env steps", fontsize=9)
+        axes[0][-1].legend(fontsize=7, loc="best")
+        fig.suptitle("mean over seeds; band: 95% bootstrap CI over seeds", fontsize=9)
+        fig.tight_layout()
         written += _save(fig, out_dir, f"curves_{task}", args.format)
 
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), sharex=True, sharey=True)

@@ -21,6 +21,22 @@ def test_curves_without_runs(tmp_path):
     assert (out / "figures" / "curves_cheetah_run.png").is_file()
 
 
+def test_each_task_figure_has_the_first_100k_beside_the_whole_axis(tmp_path, fixture_runs, monkeypatch):
+    from analysis import curves
+
+    right_ends = {}
+
+    def record(fig, out_dir, name, formats):
+        right_ends[name] = [ax.get_xlim()[1] for ax in fig.axes]
+        return []
+
+    monkeypatch.setattr(curves, "_save", record)
+    assert main(["--runs", str(fixture_runs), "--out", str(tmp_path / "a")]) == 0
+    assert right_ends["curves_cartpole_swingup"] == [100_000 * 1.03, 500_000 * 1.03]
+    assert main(["--runs", str(fixture_runs), "--out", str(tmp_path / "b"), "--max-env-step", "100000"]) == 0
+    assert right_ends["curves_cartpole_swingup"] == [100_000 * 1.03]  # no second panel of the same span
+
+
 def test_figures_are_byte_reproducible(tmp_path, fixture_runs):
     import time
 
