@@ -38,7 +38,8 @@ from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
-                                   STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, read_rows, run_threads)
+                                   STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, read_rows, run_threads,
+                                   training_platforms)
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
@@ -395,7 +396,8 @@ def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
 
 def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
     """results/campaign.md: the queue as the run records show it at this harvest (status, env step, last
-    evaluation, wall time, threads, and the commits each segment trained under). No paths of this machine."""
+    evaluation, wall time, threads, CPU platforms, and the commits each segment trained under). No paths of this
+    machine."""
     known = state_path(store)
     if not known.exists():
         return None
@@ -404,17 +406,20 @@ def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
              f"Written by `make campaign-harvest` (`python -m sweeps.operations.campaign harvest`) from the store of campaign "
              f"`{state['sweep']}` (`sweeps/{state['sweep']}.yaml`); `make campaign-status` shows the live state. "
              "Finished runs' records are in `results/runs`; the order and the thread counts: `docs/campaign.md`.",
-             "", "| run | status | env step | last eval | wall time | threads | segments (commit: env steps) |",
-             "|---|---|---|---|---|---|---|"]
+             "", "| run | status | env step | last eval | wall time | threads | CPU platform | "
+             "segments (commit: env steps) |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in run_rows(store, state, results):
         meta = row["meta"]
         segments = "; ".join(f"{str(seg.get('commit'))[:10]}: {seg['env_steps'][0]}-{seg['env_steps'][1]}"
                              for seg in meta.get("segments") or [] if isinstance(seg, dict) and "env_steps" in seg)
         wall = meta.get("wall_time_s")
         threads = run_threads(meta) if meta else None
+        platforms = training_platforms(meta).replace(";", ", then ") if meta else ""
         last = "-" if row["last_eval"] is None else f"{row['last_eval']:.1f}"
         lines.append(f"| {row['name']} | {row['status']} | {row['env_step'] if row['status'] != 'queued' else '-'} | "
-                     f"{last} | {_fmt(wall) if wall else '-'} | {threads or '-'} | {segments or '-'} |")
+                     f"{last} | {_fmt(wall) if wall else '-'} | {threads or '-'} | {platforms or '-'} | "
+                     f"{segments or '-'} |")
     path = results.parent / "campaign.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -12,6 +12,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from ccfdm.harness.records import check_finished_digests
+from ccfdm.harness.runtime import cpu_platform
 from sweeps.operations import campaign
 from sweeps.common import flock, lock_holder_pid
 
@@ -174,7 +175,8 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     [line] = [ln for ln in page.splitlines() if ln.startswith("| cartpole_swingup/sac_pixel/1k/seed1 ")]
     cells_of = [c.strip() for c in line.strip("|").split("|")]
     assert cells_of[1:3] == ["finished", "1000"] and cells_of[5] == str(meta["threads"])
-    assert cells_of[6] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
+    assert cells_of[6] == meta["cpu_platform"] == cpu_platform()
+    assert cells_of[7] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
     assert str(tmp_path) not in page and str(campaign.ROOT) not in page, "no paths of this machine"
     # the final networks load into a fresh agent of the same config
     import torch
