@@ -140,31 +140,36 @@ def build_intervals(scores: pd.DataFrame, labels: list[str], focus: list[str]) -
             for name, point in (("iqm", stats.iqm(samples)), ("mean", stats.mean_of_task_means(samples))):
                 low, high = stats.stratified_bootstrap_ci(samples, statistic=name)
                 rows.append({**base, "statistic": name, "value": point, "ci_low": low, "ci_high": high})
-        if not focus:
-            continue
-        compared = [(x, _per_task(scores, x, budget)) for x in focus]
-        compared = [(x, x_all) for x, x_all in compared if x_all]
-        if not compared:
-            notes.append(f"{budget_label(budget)}: no finished run of {' or '.join(FOCUS_AGENTS)} (or an ablation "
-                         "of one), so no probability of improvement.")
-        for x, x_all in compared:
-            for label in labels:
-                if is_focus_label(label):
-                    continue
-                y_all = _per_task(scores, label, budget)
-                common = [t for t in TASKS if t in x_all and t in y_all]
-                if not common:
-                    continue
-                xs, ys = [x_all[t] for t in common], [y_all[t] for t in common]
-                low, high = stats.probability_of_improvement_ci(xs, ys)
-                singles = [t for t in common if min(len(x_all[t]), len(y_all[t])) < 2]
-                rows.append({"env_steps": budget, "method": x, "statistic": "prob_improvement",
-                             "versus": label, "value": stats.probability_of_improvement(xs, ys),
-                             "ci_low": low, "ci_high": high, "n_tasks": len(common),
-                             "n_runs": int(sum(len(a) + len(b) for a, b in zip(xs, ys))),
-                             "tasks": ";".join(common),
-                             "note": ("CI n/a: 1 run on " + ", ".join(singles)) if singles else ""})
+        if focus:
+            improvements, note = improvement_rows(scores, labels, focus, budget)
+            rows += improvements
+            notes += [note] if note else []
     return pd.DataFrame(rows, columns=INTERVAL_COLUMNS), notes
+
+
+def improvement_rows(scores: pd.DataFrame, labels: list[str], focus: list[str], budget: int) -> tuple[list[dict], str]:
+    """P(X > Y) with its stratified bootstrap CI at one budget, for each `focus` label X with runs there and each
+    label Y of another method, over the tasks both have; and a note where no X has a run at that budget."""
+    rows = []
+    compared = [(x, x_all) for x, x_all in ((x, _per_task(scores, x, budget)) for x in focus) if x_all]
+    for x, x_all in compared:
+        for label in labels:
+            y_all = {} if is_focus_label(label) else _per_task(scores, label, budget)
+            common = [t for t in TASKS if t in x_all and t in y_all]
+            if not common:
+                continue
+            xs, ys = [x_all[t] for t in common], [y_all[t] for t in common]
+            low, high = stats.probability_of_improvement_ci(xs, ys)
+            singles = [t for t in common if min(len(x_all[t]), len(y_all[t])) < 2]
+            rows.append({"env_steps": budget, "method": x, "statistic": "prob_improvement",
+                         "versus": label, "value": stats.probability_of_improvement(xs, ys),
+                         "ci_low": low, "ci_high": high, "n_tasks": len(common),
+                         "n_runs": int(sum(len(a) + len(b) for a, b in zip(xs, ys))),
+                         "tasks": ";".join(common),
+                         "note": ("CI n/a: 1 run on " + ", ".join(singles)) if singles else ""})
+    note = "" if compared else (f"{budget_label(budget)}: no finished run of {' or '.join(FOCUS_AGENTS)} (or an "
+                                "ablation of one), so no probability of improvement.")
+    return rows, note
 
 
 def _fmt_ci(value: float, low: float, high: float) -> str:
