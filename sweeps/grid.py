@@ -134,6 +134,15 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
                              f"(use --tasks/--methods/--seeds/--budget)")
     cells: list[Cell] = []
     seen: dict[tuple, Cell] = {}
+    composed: dict[tuple, DictConfig] = {}
+
+    def compose_once(overrides: list[str]) -> DictConfig:
+        """compose_run, once per list of overrides (an agent's plain config serves each of its ablations)."""
+        key = tuple(overrides)
+        if key not in composed:
+            composed[key] = compose_run(list(overrides))
+        return composed[key]
+
     for method in dict.fromkeys(str(m) for m in s.methods):
         agent, ablation = split_method(method)
         if agent not in agents:
@@ -148,13 +157,13 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
             base = [f"agent={agent}", f"task={task}", f"env_steps={budget}", *extra]
             label, note, ablated = method, "", base
             if ablation:
-                plain_cfg = compose_run(base + [f"seed={seeds[0]}", "run_dir=_"])
-                abl_cfg = compose_run(base + abl_overrides + [f"seed={seeds[0]}", "run_dir=_"])
+                plain_cfg = compose_once(base + [f"seed={seeds[0]}", "run_dir=_"])
+                abl_cfg = compose_once(base + abl_overrides + [f"seed={seeds[0]}", "run_dir=_"])
                 if _agent_section(plain_cfg) == _agent_section(abl_cfg):
                     label, note = agent, f"{ablation} is {agent}'s default: shared with the {agent} runs"
                 else:
                     ablated = base + abl_overrides + [f"ablation={ablation}"]
-            cfg = compose_run(ablated + [f"seed={seeds[0]}", "run_dir=_"])  # the one compose of these cells
+            cfg = compose_once(ablated + [f"seed={seeds[0]}", "run_dir=_"])  # the one compose of these cells
             if validate:
                 try:
                     config_lib.validate(cfg)
