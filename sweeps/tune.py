@@ -199,6 +199,7 @@ def open_storage(spec: str | None, study_dir: Path, heartbeat: float = 60.0, gra
                         storage = RDBStorage(url, heartbeat_interval=heartbeat, grace_period=grace_period,
                                              heartbeat_stale_trial_callback=_retry_callback()(max_retry=3),
                                              engine_kwargs={"pool_pre_ping": True})
+                    ride_out_restarts(storage.engine, grace_period)
                     storage.get_all_studies()  # connects now
                     return storage
                 except sqlalchemy.exc.IntegrityError:
@@ -475,6 +476,43 @@ class Tuner:
             for t in ours:
                 print(f"[tune] trial {t.number}: {t.state.name} value={t.value} params={t.params}", flush=True)
         return ran
+
+
+def connect_retrying(connect, errors: tuple[type[BaseException], ...], seconds: float, sleep=time.sleep,
+                     clock=time.monotonic, pause: float = 0.5, on_first_retry=None):
+    """connect(), tried again every `pause` s while it raises one of `errors`, for up to `seconds`; then the error.
+    `on_first_retry(error)` is called once, before the first try again."""
+    deadline = clock() + seconds
+    retried = False
+    while True:
+        try:
+            return connect()
+        except errors as err:
+            if clock() >= deadline:
+                raise
+            if not retried and on_first_retry is not None:
+                on_first_retry(err)
+            retried = True
+            sleep(pause)
+
+
+def ride_out_restarts(engine, seconds: float) -> None:
+    """New database connections of `engine` wait out a server that refuses them (restarting) for up to `seconds`.
+
+    pool_pre_ping replaces the connections a restart dropped, but a connection asked for while the server is
+    down is refused at once; in Optuna's heartbeat thread that ends the thread (a traceback), and its trial
+    is then failed as stale after the grace period. So a connect is retried for up to the grace period: a
+    heartbeat that cannot get through by then has lost its trial anyway."""
+    from sqlalchemy import event
+
+    @event.listens_for(engine, "do_connect")
+    def connect(dialect, connection_record, cargs, cparams):
+        def say(err):
+            print(f"[tune] the database refused a connection ({str(err).splitlines()[0]}); trying again for up to "
+                  f"{seconds:g} s", file=sys.stderr, flush=True)
+
+        return connect_retrying(lambda: dialect.connect(*cargs, **cparams), (dialect.loaded_dbapi.OperationalError,),
+                                seconds, on_first_retry=say)
 
 
 def _retry_callback():

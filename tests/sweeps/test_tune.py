@@ -163,3 +163,54 @@ def test_a_gamma_range_that_switches_curiosity_off_is_noted(tmp_path, capsys):
     argv = ["--gamma-range", "1e-5,5e-2", "--smoke", "--create-only", "--study-dir", str(tmp_path / "s")]
     assert tune.main(argv) == 0
     assert "note: gamma up to 0.05" in capsys.readouterr().err
+
+
+def test_a_refused_connection_is_tried_again_until_the_server_is_back_or_the_time_is_up():
+    from sweeps.tune import connect_retrying
+
+    now = [0.0]
+
+    def sleep(seconds):
+        now[0] += seconds
+
+    def refused_then(n, result="connection"):
+        calls = []
+
+        def connect():
+            calls.append(now[0])
+            if len(calls) <= n:
+                raise ConnectionRefusedError("server restarting")
+            return result
+        return connect, calls
+
+    connect, calls = refused_then(3)
+    said = []
+    assert connect_retrying(connect, (ConnectionRefusedError,), 10, sleep, lambda: now[0],
+                            on_first_retry=said.append) == "connection"
+    assert calls == [0.0, 0.5, 1.0, 1.5]
+    assert [str(e) for e in said] == ["server restarting"], "said once, not at every try"
+    now[0] = 0.0
+    connect, calls = refused_then(100)
+    with pytest.raises(ConnectionRefusedError):
+        connect_retrying(connect, (ConnectionRefusedError,), 2, sleep, lambda: now[0])
+    assert calls[-1] == 2.0 and len(calls) == 5, "tried until the time is up, then the error"
+    with pytest.raises(ValueError):  # any other error is not waited out
+        connect_retrying(lambda: (_ for _ in ()).throw(ValueError("bad password")), (ConnectionRefusedError,), 10,
+                         sleep, lambda: now[0])
+
+
+def test_an_rdb_storage_connects_through_the_retrying_connect(tmp_path, monkeypatch):
+    """Every new connection of the storage's engine goes through connect_retrying (SQLite stands in here; the
+    server restart itself is tests/sweeps/cluster/test_tune_postgres.py)."""
+    connects = []
+
+    def counted(connect, errors, seconds, *args, **kwargs):
+        connects.append(seconds)
+        return tune_connect_retrying(connect, errors, seconds, *args, **kwargs)
+
+    tune_connect_retrying = tune.connect_retrying
+    monkeypatch.setattr(tune, "connect_retrying", counted)
+    storage = tune.open_storage(f"sqlite:///{tmp_path / 'study.db'}", tmp_path, grace_period=300.0)
+    storage.engine.dispose()  # every pooled connection gone: the next query makes a new one through the listener
+    assert storage.get_all_studies() == []
+    assert connects == [300.0], "one new connection, which waits out a refusal for up to the grace period"
