@@ -154,7 +154,9 @@ def improvement_rows(scores: pd.DataFrame, labels: list[str], focus: list[str], 
     compared = [(x, x_all) for x, x_all in ((x, _per_task(scores, x, budget)) for x in focus) if x_all]
     for x, x_all in compared:
         for label in labels:
-            y_all = {} if is_focus_label(label) else _per_task(scores, label, budget)
+            if is_focus_label(label):  # CCFDM labels face each other in the ablation table, not here
+                continue
+            y_all = _per_task(scores, label, budget)
             common = [t for t in TASKS if t in x_all and t in y_all]
             if not common:
                 continue

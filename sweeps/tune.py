@@ -505,12 +505,12 @@ def ride_out_restarts(engine, seconds: float) -> None:
     heartbeat that cannot get through by then has lost its trial anyway."""
     from sqlalchemy import event
 
+    def say(err):
+        print(f"[tune] the database refused a connection ({str(err).splitlines()[0]}); trying again for up to "
+              f"{seconds:g} s", file=sys.stderr, flush=True)
+
     @event.listens_for(engine, "do_connect")
     def connect(dialect, connection_record, cargs, cparams):
-        def say(err):
-            print(f"[tune] the database refused a connection ({str(err).splitlines()[0]}); trying again for up to "
-                  f"{seconds:g} s", file=sys.stderr, flush=True)
-
         return connect_retrying(lambda: dialect.connect(*cargs, **cparams), (dialect.loaded_dbapi.OperationalError,),
                                 seconds, on_first_retry=say)
 
