@@ -121,24 +121,32 @@ def test_make_board_serves_a_page_that_headless_chromium_renders_with_the_runs_s
         else:
             raise AssertionError("make board printed no address")
         deadline = time.time() + 120
-        while True:  # the data API answers once the runs are loaded
+        while True:  # the data API lists the run's scalar tags once its events are loaded
             try:
-                runs = urllib.request.urlopen(f"http://127.0.0.1:{port}/data/runs", timeout=5).read().decode()
-                if "seed1" in runs:
+                tags = urllib.request.urlopen(f"http://127.0.0.1:{port}/data/plugin/scalars/tags", timeout=5)
+                if "eval/mean_return" in tags.read().decode():
                     break
             except OSError:
                 pass
-            assert time.time() < deadline and server.poll() is None, "TensorBoard never served the run"
+            assert time.time() < deadline and server.poll() is None, "TensorBoard never served the run's scalars"
             time.sleep(1)
         flags = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tmp_path / 'chromium'}", "--virtual-time-budget=20000", "--window-size=1400,1000"]
+                 f"--user-data-dir={tmp_path / 'chromium'}", "--window-size=1400,1000"]
         url = f"http://127.0.0.1:{port}/#timeseries"
         shot = tmp_path / "board.png"
-        subprocess.run(flags + [f"--screenshot={shot}", url], capture_output=True, timeout=180)
-        dom = subprocess.run(flags + ["--dump-dom", url], capture_output=True, text=True, timeout=180).stdout
+        subprocess.run(flags + ["--virtual-time-budget=20000", f"--screenshot={shot}", url], capture_output=True,
+                       timeout=180)
         assert shot.is_file() and shot.stat().st_size > 10_000, "a screenshot of the rendered page"
-        assert "cartpole_swingup/curl/100k/seed1" in dom and "eval/mean_return" in dom, "the run and its scalars"
+        # The page fills its run list and cards from requests of its own; on a loaded machine a first load can be
+        # dumped before they answer (seen once in CI), so two fresh loads, given longer, are tried before it fails.
+        for budget_ms in (20_000, 40_000, 60_000):
+            dom = subprocess.run(flags + [f"--virtual-time-budget={budget_ms}", "--dump-dom", url], capture_output=True,
+                                 text=True, timeout=180).stdout
+            if "cartpole_swingup/curl/100k/seed1" in dom and "eval/mean_return" in dom:
+                break
+        else:
+            raise AssertionError(f"three loads of the page never showed the run and its scalars: {dom[-2000:]}")
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
