@@ -3,6 +3,10 @@ import tempfile
 
 import pytest
 
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Parallel workers share the cores: one torch (OpenMP) thread each, set before torch is imported. More threads
+    # than cores spin-wait and slow every worker (the fast tier on 2 cores took twice the CPU time).
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("RERUN", "off")
 # The conv-compute measurements of test runs go to a throwaway cache, not the user's.

@@ -2,16 +2,6 @@ from analysis.curves import main
 from analysis import TASKS
 
 
-def test_curves_write_png_and_pdf(tmp_path, fixture_runs):
-    out = tmp_path / "out"
-    assert main(["--runs", str(fixture_runs), "--out", str(out)]) == 0
-    names = [f"curves_{t}" for t in TASKS] + ["curves_all", "fig3_mean_score"]
-    for name in names:
-        for ext in ("png", "pdf"):
-            path = out / "figures" / f"{name}.{ext}"
-            assert path.is_file() and path.stat().st_size > 1000
-
-
 def test_curves_without_runs(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -37,11 +27,15 @@ def test_each_task_figure_has_the_first_100k_beside_the_whole_axis(tmp_path, fix
     assert right_ends["curves_cartpole_swingup"] == [100_000 * 1.03]  # no second panel of the same span
 
 
-def test_figures_are_byte_reproducible(tmp_path, fixture_runs):
+def test_curves_write_png_and_pdf_byte_reproducibly(tmp_path, fixture_runs):
     import time
 
     first, second = tmp_path / "a", tmp_path / "b"
     assert main(["--runs", str(fixture_runs), "--out", str(first)]) == 0
+    names = [f"curves_{t}" for t in TASKS] + ["curves_all", "fig3_mean_score"]
+    assert sorted(p.name for p in (first / "figures").iterdir()) == sorted(f"{n}.{e}" for n in names
+                                                                          for e in ("png", "pdf"))
+    assert all(p.stat().st_size > 1000 for p in (first / "figures").iterdir())
     time.sleep(1.1)  # a creation date would differ now
     assert main(["--runs", str(fixture_runs), "--out", str(second)]) == 0
     for path in sorted((first / "figures").iterdir()):
