@@ -39,8 +39,9 @@ system-deps:
 # Test tiers (pytest markers, pyproject.toml): `make test` the fast tier (configs, the harness, analysis, records,
 # bad inputs, one tiny real run; a few minutes), `make test-integration` the tiny real runs of every agent, resume,
 # determinism, viewer, campaign, tune and GPU window, `make test-system` the offline bundle, LaTeX, Slurm and
-# PostgreSQL; `make test-all` all three. PYTEST_ARGS (e.g. --durations=25) goes to every pytest call. The fast
-# tier runs on TEST_WORKERS pytest-xdist workers (one per core; each keeps to one torch thread, tests/conftest.py).
+# PostgreSQL; `make test-all` all three. PYTEST_ARGS (e.g. --durations=25) goes to every pytest call. The fast and
+# integration tiers run on TEST_WORKERS pytest-xdist workers (one per core; each keeps to one torch thread,
+# tests/conftest.py); the system tier runs in one process (its services and fault timings want the machine).
 PYTEST_ARGS ?=
 TEST_WORKERS ?= auto
 .PHONY: test-integration test-system test-all
@@ -48,7 +49,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not integration and not system" $(PYTEST_ARGS)
 
 test-integration: $(STAMP)
-	$(PY) -m pytest -q -m integration $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) -m integration $(PYTEST_ARGS)
 
 test-system: $(STAMP)
 	$(PY) -m pytest -q -m system $(PYTEST_ARGS)
