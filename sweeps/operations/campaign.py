@@ -158,10 +158,10 @@ def start(store: Path, sweep: str, selection: dict) -> int:
     # A stop asked for earlier and never carried out (its worker died first) must not stop this one.
     for path in [stop_path(store)] + [RunRecord(c.run_dir).stop_path for c in cells]:
         path.unlink(missing_ok=True)
-    log = open(store / "campaign.log", "ab")
+    log_file = open(store / "campaign.log", "ab")
     proc = subprocess.Popen(
         [sys.executable, "-m", "sweeps.operations.campaign", "worker", "--store", str(store)],
-        cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+        cwd=ROOT, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
         preexec_fn=lowest_priority)
     print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
           f"({len(cells)} runs in the queue, {plan['workers']} at once); log {store / 'campaign.log'}")
@@ -205,6 +205,18 @@ def priority_of(pid: int) -> str:
         return shown
 
 
+_LOG_LOCK = threading.Lock()
+
+
+def log(message: str) -> None:
+    """One time-stamped line of the worker's log (its stdout: campaign.log in the store), written in one piece:
+    the slots' threads log at once, and print's separate write of the line end ran two lines together."""
+    line = f"[campaign] {time.strftime('%F %T')} {message}\n"
+    with _LOG_LOCK:
+        sys.stdout.write(line)
+        sys.stdout.flush()
+
+
 def worker(store: Path, results: Path = RESULTS) -> int:
     """Train the queue recorded in the store (the process `start` leaves behind): `queue.workers` runs at
     once, each slot taking the next run of the queue when its own ends, skipping runs whose finished records
@@ -213,7 +225,7 @@ def worker(store: Path, results: Path = RESULTS) -> int:
     state = json.loads(state_path(store).read_text())
     with flock(store / "campaign.lock", owner_note=True) as got:
         if not got:
-            print("campaign: another worker holds the store; exiting", flush=True)
+            print("campaign: another worker holds the store; exiting")
             return 0
         plan = settings(state["sweep"])
         cells = iter(queue(store, state["sweep"], state["selection"]))
@@ -235,8 +247,7 @@ def worker(store: Path, results: Path = RESULTS) -> int:
             while (cell := next_cell()) is not None:
                 if train_cell(cell, store, results, plan["threads"], children) == RunOutOfSpace.exit_code:
                     # every run after it would fail the same way: the running ones end, no slot takes another
-                    print(f"[campaign] {time.strftime('%F %T')} no space left on {store}; stopping: free space and "
-                          "`make campaign` resumes", flush=True)
+                    log(f"no space left on {store}; stopping: free space and `make campaign` resumes")
                     stopping.set()
 
         signal.signal(signal.SIGTERM, on_sigterm)
@@ -248,12 +259,12 @@ def worker(store: Path, results: Path = RESULTS) -> int:
                 t.join(timeout=1.0)
         if stop_path(store).exists():
             stop_path(store).unlink()
-            print(f"[campaign] {time.strftime('%F %T')} stopped as asked; `make campaign` resumes", flush=True)
+            log("stopped as asked; `make campaign` resumes")
             return 0
         if stopping.is_set():  # a run found no space left on the store
-            print(f"[campaign] {time.strftime('%F %T')} stopped: no space left on {store}", flush=True)
+            log(f"stopped: no space left on {store}")
             return 1
-        print(f"[campaign] {time.strftime('%F %T')} queue done", flush=True)
+        log("queue done")
     return 0
 
 
@@ -266,26 +277,25 @@ def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -
         generalize(Path(cell.run_dir))
         return
     if run is not None and run.status == "failed":
-        print(f"[campaign] {cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped", flush=True)
+        log(f"{cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped")
         return
     if run is None and (done := committed(cell, store, results)):
-        print(f"[campaign] {cell.run_dir}: finished and committed already (final eval "
-              f"{done.get('final_eval'):.1f}, trained {done.get('start_time')}); skipped", flush=True)
+        log(f"{cell.run_dir}: finished and committed already (final eval {done.get('final_eval'):.1f}, trained "
+            f"{done.get('start_time')}); skipped")
         return
     with run_lock(cell.run_dir) as mine:
         if not mine:
-            print(f"[campaign] {cell.run_dir}: locked by another process; skipped", flush=True)
+            log(f"{cell.run_dir}: locked by another process; skipped")
             return
         # A new run gets the campaign's thread count; a resumed one keeps the count it started with.
         thread_override = [f"compute.threads={threads}"] if run is None and threads != "auto" else []
-        print(f"[campaign] {time.strftime('%F %T')} {cell.method} {cell.task} seed {cell.seed}: "
-              f"{'resuming' if run else 'starting'} {cell.run_dir}", flush=True)
+        log(f"{cell.method} {cell.task} seed {cell.seed}: {'resuming' if run else 'starting'} {cell.run_dir}")
         child = subprocess.Popen([sys.executable, "-m", "ccfdm.train", *cell.overrides, *thread_override,
                                   "train.progress=false"], cwd=ROOT)
         children.add(child)
         rc = child.wait()
         children.discard(child)
-    print(f"[campaign] {time.strftime('%F %T')} {cell.run_dir}: exit {rc}", flush=True)
+    log(f"{cell.run_dir}: exit {rc}")
     run = read_run(Path(cell.run_dir))
     if run is not None and run.status == "finished":
         finalize(Path(cell.run_dir))
@@ -308,9 +318,9 @@ def generalize(run_dir: Path) -> None:
     config = OmegaConf.load(run_dir / CONFIG_NAME) if (run_dir / CONFIG_NAME).is_file() else None
     if (run_dir / GENERALIZATION_CSV).exists() or config is None or config.agent.obs_type != "pixels":
         return
-    print(f"[campaign] {time.strftime('%F %T')} {run_dir}: generalization evaluation", flush=True)
+    log(f"{run_dir}: generalization evaluation")
     rc = subprocess.run([sys.executable, "-m", "ccfdm.generalize", str(run_dir)], cwd=ROOT).returncode
-    print(f"[campaign] {time.strftime('%F %T')} {run_dir}: generalization exit {rc}", flush=True)
+    log(f"{run_dir}: generalization exit {rc}")
 
 
 # ---- status ------------------------------------------------------------------------------------------

@@ -89,6 +89,35 @@ def test_the_worker_trains_as_many_runs_at_once_as_its_slots_new_ones_at_the_cam
     assert all("compute.threads=1" in argv for argv in argvs), "new runs at the campaign's thread count"
 
 
+def test_log_lines_of_the_slots_threads_stay_whole(monkeypatch):
+    import threading
+
+    class SlowStream:  # each write gives up the GIL, as a write to a busy log file can
+        def __init__(self):
+            self.text = ""
+
+        def write(self, text):
+            time.sleep(0.001)
+            self.text += text
+
+        def flush(self):
+            pass
+
+    stream = SlowStream()
+    monkeypatch.setattr(campaign.sys, "stdout", stream)
+    threads = [threading.Thread(target=lambda k=k: [campaign.log(f"slot {k} line {i}") for i in range(20)])
+               for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    lines = stream.text.splitlines()
+    assert len(lines) == 80 and stream.text.endswith("\n")
+    assert all(line.startswith("[campaign] ") and line.split(" ", 3)[3].startswith("slot ") for line in lines)
+    assert sorted(line.split(" ", 3)[3] for line in lines) == sorted(f"slot {k} line {i}" for k in range(4)
+                                                                     for i in range(20))
+
+
 def test_a_second_start_while_a_worker_runs_does_nothing(tmp_path, monkeypatch, capsys):
     spawned = []
     monkeypatch.setattr(campaign.subprocess, "Popen", lambda *a, **k: spawned.append(a))
