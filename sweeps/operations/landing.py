@@ -4,8 +4,9 @@ and the import of its archives share.
     files = portable_records(run_dir, "results/runs/<task>/<method>/<budget>/seed<k>")   # {name: bytes}
     land(target, files)   # "new", "updated", "unchanged" or "other run" (never overwritten)
 
-Records are portable: the paths of the run's own directory, of this checkout and of a scratch folder are replaced
-by paths relative to the project root (or a named placeholder), so a committed record names no machine.
+Records are portable: the paths of the run's own directory, of this checkout, of the suite's cache and of a scratch
+folder are replaced by paths relative to the project root (or a named placeholder), so a committed record names no
+machine.
 """
 
 from __future__ import annotations
@@ -13,16 +14,20 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ccfdm.harness.compute import cache_dir
 from ccfdm.harness.records import (DIGESTED_RECORDS, META_NAME, META_SEAL, PROJECT_ROOT, SMALL_RECORDS,
                                    check_finished_digests, read_meta, sealed_meta_text)
 
 RESULTS_RUNS = PROJECT_ROOT / "results" / "runs"  # where finished runs' records are committed
 SCRATCH_PLACEHOLDER = "<window scratch>"
+CACHE_PLACEHOLDER = "<cache dir>"  # e.g. where the measured conv compute choice is kept (conv_compute_source)
 
 
 def portable(text: str, run_dir: Path, target_rel: str) -> str:
-    """Paths of the run's directory and of this checkout replaced by paths relative to the project root."""
-    return text.replace(str(run_dir), target_rel).replace(str(PROJECT_ROOT) + "/", "")
+    """Paths of the run's directory and of this checkout replaced by paths relative to the project root, and the
+    suite's cache dir by a placeholder (the run's directory first: a campaign's store lies under the cache)."""
+    return (text.replace(str(run_dir), target_rel).replace(str(PROJECT_ROOT) + "/", "")
+            .replace(str(cache_dir()), CACHE_PLACEHOLDER))
 
 
 def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None) -> dict[str, bytes]:

@@ -33,6 +33,19 @@ def test_records_are_portable_and_land_once_never_over_another_run(tmp_path):
     assert {p.name: p.read_bytes() for p in target.iterdir()} == before, "another run is never written over it"
 
 
+def test_the_suites_cache_is_named_not_recorded_and_a_store_under_it_still_lands_relative(tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("CCFDM_CACHE", str(cache))
+    run = a_run(cache / "campaign" / "runs" / "t" / "m" / "100k" / "seed1")
+    meta = json.loads((run / "meta.json").read_text())
+    meta["conv_compute_source"] = {"source": f"measured ({cache}/conv_compute.json)"}  # as the trunk records it
+    (run / "meta.json").write_text(json.dumps(meta))
+    landed = json.loads(landing.portable_records(run, "results/runs/t/m/100k/seed1")["meta.json"])
+    assert landed["run_dir"] == "results/runs/t/m/100k/seed1", "the run's own directory first"
+    assert landed["conv_compute_source"]["source"] == "measured (<cache dir>/conv_compute.json)"
+    assert str(tmp_path) not in json.dumps(landed), "no path of this machine"
+
+
 def test_a_scratch_folder_is_named_not_recorded(tmp_path):
     scratch = tmp_path / "scratch"
     run = a_run(scratch / "runs" / "seed1")
