@@ -23,11 +23,14 @@ SCRATCH_PLACEHOLDER = "<window scratch>"
 CACHE_PLACEHOLDER = "<cache dir>"  # e.g. where the measured conv compute choice is kept (conv_compute_source)
 
 
-def portable(text: str, run_dir: Path, target_rel: str) -> str:
-    """Paths of the run's directory and of this checkout replaced by paths relative to the project root, and the
-    suite's cache dir by a placeholder (the run's directory first: a campaign's store lies under the cache)."""
-    return (text.replace(str(run_dir), target_rel).replace(str(PROJECT_ROOT) + "/", "")
-            .replace(str(cache_dir()), CACHE_PLACEHOLDER))
+def portable(text: str, run_dir: Path, target_rel: str, scratch: Path | None = None) -> str:
+    """Paths of the run's directory and of this checkout replaced by paths relative to the project root, a scratch
+    folder's and the suite's cache dir's by placeholders; the most specific first (a campaign's store, or a
+    window's scratch, may lie under the cache)."""
+    text = text.replace(str(run_dir), target_rel)
+    if scratch is not None:
+        text = text.replace(str(scratch), SCRATCH_PLACEHOLDER)
+    return text.replace(str(PROJECT_ROOT) + "/", "").replace(str(cache_dir()), CACHE_PLACEHOLDER)
 
 
 def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None) -> dict[str, bytes]:
@@ -43,9 +46,7 @@ def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None
         if src.exists():
             # Bytes decoded as they are: reading in text mode would turn the CSV module's CRLF rows into LF, and the
             # records would no longer be those whose digests meta.json keeps.
-            text = portable(src.read_bytes().decode(), Path(run_dir), target_rel)
-            if scratch is not None:
-                text = text.replace(str(scratch), SCRATCH_PLACEHOLDER)
+            text = portable(src.read_bytes().decode(), Path(run_dir), target_rel, scratch)
             if name == META_NAME and META_SEAL in meta:  # its paths changed: sealed again, as the project holds it
                 text = sealed_meta_text(json.loads(text))
             files[name] = text.encode()

@@ -44,6 +44,11 @@ def test_the_suites_cache_is_named_not_recorded_and_a_store_under_it_still_lands
     assert landed["run_dir"] == "results/runs/t/m/100k/seed1", "the run's own directory first"
     assert landed["conv_compute_source"]["source"] == "measured (<cache dir>/conv_compute.json)"
     assert str(tmp_path) not in json.dumps(landed), "no path of this machine"
+    scratch = cache / "window"  # a scratch folder under the cache is still named as the scratch
+    windowed = a_run(scratch / "runs" / "seed1")
+    (windowed / "config.yaml").write_text(f"work: {scratch}/ckpt\n")
+    assert landing.portable_records(windowed, "results/runs/seed1", scratch=scratch)["config.yaml"] == \
+        b"work: <window scratch>/ckpt\n"
 
 
 def test_a_scratch_folder_is_named_not_recorded(tmp_path):
