@@ -43,7 +43,7 @@ from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_C
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
-from sweeps.operations.landing import RESULTS_RUNS, land, portable_records
+from sweeps.operations.landing import RESULTS_RUNS, land, portable_records, same_run
 
 ROOT = PROJECT_ROOT  # the checkout
 RESULTS = RESULTS_RUNS
@@ -98,6 +98,12 @@ def committed(cell: Cell, store: Path, results: Path = RESULTS) -> dict | None:
     if not meta or meta.get("status") != "finished":
         return None
     return meta if meta.get("config_fingerprint") == cell.fingerprint() else None
+
+
+def harvested(meta: dict, target: Path) -> bool:
+    """Whether the records of this finished run (its meta.json in the store) are in `target` (its place in
+    results/runs) already."""
+    return (target / META_NAME).is_file() and same_run(read_meta(target / META_NAME), meta)
 
 
 def state_path(store: Path) -> Path:
@@ -369,8 +375,9 @@ def status(store: Path, results: Path = RESULTS) -> int:
 
 
 def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
-    """Each run of the queue as its records show it: name, status (committed, queued, finished, running,
-    stopped, interrupted, failed), env step, last evaluation, recent pace, env steps left, and its meta.json."""
+    """Each run of the queue as its records show it: name, status (committed: its records are in results/runs;
+    queued, finished, running, stopped, interrupted, failed), env step, last evaluation, recent pace, env steps
+    left, and its meta.json."""
     rows = []
     cells: dict[str, Cell] = {}  # composed only if a queued run may be committed already (seconds per cell)
     for run_dir in map(Path, state["runs"]):
@@ -397,6 +404,8 @@ def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
         shown = meta.get("status", "?")
         if shown == "running" and not is_locked(run_dir):
             shown = "stopped"  # killed or interrupted: resumes from its checkpoint
+        if shown == "finished" and harvested(meta, results / name):
+            shown = "committed"  # its records are in results/runs, as a run harvested by another store's are
         rows.append({"name": name, "status": shown, "meta": meta, "env_step": step,
                      "last_eval": evals[max(evals)] if evals else None,
                      "speed": recent_speed(train_rows, int(meta.get("resumed_at_env_step") or 0)),

@@ -200,10 +200,14 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     check_finished_digests(target, meta)  # the records landed are those meta.json vouches for: the table takes them
     assert meta["config_fingerprint"] == cells[0].fingerprint(), "the cell names the fingerprint its run records"
     assert campaign.harvest(store, results) == [], "harvested once"
+    campaign.status(store, results)
+    [line] = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("cartpole_swingup/sac_pixel/1k/")]
+    assert line.split()[1:3] == ["committed", "1000"], "nothing left to harvest"
     page = (tmp_path / "campaign.md").read_text()  # beside results_runs/, as results/campaign.md is
     [line] = [ln for ln in page.splitlines() if ln.startswith("| cartpole_swingup/sac_pixel/1k/seed1 ")]
     cells_of = [c.strip() for c in line.strip("|").split("|")]
-    assert cells_of[1:3] == ["finished", "1000"] and cells_of[5] == str(meta["threads"])
+    assert cells_of[1:3] == ["committed", "1000"] and cells_of[5] == str(meta["threads"]), \
+        "a finished run whose records are in results/runs reads as committed, as one harvested by another store"
     assert cells_of[6] == meta["cpu_platform"] == cpu_platform()
     assert cells_of[7] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
     assert str(tmp_path) not in page and str(campaign.ROOT) not in page, "no paths of this machine"
