@@ -176,6 +176,8 @@ tune: $(STAMP)
 
 # ---- results campaign ----
 # make campaign [STORE=dir]         harvest finished runs, then start (or resume) the background worker
+#   [ONLY=rad/2,...] [WORKERS=n] [THREADS=n]  this start's plan: only these runs (then it stops), runs at once,
+#                                   threads of each new run (default: the queue section of sweeps/cpu_campaign.yaml)
 # make campaign-status [STORE=dir]  per run: status, env step, last evaluation, speed, ETA; machine load
 # make campaign-stop [STORE=dir]    the running run checkpoints at its next episode end, then the worker exits
 # make campaign-harvest [STORE=dir] copy finished runs' records into results/runs, then table and curves
@@ -183,7 +185,8 @@ tune: $(STAMP)
 CAMPAIGN = $(PY) -m sweeps.operations.campaign $(1) $(if $(STORE),--store '$(STORE)')
 campaign: $(STAMP)
 	@$(MAKE) --no-print-directory campaign-harvest
-	$(call CAMPAIGN,start)
+	$(call CAMPAIGN,start) $(if $(ONLY),--only '$(ONLY)') $(if $(WORKERS),--workers '$(WORKERS)') \
+		$(if $(THREADS),--threads '$(THREADS)')
 
 campaign-status: $(STAMP)
 	@$(call CAMPAIGN,status)

@@ -1,13 +1,16 @@
-"""The results campaign: a queue of `ccfdm.train` runs trained one at a time in the background, at low
-priority, in a run store outside the checkout, and harvested into `results/runs` when they finish.
+"""The results campaign: a queue of `ccfdm.train` runs trained in the background, at low priority, in a run
+store outside the checkout, and harvested into `results/runs` when they finish.
 
     python -m sweeps.operations.campaign start    [--store DIR] [--sweep cpu_campaign]   (make campaign)
+                                                  [--only rad/2] [--workers 1] [--threads 2]
     python -m sweeps.operations.campaign status   [--store DIR]                          (make campaign-status)
     python -m sweeps.operations.campaign harvest  [--store DIR]                          (make campaign-harvest)
 
 The queue is a sweep spec (`sweeps/cpu_campaign.yaml`): its `queue.order` first, then the other cells seed by
 seed in the order of its methods; `queue.workers` runs train at once, each new one at `queue.threads`
-CPU threads (two one-thread runs finish more env steps per hour on 2 cores than one two-thread run).
+CPU threads (two one-thread runs finish more env steps per hour on 2 cores than one two-thread run). A start
+may set its own plan instead: only some runs of the queue (`--only`; the worker stops after them), `--workers`,
+`--threads` for the runs it starts; e.g. one run alone at two threads, which finishes sooner, in a sitting.
 Each run resumes exactly from its last checkpoint (every 10k env steps), so a killed worker, a new
 checkout or a reboot loses at most one checkpoint interval; `start` while a worker runs does nothing and
 says so. A finished run keeps its networks (`final_agent.pt`, no optimizers, no replay) in the store for
@@ -79,15 +82,42 @@ def queue(store: Path, sweep: str, selection: dict):
     return sorted(cells, key=rank)
 
 
-def settings(sweep: str) -> dict:
-    """How the worker trains the queue (the spec's `campaign` section): `workers` runs at once, each new run at
-    `threads` CPU threads (compute.threads; a resumed run keeps its own)."""
+def settings(sweep: str, workers=None, threads=None) -> dict:
+    """How the worker trains the queue (the spec's `queue` section): `workers` runs at once, each new run at
+    `threads` CPU threads (compute.threads; a resumed run keeps its own). `workers` or `threads` given (a start's
+    --workers, --threads) replace the spec's for that start."""
     section = load_sweep_config(sweep).get("queue") or {}
-    workers, threads = section.get("workers", 1), section.get("threads", "auto")
+    field = {"workers": "--workers" if workers is not None else "queue.workers",
+             "threads": "--threads" if threads is not None else "queue.threads"}
+    workers = section.get("workers", 1) if workers is None else workers
+    threads = section.get("threads", "auto") if threads is None else threads
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"queue.workers: must be an integer >= 1, got {workers!r}")
-    check_threads(threads, "queue.threads")  # what compute.threads accepts: each new run gets it
+        raise ValueError(f"{field['workers']}: must be an integer >= 1, got {workers!r}")
+    check_threads(threads, field["threads"])  # what compute.threads accepts: each new run gets it
     return {"workers": workers, "threads": threads}
+
+
+def entry_of(cell: Cell) -> str:
+    """A run's name in `queue.order` and in a start's --only: <method>/<seed>."""
+    return f"{cell.method}/{cell.seed}"
+
+
+def only_these(cells: list[Cell], only: list[str] | None) -> list[Cell]:
+    """The cells a start's --only names (<method>/<seed> entries), in the queue's order; all of them for None."""
+    if only is None:
+        return cells
+    known = {entry_of(c) for c in cells}
+    for entry in only:
+        if entry not in known:
+            raise ValueError(f"--only: {entry!r} is not <method>/<seed> of a run in this campaign's queue "
+                             f"(e.g. {entry_of(cells[0])!r})")
+    return [c for c in cells if entry_of(c) in only]
+
+
+def plan_text(plan: dict) -> str:
+    """A worker's plan in words, e.g. '2 at once, new runs at 1 thread' or '..., only rad/2'."""
+    shown = f"{plan['workers']} at once, new runs at {plan['threads']} thread{'s' if plan['threads'] != 1 else ''}"
+    return shown + (f", only {', '.join(plan['only'])}" if plan.get("only") else "")
 
 
 def committed(cell: Cell, store: Path, results: Path = RESULTS) -> dict | None:
@@ -139,28 +169,35 @@ def stop(store: Path, timeout: float) -> int:
 
 
 # ---- start / worker --------------------------------------------------------------------------------
-def start(store: Path, sweep: str, selection: dict) -> int:
+def start(store: Path, sweep: str, selection: dict, workers=None, threads=None, only: list[str] | None = None) -> int:
+    """Leave a worker training the queue in the background. `workers`, `threads` (None: the spec's) and `only`
+    (<method>/<seed> entries; None: every run) are this start's plan; the next start sets its own."""
     cells = queue(store, sweep, selection)  # validates every run's config before anything starts
-    plan = settings(sweep)
+    plan = {**settings(sweep, workers, threads), "only": only}
+    chosen = only_these(cells, only)
     store.mkdir(parents=True, exist_ok=True)
     known = state_path(store)
     if not (store / "runs").is_dir():
         print(f"campaign: no run store at {store} (a new machine or a first start): starting the queue from the top "
               f"(runs committed in results/runs already are not trained again)")
-    if known.exists():
-        old = json.loads(known.read_text())
-        if old.get("sweep") != sweep or old.get("selection") != selection:
-            print(f"error: --store: {store} belongs to campaign {old.get('sweep')!r} with {old.get('selection')}; "
-                  f"use another store", file=sys.stderr)
-            return 2
-    known.write_text(json.dumps({"sweep": sweep, "selection": selection, "runs": [c.run_dir for c in cells]},
-                                indent=1) + "\n")
-    for line in found_unfinished(cells):
+    old = json.loads(known.read_text()) if known.exists() else {}
+    if old and (old.get("sweep") != sweep or old.get("selection") != selection):
+        print(f"error: --store: {store} belongs to campaign {old.get('sweep')!r} with {old.get('selection')}; "
+              f"use another store", file=sys.stderr)
+        return 2
+
+    def record(plan_in_force: dict | None) -> None:
+        known.write_text(json.dumps({"sweep": sweep, "selection": selection, "runs": [c.run_dir for c in cells],
+                                     "plan": plan_in_force}, indent=1) + "\n")
+    record(old.get("plan"))  # the store is this campaign's from now on; a running worker keeps its plan
+    for line in found_unfinished(chosen):
         print(f"campaign: found {line}")
     with flock(store / "campaign.lock") as got:
         if not got:
-            print(f"campaign: a worker is already running on {store}; nothing started (make campaign-status)")
+            print(f"campaign: a worker is already running on {store}; nothing started (make campaign-status; "
+                  f"make campaign-stop first to start it with another plan)")
             return 0
+        record(plan)
     # A stop asked for earlier and never carried out (its worker died first) must not stop this one.
     for path in [stop_path(store)] + [RunRecord(c.run_dir).stop_path for c in cells]:
         path.unlink(missing_ok=True)
@@ -170,7 +207,7 @@ def start(store: Path, sweep: str, selection: dict) -> int:
         cwd=ROOT, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
         preexec_fn=lowest_priority)
     print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
-          f"({len(cells)} runs in the queue, {plan['workers']} at once); log {store / 'campaign.log'}")
+          f"({len(cells)} runs in the queue; {plan_text(plan)}); log {store / 'campaign.log'}")
     return 0
 
 
@@ -224,8 +261,9 @@ def log(message: str) -> None:
 
 
 def worker(store: Path, results: Path = RESULTS) -> int:
-    """Train the queue recorded in the store (the process `start` leaves behind): `queue.workers` runs at
-    once, each slot taking the next run of the queue when its own ends, skipping runs whose finished records
+    """Train the queue recorded in the store (the process `start` leaves behind) by its start's plan: `workers`
+    runs at once (the spec's `queue.workers` unless the start said otherwise), only the runs the start named
+    if it named any, each slot taking the next run of the queue when its own ends, skipping runs whose finished records
     are committed in `results` already. A stop (STOP in the store) lets every running run checkpoint and end;
     no slot takes another run."""
     state = json.loads(state_path(store).read_text())
@@ -233,8 +271,8 @@ def worker(store: Path, results: Path = RESULTS) -> int:
         if not got:
             print("campaign: another worker holds the store; exiting")
             return 0
-        plan = settings(state["sweep"])
-        cells = iter(queue(store, state["sweep"], state["selection"]))
+        plan = state.get("plan") or {**settings(state["sweep"]), "only": None}  # a store started before plans
+        cells = iter(only_these(queue(store, state["sweep"], state["selection"]), plan["only"]))
         take, children, stopping = threading.Lock(), set(), threading.Event()
 
         def next_cell() -> Cell | None:
@@ -356,6 +394,8 @@ def status(store: Path, results: Path = RESULTS) -> int:
                     else "running on another host")
     print(f"campaign {state['sweep']} in {store}: worker {worker_state}; "
           f"machine load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1/5/15 min) on {os.cpu_count()} cores")
+    if state.get("plan"):
+        print(f"plan of its last start: {plan_text(state['plan'])}")
     use = cores_in_use(worker_pid) if worker_pid else None
     if use:
         print(f"cores busy over the last {use['seconds']:.0f} s: {use['campaign']:.2f} the campaign "
@@ -513,6 +553,11 @@ def harvest(store: Path, results: Path = RESULTS) -> list[Path]:
     return new
 
 
+def as_count(text: str | None):
+    """A command line's count: an int where it reads as one, else as given (the settings' checks name the field)."""
+    return int(text) if text is not None and text.strip().isdigit() else text
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("command", choices=("start", "status", "stop", "harvest", "worker"))
@@ -524,6 +569,11 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", default=None, help="seeds instead of the spec's, e.g. 1-3 or 1,4")
     p.add_argument("--budget", default=None, help="env steps instead of the spec's, e.g. 100k")
     p.add_argument("--override", action="append", default=[], help="extra ccfdm.train override for every run")
+    p.add_argument("--only", default=None, help="start: train only these runs of the queue, comma-separated "
+                   "<method>/<seed> (e.g. rad/2), then stop")
+    p.add_argument("--workers", default=None, help="start: runs at once instead of the spec's queue.workers")
+    p.add_argument("--threads", default=None, help="start: CPU threads of each new run (auto or N) instead of "
+                   "the spec's queue.threads; a resumed run keeps its own")
     args = p.parse_args(argv)
     store = (args.store or default_store()).resolve()
     try:
@@ -531,7 +581,8 @@ def main(argv=None) -> int:
             selection = {"overrides": args.override, "methods": parse_list(args.methods, "--methods"),
                          "seeds": parse_seeds(args.seeds, "--seeds"),
                          "budget": parse_budget(args.budget, "--budget") if args.budget else None}
-            return start(store, args.sweep, selection)
+            return start(store, args.sweep, selection, workers=as_count(args.workers),
+                         threads=as_count(args.threads), only=parse_list(args.only, "--only"))
         if args.command == "worker":
             return worker(store)
         if args.command == "status":

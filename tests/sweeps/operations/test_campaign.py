@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -87,6 +88,59 @@ def test_the_worker_trains_as_many_runs_at_once_as_its_slots_new_ones_at_the_cam
     assert campaign.worker(store, results) == 0
     assert most[0] == 2 and len(argvs) == 3, "two slots, three runs"
     assert all("compute.threads=1" in argv for argv in argvs), "new runs at the campaign's thread count"
+
+
+def test_a_start_may_train_only_some_runs_alone_at_more_threads_and_the_next_start_sets_its_own_plan(
+        tmp_path, monkeypatch, capsys):
+    store, results = tmp_path / "store", tmp_path / "results_runs"
+    args = ["--store", str(store), "--methods", "sac_pixel,rad,curl", "--seeds", "1", "--budget", "1000",
+            *[f"--override={o}" for o in TINY]]
+
+    class Worker:  # the background process `start` leaves; the test runs the worker in the foreground below
+        pid = os.getpid()
+
+        def __init__(self, argv, **kw):
+            assert argv[-3:-2] == ["worker"]
+
+    monkeypatch.setattr(campaign.subprocess, "Popen", Worker)
+    assert campaign.main(["start", *args, "--only", "curl/1,sac_pixel/1", "--workers", "1", "--threads", "2"]) == 0
+    assert "1 at once, new runs at 2 threads, only curl/1, sac_pixel/1" in capsys.readouterr().out
+    live, most, trained = set(), [0], []
+
+    class Trained:  # stands in for ccfdm.train
+        def __init__(self, argv, **kw):
+            trained.append(argv)
+            live.add(self)
+            most[0] = max(most[0], len(live))
+
+        def wait(self):
+            time.sleep(0.05)
+            live.discard(self)
+            return 0
+
+    monkeypatch.setattr(campaign.subprocess, "Popen", Trained)
+    assert campaign.worker(store, results) == 0
+    assert [next(a for a in argv if a.startswith("agent=")) for argv in trained] == ["agent=sac_pixel", "agent=curl"]
+    assert most[0] == 1 and all("compute.threads=2" in argv for argv in trained), "alone, at the start's threads"
+    campaign.status(store, results)
+    assert "plan of its last start: 1 at once, new runs at 2 threads, only curl/1, sac_pixel/1" in \
+        capsys.readouterr().out
+    monkeypatch.setattr(campaign.subprocess, "Popen", Worker)
+    assert campaign.main(["start", *args]) == 0
+    assert json.loads((store / "campaign.json").read_text())["plan"] == {"workers": 2, "threads": 1, "only": None}
+
+
+@pytest.mark.parametrize("plan, message", [
+    (["--only", "rad/9"], r"--only: 'rad/9' is not <method>/<seed> of a run in this campaign's queue"),
+    (["--only", "rad"], r"--only: 'rad' is not <method>/<seed>"),
+    (["--workers", "0"], r"--workers: must be an integer >= 1, got 0"),
+    (["--threads", "two"], r"--threads: must be auto or an integer >= 1, got 'two'"),
+])
+def test_a_bad_plan_is_refused_naming_the_option_before_anything_is_written(tmp_path, capsys, plan, message):
+    store = tmp_path / "store"
+    assert campaign.main(["start", "--store", str(store), "--seeds", "1", *plan]) == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert re.search(message, line) and not store.exists()
 
 
 def test_log_lines_of_the_slots_threads_stay_whole(monkeypatch):
