@@ -109,8 +109,8 @@ def only_these(cells: list[Cell], only: list[str] | None) -> list[Cell]:
     known = {entry_of(c) for c in cells}
     for entry in only:
         if entry not in known:
-            raise ValueError(f"--only: {entry!r} is not <method>/<seed> of a run in this campaign's queue "
-                             f"(e.g. {entry_of(cells[0])!r})")
+            example = f" (e.g. {entry_of(cells[0])!r})" if cells else ""
+            raise ValueError(f"--only: {entry!r} is not <method>/<seed> of a run in this campaign's queue{example}")
     return [c for c in cells if entry_of(c) in only]
 
 
