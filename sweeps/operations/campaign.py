@@ -75,7 +75,7 @@ def queue(store: Path, sweep: str, selection: dict):
             raise ValueError(f"queue.order: {entry!r} is not <method>/<seed> of a method in sweep.methods")
 
     def rank(c: Cell):
-        entry = f"{c.method}/{c.seed}"
+        entry = entry_of(c)
         if entry in head:
             return (0, head.index(entry), 0)
         return (1, c.seed, methods.index(c.method) if c.method in methods else len(methods))
