@@ -5,7 +5,8 @@ A label `<base>+<ablation>` of our finished runs, whose last part is an ablation
 have). Per row: each side's mean over those seeds, and the difference (ablation - base) with a 95% percentile
 bootstrap interval, resampling each side's seeds independently, where both sides have more than one seed;
 with one seed, "n = 1: no interval". Scores are read as in Table 1 (the finished run's evaluation at exactly
-the budget). What each ablation removes: docs/presets.md.
+the budget). What each ablation removes: docs/presets.md. Rows whose two sides trained at different CPU
+thread counts or on different CPU platforms (meta.json `threads`, `cpu_platform`) are listed under the table.
 
 Writes results/ablations.md and results/ablations.csv.
 """
@@ -19,12 +20,18 @@ import pandas as pd
 from scipy import stats as scipy_stats
 
 from analysis import BUDGETS, TASKS
+from analysis.runs import describe_platforms, describe_threads
 from analysis.stats import CONFIDENCE, N_RESAMPLES, SEED
 from ccfdm.harness.ablations import ablations, split_label
 from ccfdm.harness.protocol import budget_label
 
 COLUMNS = ["env_steps", "task", "ablation", "base", "seeds", "n", "ablation_mean", "base_mean", "difference",
-           "ci_low", "ci_high", "note"]
+           "ci_low", "ci_high", "note", "threads_note", "platforms_note"]
+# What a row's two sides may differ in beyond the ablation: column of analysis.runs.RUN_COLUMNS, how a value
+# reads, whether an unknown value counts (a thread count missing from old records says nothing; a platform
+# missing is itself a difference), and the note column it fills.
+COMPUTE = (("threads", describe_threads, False, "threads_note"),
+           ("platforms", describe_platforms, True, "platforms_note"))
 
 
 def split_ablation(label: str) -> tuple[str, str] | None:
@@ -43,9 +50,30 @@ def difference_ci(x, y, confidence: float = CONFIDENCE, n_resamples: int = N_RES
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
-def ablation_rows(scores: pd.DataFrame) -> pd.DataFrame:
+def compute_differences(sides: list[tuple[str, pd.Series]], runs: pd.DataFrame) -> dict[str, str]:
+    """Per COMPUTE column where the scored runs of a row's two sides (label, their `origin` by seed) differ:
+    each value's runs, e.g. 'ccfdm_code+no_fdm seed 1 at 1 thread; ccfdm_code seeds 1, 2 at 2 threads'."""
+    by_path = runs.set_index("path")
+    used = pd.DataFrame([{"label": label, "seed": seed, **by_path.loc[path, [c for c, *_ in COMPUTE]].to_dict()}
+                         for label, origins in sides for seed, path in origins.items()])
+    notes = {}
+    for column, describe, unknown_counts, note in COMPUTE:
+        known = used if unknown_counts else used[used[column].notna()]
+        if known[column].nunique() < 2:
+            continue
+        parts = []
+        for value, group in known.groupby(column, sort=True):
+            runs_of = [f"{label} seed{'s' if len(g) > 1 else ''} {', '.join(str(x) for x in sorted(g['seed']))}"
+                       for label, g in group.groupby("label", sort=False)]
+            parts.append(f"{' and '.join(runs_of)} {describe(value)}")
+        notes[note] = "; ".join(parts)
+    return notes
+
+
+def ablation_rows(scores: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per budget, task and ablation label of `scores` (our per-run scores: method, task, seed,
-    env_steps, score)."""
+    env_steps, score, origin); with `runs` (analysis.runs.RunSet.runs), the CPU thread counts and platforms in
+    which the two sides' runs differ."""
     rows = []
     for label in sorted(set(scores["method"])):
         parts = split_ablation(label)
@@ -63,7 +91,8 @@ def ablation_rows(scores: pd.DataFrame) -> pd.DataFrame:
                        "seeds": ";".join(str(s) for s in seeds), "n": len(seeds),
                        "ablation_mean": abl.loc[seeds].mean() if seeds else abl.mean(),
                        "base_mean": ref.loc[seeds].mean() if seeds else np.nan,
-                       "difference": np.nan, "ci_low": np.nan, "ci_high": np.nan, "note": ""}
+                       "difference": np.nan, "ci_low": np.nan, "ci_high": np.nan, "note": "",
+                       "threads_note": "", "platforms_note": ""}
                 if not seeds:
                     row["note"] = (f"no {base} run" if ref.empty else
                                    f"no common seed ({label}: {', '.join(map(str, abl.index))}; "
@@ -74,6 +103,9 @@ def ablation_rows(scores: pd.DataFrame) -> pd.DataFrame:
                         row["ci_low"], row["ci_high"] = difference_ci(abl.loc[seeds], ref.loc[seeds])
                     else:
                         row["note"] = "n = 1: no interval"
+                    if runs is not None:
+                        origins = [at[at["method"] == m].set_index("seed")["origin"].loc[seeds] for m in (label, base)]
+                        row.update(compute_differences(list(zip((label, base), origins)), runs))
                 rows.append(row)
     return pd.DataFrame(rows, columns=COLUMNS)
 
@@ -101,11 +133,20 @@ def render_md(rows: pd.DataFrame) -> str:
             diff = r.note if diff == "-" else f"{diff} ({r.note})"
         md.append(f"| {budget_label(r.env_steps)} | {r.task} | {r.ablation} | {r.base} | {r.seeds or '-'} | "
                   f"{_num(r.ablation_mean)} | {_num(r.base_mean)} | {diff.strip()} |")
+    mixed = [(r, what, text) for r in rows.itertuples()
+             for what, text in (("threads", r.threads_note), ("CPU platform", r.platforms_note)) if text]
+    if mixed:
+        md += ["", "## Rows whose two sides trained at different CPU thread counts or on different CPU platforms", "",
+               "CPU floating point follows the thread count and the platform (vendor and vector ISA; meta.json "
+               "`threads`, `cpu_platform`), so the two sides of these rows also differ in their summation order, beside the "
+               "ablation itself.", ""]
+        md += [f"- {budget_label(r.env_steps)} / {r.task} / {r.ablation} against {r.base}: {what}: {text}"
+               for r, what, text in mixed]
     return "\n".join(md) + "\n"
 
 
-def report(scores: pd.DataFrame, out: Path) -> list[Path]:
-    rows = ablation_rows(scores)
+def report(scores: pd.DataFrame, runs: pd.DataFrame, out: Path) -> list[Path]:
+    rows = ablation_rows(scores, runs)
     paths = [out / "ablations.md", out / "ablations.csv"]
     paths[0].write_text(render_md(rows))
     rows.to_csv(paths[1], index=False, float_format="%.4f")

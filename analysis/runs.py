@@ -56,6 +56,16 @@ def display_path(path: Path) -> str:
         return str(path)
 
 
+def describe_threads(threads: float) -> str:
+    """A run's `threads` as the notes print it: 'at 1 thread', 'at 2 threads'."""
+    return f"at {int(threads)} thread{'s' if threads > 1 else ''}"
+
+
+def describe_platforms(platforms: str) -> str:
+    """A run's `platforms` as the notes print it: 'on A, then B', or 'not recorded' (runs from before the field)."""
+    return f"on {platforms.replace(';', ', then ')}" if platforms else "not recorded"
+
+
 def run_label(run_dir: Path, meta: dict) -> tuple[str | None, str | None]:
     """The label a run is grouped by: the one its config.yaml earns today (ccfdm.harness.presets.config_label),
     so a run trained under a preset's earlier default is relabelled or refused, never averaged with the new

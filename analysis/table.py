@@ -30,6 +30,7 @@ from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS,
 from analysis import ablations, stats
 from analysis.collect import Column, collect_and_report
 from analysis.generalization import report
+from analysis.runs import describe_platforms, describe_threads
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.records import DIRTY_MARK
 
@@ -300,13 +301,12 @@ def _mixed_cells(runs: pd.DataFrame, column: str, describe) -> list[str]:
 
 def thread_notes(runs: pd.DataFrame) -> list[str]:
     """Cells whose finished seeds trained at more than one CPU thread count (unknown counts left out)."""
-    return _mixed_cells(runs[runs["threads"].notna()], "threads",
-                        lambda t: f"at {int(t)} thread{'s' if t > 1 else ''}")
+    return _mixed_cells(runs[runs["threads"].notna()], "threads", describe_threads)
 
 
 def platform_notes(runs: pd.DataFrame) -> list[str]:
     """Cells whose finished seeds trained on more than one CPU platform, a run that recorded none among them."""
-    return _mixed_cells(runs, "platforms", lambda p: f"on {p.replace(';', ', then ')}" if p else "not recorded")
+    return _mixed_cells(runs, "platforms", describe_platforms)
 
 
 def render_md(columns, cells, intervals, interval_notes, runset, notes, missing, focus, no_runs, ext_files) -> str:
@@ -438,7 +438,7 @@ def main(argv=None) -> int:
     cells.to_csv(paths["table.csv"], index=False)
     intervals.to_csv(paths["table_intervals.csv"], index=False)
 
-    gen_paths = report(args.runs, args.out, args.out / "figures") + ablations.report(ours, args.out)
+    gen_paths = report(args.runs, args.out, args.out / "figures") + ablations.report(ours, runset.runs, args.out)
     used = ours["origin"].nunique()
     print(f"wrote {', '.join(str(p) for p in [*paths.values(), *gen_paths])}")
     print(f"runs: {used} averaged in, {len(data['notes'])} not averaged in (see notes), "

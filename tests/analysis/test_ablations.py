@@ -1,5 +1,7 @@
 """The ablation table: each ablation beside its base on the same task, budget and seeds."""
 
+import json
+
 import pytest
 
 from analysis.ablations import ablation_rows, render_md, split_ablation
@@ -30,3 +32,36 @@ def test_each_ablation_is_compared_on_the_seeds_both_sides_have(tmp_path, make_r
     assert rows.loc["curl+similarity_dot"].note == "no curl run"
     md = render_md(ablation_rows(scores))
     assert "| -200.0 (n = 1: no interval) |" in md and "| no curl run |" in md
+
+
+def test_rows_whose_sides_trained_at_other_thread_counts_or_platforms_are_listed(tmp_path, make_run):
+    root = tmp_path / "runs"
+    amd, intel = "AuthenticAMD AVX512 torch 2.13.0+cpu", "GenuineIntel AVX512 torch 2.13.0+cpu"
+    for method, seed, threads, platform in (("ccfdm_code", 1, 2, None), ("ccfdm_code", 2, 1, amd),
+                                            ("ccfdm_code+no_fdm", 1, 1, amd), ("ccfdm_code+no_fdm", 2, 1, amd),
+                                            ("ccfdm_code+no_curiosity", 2, None, amd),
+                                            ("ccfdm_code+similarity_dot", 2, 1, intel)):
+        run = make_run(root, "cartpole_swingup", method, seed, 100_000, {100_000: 500.0 + seed})
+        meta = json.loads((run / "meta.json").read_text())
+        extra = {"threads": threads} if threads else {}
+        if platform:
+            extra["segments"] = [{"commit": "a" * 40, "dirty": False, "cpu_platform": platform, "threads": threads}]
+        (run / "meta.json").write_text(json.dumps({**meta, **extra}))
+    runset = load_runs([root])
+    scores, _ = scores_at_budget(runset, 100_000)
+    rows = ablation_rows(scores, runset.runs).set_index("ablation")
+    no_fdm = rows.loc["ccfdm_code+no_fdm"]
+    assert no_fdm.threads_note == "ccfdm_code+no_fdm seeds 1, 2 and ccfdm_code seed 2 at 1 thread; " \
+                                  "ccfdm_code seed 1 at 2 threads"
+    assert no_fdm.platforms_note == f"ccfdm_code seed 1 not recorded; ccfdm_code+no_fdm seeds 1, 2 and " \
+                                    f"ccfdm_code seed 2 on {amd}"
+    same = rows.loc["ccfdm_code+no_curiosity"]  # seed 2 only: the same platform, its thread count unknown
+    assert same.threads_note == "" and same.platforms_note == ""
+    other = rows.loc["ccfdm_code+similarity_dot"]
+    assert other.threads_note == "" and other.platforms_note == (f"ccfdm_code seed 2 on {amd}; "
+                                                                 f"ccfdm_code+similarity_dot seed 2 on {intel}")
+    md = render_md(ablation_rows(scores, runset.runs))
+    assert ("- 100k / cartpole_swingup / ccfdm_code+no_fdm against ccfdm_code: threads: ccfdm_code+no_fdm seeds 1, "
+            "2 and ccfdm_code seed 2 at 1 thread; ccfdm_code seed 1 at 2 threads") in md
+    assert "no_curiosity against" not in md
+    assert "different CPU thread counts" not in render_md(ablation_rows(scores)), "no runs given: nothing to list"
