@@ -27,11 +27,11 @@ from ccfdm.harness.protocol import budget_label
 
 COLUMNS = ["env_steps", "task", "ablation", "base", "seeds", "n", "ablation_mean", "base_mean", "difference",
            "ci_low", "ci_high", "note", "threads_note", "platforms_note"]
-# What a row's two sides may differ in beyond the ablation: column of analysis.runs.RUN_COLUMNS, how a value
-# reads, whether an unknown value counts (a thread count missing from old records says nothing; a platform
-# missing is itself a difference), and the note column it fills.
-COMPUTE = (("threads", describe_threads, False, "threads_note"),
-           ("platforms", describe_platforms, True, "platforms_note"))
+# What a row's two sides may differ in beyond the ablation: column of analysis.runs.RUN_COLUMNS, its name in
+# the notes, how a value reads, whether an unknown value counts (a thread count missing from old records says
+# nothing; a platform missing is itself a difference), and the note column it fills.
+COMPUTE = (("threads", "threads", describe_threads, False, "threads_note"),
+           ("platforms", "CPU platform", describe_platforms, True, "platforms_note"))
 
 
 def split_ablation(label: str) -> tuple[str, str] | None:
@@ -57,7 +57,7 @@ def compute_differences(sides: list[tuple[str, pd.Series]], runs: pd.DataFrame) 
     used = pd.DataFrame([{"label": label, "seed": seed, **by_path.loc[path, [c for c, *_ in COMPUTE]].to_dict()}
                          for label, origins in sides for seed, path in origins.items()])
     notes = {}
-    for column, describe, unknown_counts, note in COMPUTE:
+    for column, _, describe, unknown_counts, note in COMPUTE:
         known = used if unknown_counts else used[used[column].notna()]
         if known[column].nunique() < 2:
             continue
@@ -104,8 +104,9 @@ def ablation_rows(scores: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.
                     else:
                         row["note"] = "n = 1: no interval"
                     if runs is not None:
-                        origins = [at[at["method"] == m].set_index("seed")["origin"].loc[seeds] for m in (label, base)]
-                        row.update(compute_differences(list(zip((label, base), origins)), runs))
+                        origins = at.set_index("seed").groupby("method")["origin"]
+                        sides = [(m, origins.get_group(m).loc[seeds]) for m in (label, base)]
+                        row.update(compute_differences(sides, runs))
                 rows.append(row)
     return pd.DataFrame(rows, columns=COLUMNS)
 
@@ -133,15 +134,15 @@ def render_md(rows: pd.DataFrame) -> str:
             diff = r.note if diff == "-" else f"{diff} ({r.note})"
         md.append(f"| {budget_label(r.env_steps)} | {r.task} | {r.ablation} | {r.base} | {r.seeds or '-'} | "
                   f"{_num(r.ablation_mean)} | {_num(r.base_mean)} | {diff.strip()} |")
-    mixed = [(r, what, text) for r in rows.itertuples()
-             for what, text in (("threads", r.threads_note), ("CPU platform", r.platforms_note)) if text]
+    mixed = [(r, name, getattr(r, note)) for r in rows.itertuples() for _, name, *_, note in COMPUTE
+             if getattr(r, note)]
     if mixed:
         md += ["", "## Rows whose two sides trained at different CPU thread counts or on different CPU platforms", "",
                "CPU floating point follows the thread count and the platform (vendor and vector ISA; meta.json "
-               "`threads`, `cpu_platform`), so the two sides of these rows also differ in their summation order, beside the "
-               "ablation itself.", ""]
-        md += [f"- {budget_label(r.env_steps)} / {r.task} / {r.ablation} against {r.base}: {what}: {text}"
-               for r, what, text in mixed]
+               "`threads`, `cpu_platform`), so the two sides of these rows also differ in their summation order, "
+               "beside the ablation itself.", ""]
+        md += [f"- {budget_label(r.env_steps)} / {r.task} / {r.ablation} against {r.base}: {name}: {text}"
+               for r, name, text in mixed]
     return "\n".join(md) + "\n"
 
 
