@@ -20,7 +20,7 @@ import pandas as pd
 from scipy import stats as scipy_stats
 
 from analysis import BUDGETS, TASKS
-from analysis.runs import describe_platforms, describe_threads
+from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
 from analysis.stats import CONFIDENCE, N_RESAMPLES, SEED
 from ccfdm.harness.ablations import ablations, split_label
 from ccfdm.harness.protocol import budget_label
@@ -63,8 +63,7 @@ def compute_differences(sides: list[tuple[str, pd.Series]], runs: pd.DataFrame) 
             continue
         parts = []
         for value, group in known.groupby(column, sort=True):
-            runs_of = [f"{label} seed{'s' if len(g) > 1 else ''} {', '.join(str(x) for x in sorted(g['seed']))}"
-                       for label, g in group.groupby("label", sort=False)]
+            runs_of = [f"{label} {describe_seeds(g['seed'])}" for label, g in group.groupby("label", sort=False)]
             parts.append(f"{' and '.join(runs_of)} {describe(value)}")
         notes[note] = "; ".join(parts)
     return notes
@@ -138,9 +137,8 @@ def render_md(rows: pd.DataFrame) -> str:
              if getattr(r, note)]
     if mixed:
         md += ["", "## Rows whose two sides trained at different CPU thread counts or on different CPU platforms", "",
-               "CPU floating point follows the thread count and the platform (vendor and vector ISA; meta.json "
-               "`threads`, `cpu_platform`), so the two sides of these rows also differ in their summation order, "
-               "beside the ablation itself.", ""]
+               f"{MIXED_COMPUTE_WHY}, so the two sides of these rows also differ in their summation order, beside "
+               "the ablation itself.", ""]
         md += [f"- {budget_label(r.env_steps)} / {r.task} / {r.ablation} against {r.base}: {name}: {text}"
                for r, name, text in mixed]
     return "\n".join(md) + "\n"

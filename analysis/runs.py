@@ -56,6 +56,16 @@ def display_path(path: Path) -> str:
         return str(path)
 
 
+def describe_seeds(seeds) -> str:
+    """Seeds as the notes print them: 'seed 1', 'seeds 1, 2'."""
+    return f"seed{'s' if len(seeds) > 1 else ''} {', '.join(str(x) for x in sorted(seeds))}"
+
+
+# Why the notes list runs that trained at other thread counts or on other CPU platforms.
+MIXED_COMPUTE_WHY = ("CPU floating point follows the thread count and the platform (vendor and vector ISA; "
+                     "meta.json `threads`, `cpu_platform`)")
+
+
 def describe_threads(threads: float) -> str:
     """A run's `threads` as the notes print it: 'at 1 thread', 'at 2 threads'."""
     return f"at {int(threads)} thread{'s' if threads > 1 else ''}"

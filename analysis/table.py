@@ -30,7 +30,7 @@ from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS,
 from analysis import ablations, stats
 from analysis.collect import Column, collect_and_report
 from analysis.generalization import report
-from analysis.runs import describe_platforms, describe_threads
+from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.records import DIRTY_MARK
 
@@ -293,8 +293,7 @@ def _mixed_cells(runs: pd.DataFrame, column: str, describe) -> list[str]:
                                                                                 sort=True):
         if g[column].nunique() < 2:
             continue
-        parts = [f"seed{'s' if len(s) > 1 else ''} {', '.join(str(x) for x in sorted(s['seed']))} {describe(v)}"
-                 for v, s in g.groupby(column, sort=True)]
+        parts = [f"{describe_seeds(s['seed'])} {describe(v)}" for v, s in g.groupby(column, sort=True)]
         out.append(f"{task} / {method} ({budget_label(budget)}): " + "; ".join(parts))
     return out
 
@@ -351,8 +350,7 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
     threads, platforms = thread_notes(runset.runs), platform_notes(runset.runs)
     if threads or platforms:
         md += ["## Cells whose seeds trained at different CPU thread counts or on different CPU platforms", "",
-               "CPU floating point follows the thread count and the platform (vendor and vector ISA; meta.json "
-               "`threads`, `cpu_platform`), so such seeds differ in their summation order, not in their config.",
+               f"{MIXED_COMPUTE_WHY}, so such seeds differ in their summation order, not in their config.",
                ""] + [f"- threads: {n}" for n in threads] + [f"- CPU platform: {n}" for n in platforms] + [""]
     outside = runset.runs[~runset.runs["task"].isin(TASKS)]
     if len(outside):
