@@ -1,4 +1,6 @@
+import atexit
 import os
+import shutil
 import tempfile
 
 import pytest
@@ -9,8 +11,12 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("RERUN", "off")
-# The conv-compute measurements of test runs go to a throwaway cache, not the user's.
-os.environ.setdefault("CCFDM_CACHE", tempfile.mkdtemp(prefix="ccfdm-test-cache-"))
+# The conv-compute measurements and bundle downloads of test runs go to a throwaway cache, not the user's. The
+# process that makes it removes it at exit; the xdist workers and the runs the tests start inherit it.
+if not os.environ.get("CCFDM_CACHE"):
+    _test_cache = tempfile.mkdtemp(prefix="ccfdm-test-cache-")
+    os.environ["CCFDM_CACHE"] = _test_cache
+    atexit.register(shutil.rmtree, _test_cache, True)
 
 
 @pytest.fixture(scope="session", autouse=True)
