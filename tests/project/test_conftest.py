@@ -28,7 +28,8 @@ def test_write_into_the_cache(k):
 
 def test_a_session_with_two_workers_shares_one_cache_and_leaves_none_behind(tmp_path):
     scratch, seen = tmp_path / "tmp", tmp_path / "seen"
-    scratch.mkdir(), seen.mkdir()
+    scratch.mkdir()
+    seen.mkdir()
     (tmp_path / "test_probe.py").write_text(PROBE)
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_") and k != "CCFDM_CACHE"}
     env.update(TMPDIR=str(scratch), SEEN_DIR=str(seen), PYTHONPATH=str(ROOT))
