@@ -57,6 +57,11 @@ test-system: $(STAMP)
 
 test-all: test test-integration test-system
 
+# The linter (ruff: pyflakes, pycodestyle, bugbear; configured in pyproject.toml). CI runs it on every change.
+.PHONY: lint
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
 # The cluster path on real engines: a one-node Slurm cluster (munge, slurmctld, slurmd) and a PostgreSQL
 # server, started in a scratch folder by the tests and stopped again (also when a test fails). The Debian
 # packages are installed when missing (as root, with apt-get); where they cannot be, the target says so
@@ -115,7 +120,8 @@ curves: $(STAMP)
 	$(PY) -m analysis.curves $(CURVES_ARGS)
 
 # The committed tables and figures are exactly what `make table` and `make curves` make of the committed runs.
-RESULT_FILES := table.md table.tex table.csv table_intervals.csv generalization.md generalization.csv ablations.md ablations.csv
+RESULT_FILES := table.md table.tex table.csv table_intervals.csv generalization.md generalization.csv ablations.md \
+	ablations.csv claims.md claims.csv
 .PHONY: check-results
 check-results: $(STAMP)
 	@tmp=$$(mktemp -d) && $(PY) -m analysis.table --out $$tmp >/dev/null && $(PY) -m analysis.curves --out $$tmp >/dev/null \
@@ -172,12 +178,22 @@ tune: $(STAMP)
 	$(PY) -m sweeps.tune --task $(TASK) --trials $(TRIALS) $(if $(SEEDS),--seeds $(SEEDS)) \
 		$(if $(BUDGET),--budget $(BUDGET)) $(if $(STUDY_DIR),--study-dir $(STUDY_DIR)) \
 		$(if $(STORAGE),--storage '$(STORAGE)') $(if $(WORKERS),--workers $(WORKERS)) $(if $(SMOKE),--smoke) $(TUNE_ARGS)
+
+# make tune-board STUDY_DIR=<dir> [STORAGE=url] [DASHBOARD_PORT=8080]
+#   optuna-dashboard over the study's own storage (its journal.log, or STORAGE: a PostgreSQL URL with its password)
+#   on 127.0.0.1; needs the dashboard extra (pip install -e '.[dashboard]')
+DASHBOARD_PORT ?= 8080
+.PHONY: tune-board
+tune-board: $(STAMP)
+	@test -n "$(STUDY_DIR)" || { echo "usage: make tune-board STUDY_DIR=<study dir> [STORAGE=url] [DASHBOARD_PORT=8080]" >&2; exit 2; }
+	@$(PY) -m sweeps.tune --board --study-dir '$(STUDY_DIR)' $(if $(STORAGE),--storage '$(STORAGE)') --port $(DASHBOARD_PORT)
 # ---- end sweeps ----
 
 # ---- results campaign ----
 # make campaign [STORE=dir]         harvest finished runs, then start (or resume) the background worker
-#   [ONLY=rad/2,...] [WORKERS=n] [THREADS=n]  this start's plan: only these runs (then it stops), runs at once,
-#                                   threads of each new run (default: the queue section of sweeps/cpu_campaign.yaml)
+#   [ONLY=<task>/<method>/<seed>,...]  this start's plan: only these runs of the queue (then it stops),
+#   [WORKERS=n] [THREADS=n]         runs at once, threads of each new run
+#                                   (default: the queue section of sweeps/cpu_campaign.yaml)
 # make campaign-status [STORE=dir]  per run: status, env step, last evaluation, speed, ETA; machine load
 # make campaign-stop [STORE=dir]    the running run checkpoints at its next episode end, then the worker exits
 # make campaign-harvest [STORE=dir] copy finished runs' records into results/runs, then table and curves

@@ -1,12 +1,15 @@
 """The ablation table (part of `make table`): each ablation run beside its base method.
 
 A label `<base>+<ablation>` of our finished runs, whose last part is an ablation of
-`ccfdm/config/ablations.yaml`, is compared with `<base>` on the same task, budget and seeds (the seeds both
-have). Per row: each side's mean over those seeds, and the difference (ablation - base) with a 95% percentile
-bootstrap interval, resampling each side's seeds independently, where both sides have more than one seed;
-with one seed, "n = 1: no interval". Scores are read as in Table 1 (the finished run's evaluation at exactly
-the budget). What each ablation removes: docs/presets.md. Rows whose two sides trained at different CPU
-thread counts or on different CPU platforms (meta.json `threads`, `cpu_platform`) are listed under the table.
+`ccfdm/config/ablations.yaml`, is compared with `<base>` like with like: on the same task, budget and seeds (the
+seeds both have). Per row: each side's mean over those seeds, the base's full spread beside it (mean ± sd over all
+its seeds, n), and the difference (ablation - base on the common seeds). A 95% percentile bootstrap interval of
+the difference (each side's seeds resampled on their own) is given only under the pages' interval rule
+(analysis.stats.MIN_SEEDS seeds per side); below it the row says why, and a row whose |difference| is within the
+base's seed sd says so: the base's own seeds differ by as much. Scores are read as in Table 1 (the finished run's
+evaluation at exactly the budget). What each ablation removes: docs/presets.md. Rows whose two sides trained at
+different CPU thread counts or on different CPU platforms (meta.json `threads`, `cpu_platform`) are listed under
+the table.
 
 Writes results/ablations.md and results/ablations.csv.
 """
@@ -21,12 +24,13 @@ from scipy import stats as scipy_stats
 
 from analysis import BUDGETS, TASKS
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
-from analysis.stats import CONFIDENCE, N_RESAMPLES, SEED
-from ccfdm.harness.ablations import ablations, split_label
+from analysis.stats import CONFIDENCE, MIN_SEEDS, N_RESAMPLES, SEED, no_interval_why, supports_interval
+from ccfdm.harness.ablations import ablation_overrides, ablations, split_label
 from ccfdm.harness.protocol import budget_label
 
 COLUMNS = ["env_steps", "task", "ablation", "base", "seeds", "n", "ablation_mean", "base_mean", "difference",
-           "ci_low", "ci_high", "note", "threads_note", "platforms_note"]
+           "ci_low", "ci_high", "base_all_mean", "base_all_sd", "base_all_n", "within_base_sd", "note",
+           "threads_note", "platforms_note"]
 # What a row's two sides may differ in beyond the ablation: column of analysis.runs.RUN_COLUMNS, its name in
 # the notes, how a value reads, whether an unknown value counts (a thread count missing from old records says
 # nothing; a platform missing is itself a difference), and the note column it fills.
@@ -90,18 +94,21 @@ def ablation_rows(scores: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.
                        "seeds": ";".join(str(s) for s in seeds), "n": len(seeds),
                        "ablation_mean": abl.loc[seeds].mean() if seeds else abl.mean(),
                        "base_mean": ref.loc[seeds].mean() if seeds else np.nan,
-                       "difference": np.nan, "ci_low": np.nan, "ci_high": np.nan, "note": "",
-                       "threads_note": "", "platforms_note": ""}
+                       "difference": np.nan, "ci_low": np.nan, "ci_high": np.nan,
+                       "base_all_mean": ref.mean() if len(ref) else np.nan,
+                       "base_all_sd": ref.std(ddof=1) if len(ref) > 1 else np.nan, "base_all_n": len(ref),
+                       "within_base_sd": False, "note": "", "threads_note": "", "platforms_note": ""}
                 if not seeds:
                     row["note"] = (f"no {base} run" if ref.empty else
                                    f"no common seed ({label}: {', '.join(map(str, abl.index))}; "
                                    f"{base}: {', '.join(map(str, ref.index))})")
                 else:
                     row["difference"] = row["ablation_mean"] - row["base_mean"]
-                    if len(seeds) > 1:
+                    row["within_base_sd"] = bool(abs(row["difference"]) <= row["base_all_sd"])
+                    if supports_interval(len(seeds)):
                         row["ci_low"], row["ci_high"] = difference_ci(abl.loc[seeds], ref.loc[seeds])
                     else:
-                        row["note"] = "n = 1: no interval"
+                        row["note"] = no_interval_why(len(seeds))
                     if runs is not None:
                         origins = at.set_index("seed").groupby("method")["origin"]
                         sides = [(m, origins.get_group(m).loc[seeds]) for m in (label, base)]
@@ -111,28 +118,45 @@ def ablation_rows(scores: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.
 
 
 def _num(x: float) -> str:
-    return "-" if pd.isna(x) else f"{x:.1f}"
+    """A return to the unit: the seeds of one cell differ by tens to hundreds, so tenths would be noise."""
+    return "-" if pd.isna(x) else f"{x:.0f}"
+
+
+def _spread(r) -> str:
+    if not r.base_all_n:
+        return "-"
+    sd = f" ± {r.base_all_sd:.0f}" if not pd.isna(r.base_all_sd) else ""
+    return f"{r.base_all_mean:.0f}{sd} (n={r.base_all_n})"
 
 
 def render_md(rows: pd.DataFrame) -> str:
     md = ["# Ablations: each beside its base method", "",
           "Generated by `python -m analysis.table` from the run records; do not edit by hand.", "",
-          "Each ablation run beside its base method on the same task, budget and seeds; the difference is "
-          "ablation - base, with a 95% percentile bootstrap interval (each side's seeds resampled on their own, "
-          f"{N_RESAMPLES} resamples, seed {SEED}) where both sides have more than one seed. Scores as in Table 1. "
-          "What each ablation removes: `docs/presets.md`.", ""]
+          "Each ablation run beside its base method like with like: on the same task, budget and seeds. "
+          "'Base, same seeds' is the base's mean over the seeds the ablation has; 'Base, all seeds' is its mean ± "
+          "sd over all its seeds, the spread any difference must be read against. The difference is ablation - "
+          "base on the common seeds. The rule of every results page: an interval is shown only where each side "
+          f"has at least {MIN_SEEDS} seeds (a 95% percentile bootstrap, each side's seeds resampled on their own, "
+          f"{N_RESAMPLES} resamples, seed {SEED}); below that, no interval. A difference no larger than the base's "
+          "own seed sd is marked: the base's seeds differ among themselves by as much. Scores as in Table 1. "
+          "'Sets': the agent settings the ablation overrides on its base; what each therefore removes (the no-FDM "
+          "ablation removes three things at once: the FDM term, curiosity, and the official code's 0.2 CURL weight, "
+          "its contrast becoming CURL's at weight 1): `docs/presets.md` (the ablations).", ""]
     if rows.empty:
         return "\n".join(md + ["No finished ablation run yet.", ""])
-    md += ["| Env steps | Task | Ablation | Base | Seeds | Ablation | Base | Difference [95% CI] |",
-           "|---|---|---|---|---|---|---|---|"]
+    md += ["| Env steps | Task | Ablation | Sets | Base | Seeds | Ablation | Base, same seeds | Base, all seeds | "
+           "Difference | Note |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows.itertuples():
         diff = _num(r.difference)
         if not pd.isna(r.ci_low):
-            diff += f" [{r.ci_low:.1f}, {r.ci_high:.1f}]"
-        elif r.note:
-            diff = r.note if diff == "-" else f"{diff} ({r.note})"
-        md.append(f"| {budget_label(r.env_steps)} | {r.task} | {r.ablation} | {r.base} | {r.seeds or '-'} | "
-                  f"{_num(r.ablation_mean)} | {_num(r.base_mean)} | {diff.strip()} |")
+            diff += f" [{r.ci_low:.0f}, {r.ci_high:.0f}]"
+        note = [r.note] if r.note else []
+        if r.within_base_sd:
+            note.append(f"difference within the base's seed sd ({r.base_all_sd:.0f})")
+        sets = ", ".join(f"`{o}`" for o in ablation_overrides(split_ablation(r.ablation)[1]))
+        md.append(f"| {budget_label(r.env_steps)} | {r.task} | {r.ablation} | {sets} | {r.base} | {r.seeds or '-'} | "
+                  f"{_num(r.ablation_mean)} | {_num(r.base_mean)} | {_spread(r)} | {diff} | {'; '.join(note)} |")
     mixed = [(r, name, getattr(r, note)) for r in rows.itertuples() for _, name, *_, note in COMPUTE
              if getattr(r, note)]
     if mixed:

@@ -1,12 +1,26 @@
 """`python -m analysis.curves` (`make curves`): learning curves and the paper's Fig. 3.
 
+Intervals follow the pages' one rule (analysis.stats.MIN_SEEDS, stats.supports_interval): a 95% bootstrap
+interval is drawn only where every side has at least MIN_SEEDS = 5 seeds. Below that a percentile bootstrap
+of a mean is just the seeds' min-max envelope, so the figures show the seeds themselves instead.
+
 Writes under --out/figures (default results/figures/):
-    curves_<task>.png/.pdf   evaluation return vs environment steps, mean over seeds with a 95%
-                             bootstrap band, one line per method (ours and published curves): the
-                             first 100k env steps and the whole axis side by side
-    curves_all.png/.pdf      the six tasks in one grid
-    fig3_mean_score.png/.pdf mean normalised score over the six tasks at 100k and 500k, per method,
-                             with 95% stratified bootstrap CIs (the paper's Fig. 3)
+    curves_<task>.png/.pdf   evaluation return vs environment steps: the first 100k env steps and the whole
+                             axis side by side. Top row: the methods (labels without "+": ours, the published
+                             DrQ-v2 curves, the paper's CCFDM numbers as stars). Bottom row, where the task has
+                             any: the ablations (labels `<base>+<ablation>`) beside their base methods, in a
+                             panel of their own. Per method and env step, with n seeds at that step:
+                             n >= MIN_SEEDS: the mean over seeds (thick line) and its 95% bootstrap band;
+                             n <  MIN_SEEDS: the mean (thick line) and one thin, lighter line per seed, no band.
+                             Each legend entry says which, e.g. "curl (n=3, one line per seed)" or
+                             "DrQ-v2 (n=10, mean, 95% bootstrap band)".
+    curves_all.png/.pdf      the six tasks in one grid, the methods only (ablations: curves_<task>), same rule
+    fig3_mean_score.png/.pdf mean normalised score over the six tasks at 100k and 500k, per method; a 95%
+                             stratified bootstrap CI only where every task has at least MIN_SEEDS runs of the
+                             method, else the point alone, labelled "no interval" (the paper's Fig. 3)
+
+Colours: each label keeps one colour in every figure (FIXED_COLORS for the suite's methods, the DrQ-v2 curves
+and the paper's columns); ablations take distinct colours of ABLATION_COLORS, none close to their bases'.
 """
 
 from __future__ import annotations
@@ -50,12 +64,23 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def curve_summary(points: pd.DataFrame) -> pd.DataFrame:
-    """Per env_step: mean over seeds, 95% bootstrap CI of the mean (nan with one seed), n."""
+    """Per env_step: mean over seeds, n, and the 95% bootstrap CI of the mean where n >= stats.MIN_SEEDS
+    (nan below: no interval there, by the pages' rule)."""
     rows = []
     for step, g in points.groupby("env_step"):
-        low, high = stats.mean_ci_over_seeds(g["score"])
-        rows.append({"env_step": step, "mean": g["score"].mean(), "low": low, "high": high, "n": len(g)})
+        n = g["seed"].nunique() if "seed" in g else len(g)
+        low, high = stats.mean_ci_over_seeds(g["score"]) if stats.supports_interval(n) else (np.nan, np.nan)
+        rows.append({"env_step": step, "mean": g["score"].mean(), "low": low, "high": high, "n": n})
     return pd.DataFrame(rows, columns=["env_step", "mean", "low", "high", "n"])
+
+
+def is_ablation(label: str) -> bool:
+    """`<base>+<ablation>[+...]`: an ablation of a method of this suite."""
+    return "+" in label
+
+
+def ablation_base(label: str) -> str:
+    return label.partition("+")[0]
 
 
 def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
@@ -81,29 +106,89 @@ FIXED_COLORS = {
     "SAC-Pixel (paper)": "#bcbd22", "SAC-State (paper)": "#5254a3",
 }
 SPARE_COLORS = ("#aec7e8", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5")
+# Ablations share a panel with their bases only: strong, mutually distinct colours (Dark2 and a few more), in
+# sorted label order, skipping any too close to a base's colour.
+ABLATION_COLORS = ("#1b9e77", "#7570b3", "#e7298a", "#66a61e", "#a6761d", "#000080", "#e6ab02", "#666666",
+                   "#00bfff", "#8b0000")
+MIN_COLOR_DISTANCE = 0.25  # RGB distance below which two lines of a panel read as the same colour
+
+
+def _distance(a, b) -> float:
+    from matplotlib.colors import to_rgb
+
+    return float(np.linalg.norm(np.subtract(to_rgb(a), to_rgb(b))))
 
 
 def method_colors(labels) -> dict:
-    spare = iter(SPARE_COLORS * (1 + len(labels) // len(SPARE_COLORS)))
-    return {lab: FIXED_COLORS.get(lab) or next(spare) for lab in labels}
+    """Label -> colour. Plain labels: FIXED_COLORS, else the spare colours in the given order. Ablations
+    (`<base>+...`): ABLATION_COLORS in sorted label order, none within MIN_COLOR_DISTANCE of a base's colour."""
+    plain = [lab for lab in labels if not is_ablation(lab)]
+    spare = iter(SPARE_COLORS * (1 + len(plain) // len(SPARE_COLORS)))
+    colors = {lab: FIXED_COLORS.get(lab) or next(spare) for lab in plain}
+    ablations = sorted({lab for lab in labels if is_ablation(lab)})
+    bases = {colors.get(ablation_base(lab)) or FIXED_COLORS.get(ablation_base(lab)) for lab in ablations} - {None}
+    palette = [c for c in ABLATION_COLORS if all(_distance(c, b) > MIN_COLOR_DISTANCE for b in bases)]
+    palette = palette or list(ABLATION_COLORS)
+    for i, lab in enumerate(ablations):
+        colors[lab] = palette[i % len(palette)]
+    return {lab: colors[lab] for lab in labels}
+
+
+SEED_LINE = {"lw": 0.7, "alpha": 0.45}  # the thin per-seed lines below MIN_SEEDS
+MEAN_LINE = {"marker": "o", "markersize": 2.5, "lw": 1.6}
+
+
+def curve_label(label: str, g: pd.DataFrame, s: pd.DataFrame, prefix: str = "") -> str:
+    """E.g. 'curl (n=3, one line per seed)', 'DrQ-v2 (n=10, mean, 95% bootstrap band)'."""
+    seeds = g["seed"].nunique()
+    banded = s["low"].notna()
+    if banded.all():
+        how = "mean, 95% bootstrap band"
+    elif not banded.any():
+        how = "one seed" if seeds == 1 else "one line per seed"
+    else:
+        how = f"band where n ≥ {stats.MIN_SEEDS}, else one line per seed"
+    return f"{label} ({prefix}n={seeds}, {how})"
+
+
+def draw_curve(ax, label: str, g: pd.DataFrame, color, prefix: str = "") -> None:
+    """One label's curve under the pages' rule: the mean line; at steps with n >= MIN_SEEDS seeds its 95%
+    bootstrap band, at the other steps one thin line per seed (none with a single seed: the mean is it)."""
+    s = curve_summary(g)
+    banded = s["low"].notna().to_numpy()
+    if (~banded).any() and g["seed"].nunique() > 1:
+        thin = set(s.loc[~banded, "env_step"])
+        for _, one in g.sort_values("env_step").groupby("seed", sort=True):
+            y = one["score"].where(one["env_step"].isin(thin))
+            ax.plot(one["env_step"], y, color=color, zorder=1, label="_seed", **SEED_LINE)
+    if banded.any():
+        ax.fill_between(s["env_step"], s["low"], s["high"], where=banded, color=color, alpha=0.2, lw=0,
+                        zorder=1)
+    ax.plot(s["env_step"], s["mean"], color=color, zorder=2, label=curve_label(label, g, s, prefix),
+            **MEAN_LINE)
 
 
 def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataFrame, max_step: int,
-              ours_labels=()) -> None:
+              ours_labels=(), labels=None, bases=()) -> None:
+    """The curves of `task` up to `max_step`: every label, or those in `labels` (in that order); `bases` are
+    drawn as the ablations' reference, labelled "(base; ...)". The paper's CCFDM numbers are drawn in a
+    panel of plain methods only (labels None or without "+")."""
     sel = curves[(curves["task"] == task) & (curves["env_step"] <= max_step)]
+    if labels is not None:
+        sel = sel[sel["label"].isin(list(labels) + list(bases))]
     if not sel["label"].isin(list(ours_labels)).any():
         ax.text(0.5, 0.55, "no runs of this suite yet", transform=ax.transAxes, ha="center", va="center",
                 fontsize=9, color="0.4")
-    for label, g in sel.groupby("label", sort=False):
-        s = curve_summary(g)
-        seeds = g["seed"].nunique()
-        line, = ax.plot(s["env_step"], s["mean"], marker="o", markersize=2.5, lw=1.5, color=colors[label],
-                        label=f"{label} ({seeds} seed{'s' if seeds != 1 else ''})")
-        # NaN bounds (steps with one seed) leave a gap in the band: just the point there.
-        if s["low"].notna().any():
-            ax.fill_between(s["env_step"], s["low"], s["high"], color=line.get_color(), alpha=0.2, lw=0)
+    order = list(dict.fromkeys(list(bases) + list(labels if labels is not None else sel["label"])))
+    for label in order:
+        g = sel[sel["label"] == label]
+        if label in bases and g.empty:  # say that the reference is missing, rather than leave it out silently
+            ax.plot([], [], color=colors[label], label=f"{label} (base; no runs on this task)", **MEAN_LINE)
+        elif not g.empty:
+            draw_curve(ax, label, g, colors[label], prefix="base; " if label in bases else "")
+    ablation_panel = labels is not None and any(is_ablation(lab) for lab in labels)
     ref = paper[(paper["task"] == task) & (paper["method"] == PAPER_FOCUS)]
-    if len(ref):
+    if len(ref) and not ablation_panel:
         ax.errorbar(ref["env_steps"], ref["mean"], yerr=ref["std"], fmt="*", color="black", ms=8, capsize=3,
                     label=f"{PAPER_FOCUS} (paper, mean ± std)")
         clipped = ref[ref["mean"] + ref["std"] > MAX_RETURN]
@@ -119,12 +204,19 @@ def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataF
     ax.grid(alpha=0.3)
 
 
-def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -> None:
+RULE_TEXT = (f"thick line: mean over seeds; band: its 95% bootstrap CI where n ≥ {stats.MIN_SEEDS} seeds; "
+             f"below {stats.MIN_SEEDS} seeds no band, thin lines: one per seed")
+
+
+def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -> list[str]:
     """Mean over the six tasks of the per-task mean normalised score, per method and budget. Only a method
     with all six tasks at a budget enters (a mean over fewer tasks is not the same quantity); the others
-    are named in a note under the plot. Returns the notes."""
-    series = []  # (label, budget, value, low, high, n_tasks, has_ci)
+    are named in a note under the plot. The 95% stratified bootstrap CI is drawn only where every task has
+    at least stats.MIN_SEEDS runs (stats.supports_interval); else the point alone, labelled "no interval".
+    Returns the notes."""
+    series = []  # (label, budget, value, low, high, n_tasks, kind): kind "ci", "no interval" or "paper"
     left_out = []
+    no_interval = {}  # label -> the fewest runs on a task, where that is below the rule
     for label in run_scores["column"].unique():
         for budget in BUDGETS:
             sel = run_scores[(run_scores["column"] == label) & (run_scores["env_steps"] == budget)]
@@ -133,8 +225,14 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
             if per_task and len(per_task) < len(TASKS):
                 left_out.append(f"{label} at {budget_label(budget)} ({len(per_task)}/{len(TASKS)} tasks)")
             elif per_task:
-                low, high = stats.stratified_bootstrap_ci(per_task, statistic="mean")
-                series.append((label, budget, stats.mean_of_task_means(per_task), low, high, len(per_task), True))
+                counts = [len(x) for x in per_task]
+                if stats.supports_interval(*counts):
+                    low, high = stats.stratified_bootstrap_ci(per_task, statistic="mean")
+                    kind = "ci"
+                else:
+                    low, high, kind = np.nan, np.nan, "no interval"
+                    no_interval[label] = min(min(counts), no_interval.get(label, min(counts)))
+                series.append((label, budget, stats.mean_of_task_means(per_task), low, high, len(per_task), kind))
     for method in PAPER_METHODS:
         for budget in BUDGETS:
             sel = paper[(paper["method"] == method) & (paper["env_steps"] == budget) & paper["task"].isin(TASKS)]
@@ -143,7 +241,7 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
                 left_out.append(f"{method} (paper) at {budget_label(budget)} ({n_tasks}/{len(TASKS)} tasks)")
             elif len(sel):
                 series.append((f"{method} (paper)", budget, sel["mean"].mean() / MAX_RETURN, np.nan, np.nan,
-                               len(sel), False))
+                               len(sel), "paper"))
     labels = list(dict.fromkeys(s[0] for s in series))
     budgets = sorted(BUDGETS)
     width = 0.8 / max(len(labels), 1)
@@ -151,17 +249,28 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
         pts = [s for s in series if s[0] == label]
         xs = [budgets.index(s[1]) - 0.4 + width * (i + 0.5) for s in pts]
         ys = [s[2] for s in pts]
-        err = np.array([[s[2] - s[3], s[4] - s[2]] if not np.isnan(s[3]) else [0, 0] for s in pts]).T
-        paper_pt = not pts[0][6]
-        ax.errorbar(xs, ys, yerr=err, fmt="s" if paper_pt else "o", mfc="white" if paper_pt else None,
-                    color=colors.get(label, "gray"), capsize=3, ms=6,
-                    label=label + ("" if paper_pt else " [95% CI]"))
+        color = colors.get(label, "gray")
+        if pts[0][6] == "paper":
+            ax.plot(xs, ys, "s", mfc="white", color=color, ms=6, label=label)
+            continue
+        ci = [s for s in pts if s[6] == "ci"]
+        bare = [(x, s) for x, s in zip(xs, pts) if s[6] != "ci"]
+        if ci:  # only points with an interval get an error bar
+            cx = [x for x, s in zip(xs, pts) if s[6] == "ci"]
+            err = np.array([[s[2] - s[3], s[4] - s[2]] for s in ci]).T
+            ax.errorbar(cx, [s[2] for s in ci], yerr=err, fmt="o", color=color, capsize=3, ms=6,
+                        label=label + " [95% CI]")
+        if bare:
+            fewest = no_interval[label]
+            ax.plot([x for x, _ in bare], [s[2] for _, s in bare], "o", color=color, ms=6,
+                    label=f"{label} [no interval: a task has n = {fewest} < {stats.MIN_SEEDS} runs]")
     ax.set_xticks(range(len(budgets)), [f"{budget_label(b)} environment steps" for b in budgets])
     ax.set_xlim(-0.5, len(budgets) - 0.5)
     ax.set_ylim(0, 1)
     ax.set_ylabel("mean normalised score (return / 1000)")
-    ax.set_title("Score averaged over the six DMC tasks\n(filled: per-run data with 95% stratified bootstrap CI;"
-                 " hollow: paper's Table 1, no CI)", fontsize=9)
+    ax.set_title("Score averaged over the six DMC tasks\nfilled: this suite's runs, with a 95% stratified bootstrap "
+                 f"CI only where every task has ≥ {stats.MIN_SEEDS} runs (else none)\nhollow: the paper's Table 1, "
+                 "no CI", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     if labels:
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
@@ -169,6 +278,20 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
     for i, note in enumerate(notes):
         ax.text(0, -0.16 - 0.06 * i, note, transform=ax.transAxes, fontsize=7, va="top", wrap=True)
     return notes
+
+
+def _legend_entries(axes) -> dict:
+    """One legend entry per label over several panels: per-task seed counts and drawings differ, so a label
+    drawn differently on different tasks lists each, e.g. 'curl (n=3, one line per seed; n=1, one seed)'."""
+    parts, handles = {}, {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            m = re.match(r"^(.*?) \((n=[^)]*)\)$", lab)
+            name, how = (m.group(1), m.group(2)) if m else (lab, None)
+            handles.setdefault(name, h)
+            if how is not None and how not in parts.setdefault(name, []):
+                parts[name].append(how)
+    return {(f"{name} ({'; '.join(parts[name])})" if parts.get(name) else name): h for name, h in handles.items()}
 
 
 def main(argv=None) -> int:
@@ -185,6 +308,8 @@ def main(argv=None) -> int:
 
     all_labels = list(dict.fromkeys(list(curves["label"]) + list(data["run_scores"]["column"])
                                     + [f"{m} (paper)" for m in PAPER_METHODS]))
+    all_labels += [b for b in dict.fromkeys(ablation_base(lab) for lab in all_labels if is_ablation(lab))
+                   if b not in all_labels]  # an ablation's base is drawn (or named) beside it
     colors = method_colors(sorted(all_labels, key=lambda lab: (lab not in FIXED_COLORS, lab)))
     ours_labels = set(ours["label"])
 
@@ -192,27 +317,44 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     zoom = min(BUDGETS)  # the sample-efficiency budget, where most runs of a CPU end: its own panel
+    spans = [zoom, args.max_env_step] if args.max_env_step > zoom else [args.max_env_step]
     for task in TASKS:
-        spans = [zoom, args.max_env_step] if args.max_env_step > zoom else [args.max_env_step]
-        fig, axes = plt.subplots(1, len(spans), figsize=(5 * len(spans), 3.6), squeeze=False)
-        for ax, span in zip(axes[0], spans):
-            plot_task(ax, task, curves, colors, data["paper"], span, ours_labels)
-            ax.set_title(f"{task}, to {budget_label(span)} env steps", fontsize=9)
-        axes[0][-1].legend(fontsize=7, loc="best")
-        fig.suptitle("mean over seeds; band: 95% bootstrap CI over seeds", fontsize=9)
-        fig.tight_layout()
+        in_task = curves[curves["task"] == task]
+        present = list(dict.fromkeys(in_task.sort_values("label", kind="stable")["label"]))
+        methods = [lab for lab in present if not is_ablation(lab)]
+        ablations = [lab for lab in present if is_ablation(lab)]
+        bases = list(dict.fromkeys(ablation_base(lab) for lab in ablations))
+        rows = [("methods", methods, (), spans)]
+        if ablations:  # a panel of their own; its whole-axis panel only where an ablation runs past the zoom
+            longest = in_task.loc[in_task["label"].isin(ablations), "env_step"].max()
+            rows.append(("ablations beside their base", ablations, bases,
+                         [sp for sp in spans if sp == spans[0] or longest > zoom]))
+        # Each row's legend in the cells right of its panels (a column of its own), never over a curve.
+        fig = plt.figure(figsize=(5 * len(spans) + 3.6, 3.7 * len(rows)), layout="constrained")
+        grid = fig.add_gridspec(len(rows), len(spans) + 1, width_ratios=[1] * len(spans) + [0.72])
+        for r, (what, labels, row_bases, row_spans) in enumerate(rows):
+            for c, span in enumerate(row_spans):
+                ax = fig.add_subplot(grid[r, c])
+                plot_task(ax, task, curves, colors, data["paper"], span, ours_labels, labels=labels,
+                          bases=row_bases)
+                ax.set_title(f"{task}: {what}, to {budget_label(span)} env steps", fontsize=9)
+            legend_ax = fig.add_subplot(grid[r, len(row_spans):])
+            legend_ax.set_axis_off()
+            legend_ax.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="upper left", borderaxespad=0)
+        fig.suptitle(RULE_TEXT, fontsize=9)
         written += _save(fig, out_dir, f"curves_{task}", args.format)
 
-    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), sharex=True, sharey=True)
+    # The grid of six tasks: the methods only (ablations are drawn in each task's own figure).
+    method_labels = [lab for lab in dict.fromkeys(curves.sort_values("label", kind="stable")["label"])
+                     if not is_ablation(lab)]
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8), sharex=True, sharey=True)
     for ax, task in zip(axes.ravel(), TASKS):
-        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step, ours_labels)
-    handles = {}  # one legend entry per method; seed counts differ per task, so drop them here
-    for ax in axes.ravel():
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            handles.setdefault(re.sub(r" \(\d+ seeds?\)$", "", lab), h)
-    fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=min(len(handles), 6), fontsize=8)
-    fig.suptitle("Evaluation return (mean over seeds; band: 95% bootstrap CI over seeds)")
-    fig.tight_layout(rect=(0, 0.06, 1, 0.96))
+        plot_task(ax, task, curves, colors, data["paper"], args.max_env_step, ours_labels, labels=method_labels)
+    handles = _legend_entries(axes.ravel())
+    fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=min(len(handles), 3), fontsize=8)
+    fig.suptitle("Evaluation return of the methods (ablations: curves_<task>)\n" + RULE_TEXT, fontsize=10)
+    rows_of_legend = -(-len(handles) // 3)
+    fig.tight_layout(rect=(0, 0.025 * rows_of_legend + 0.01, 1, 0.95))
     written += _save(fig, out_dir, "curves_all", args.format)
 
     fig, ax = plt.subplots(figsize=(8, 4.5))

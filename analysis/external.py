@@ -14,6 +14,21 @@ import pandas as pd
 from analysis.runs import SCORE_COLUMNS
 
 REQUIRED_COLUMNS = ("agent", "task", "seed", "frame", "episode_reward")
+# The protocols of the published curves the suite ships, by agent name. They are not this suite's (the PlaNet
+# protocol of CURL, DrQ and CCFDM: per-task action repeat, SAC, an update every agent step after 1000 seed steps:
+# 11.5k updates per 100k env steps on cartpole_swingup, 24k on reacher_easy), so the pages show them as a
+# reference, never inside a comparison of methods.
+PROTOCOLS = {
+    "DrQ-v2": "another protocol: action repeat 2 on every task, DDPG with 3-step returns, an update every 2 agent "
+              "steps after 2000 seed steps (24k updates per 100k env steps)",
+}
+
+
+def protocol_of(agent: str) -> str:
+    """The protocol of a published curve's agent, in words; curves of an agent not listed are marked unknown."""
+    return PROTOCOLS.get(agent, "another protocol (not recorded for this agent)")
+
+
 # dm_control domain/task names that DrQ-v2 spells differently from the paper.
 TASK_ALIASES = {"cup_catch": "ball_in_cup_catch"}
 

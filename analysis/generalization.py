@@ -4,6 +4,16 @@ Per task, method and setting: the mean over seeds (± sample std, as in Table 1;
 run's mean return under the setting, and the ratio of that mean to the same runs' `clean` mean (1.0: no
 loss under the change). The settings are this suite's own (`ccfdm/generalize.py`), not DMControl-GB's.
 
+The figure (results/figures/generalization.png), one row per task and suite version, two panels:
+    left   the absolute return under each setting: a bar per method and setting at the mean over seeds, and
+           one dot per seed where n >= 2 (a single seed is the bar itself); no error bars at all
+    right  the ratio of that mean to the same runs' clean mean (a line at 1 = no loss; the clean bar, 1 by
+           definition, is left out), since under a colour change every method falls to 100-200 and the
+           ratios alone would hide how low
+Methods run down the y axis with their seed counts, plain methods first, then ablations (`<base>+<ablation>`)
+under a dashed line. Following the pages' rule (analysis.stats.MIN_SEEDS) the figure draws no interval: with
+fewer than 5 seeds a bootstrap interval is only the seeds' envelope, and the seeds are drawn instead.
+
 Writes results/generalization.md, results/generalization.csv and results/figures/generalization.png.
 """
 
@@ -15,7 +25,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.runs import run_label
-from ccfdm.harness.records import GENERALIZATION_CSV, META_NAME, read_meta
+from ccfdm.harness.run_layout import GENERALIZATION_CSV, META_NAME
+from ccfdm.harness.run_meta import read_meta
 
 COLUMNS = ["task", "method", "setting", "mean", "std", "n_seeds", "ratio_to_clean", "checkpoint_env_step",
            "suite_version"]
@@ -95,31 +106,105 @@ def render_md(summary: pd.DataFrame, skipped: list[str]) -> str:
     return "\n".join(md)
 
 
-def plot(summary: pd.DataFrame, path: Path) -> Path:
+# One colour per setting, by family: greys for clean, blues (light to dark: easy to hard) for colour, oranges for
+# camera, gold for light. Settings not listed take the spare colours in order.
+SETTING_COLORS = {"clean": "#4d4d4d", "color_easy": "#9ecae1", "color_medium": "#4292c6", "color_hard": "#08306b",
+                  "camera_easy": "#fdae6b", "camera_hard": "#d94801", "light": "#e6c229"}
+SPARE_SETTING_COLORS = ("#2ca02c", "#9467bd", "#e377c2", "#8c564b", "#17becf", "#bcbd22")
+BAR = 0.8  # the height of one method's group of bars (1 = no gap between methods)
+
+
+def _setting_colors(settings) -> dict:
+    spare = iter(SPARE_SETTING_COLORS * (1 + len(settings)))
+    return {s: SETTING_COLORS.get(s) or next(spare) for s in settings}
+
+
+def _method_order(methods) -> list[str]:
+    """Plain methods first, then ablations (`<base>+<ablation>`), each sorted."""
+    return sorted(methods, key=lambda m: ("+" in m, m))
+
+
+def figure(summary: pd.DataFrame, per_run: pd.DataFrame | None = None):
+    """The figure as a matplotlib Figure (see the module docstring); `per_run` (load's rows) adds the seeds'
+    dots where a method has at least two seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tasks = sorted(summary["task"].unique()) if not summary.empty else []
-    fig, axes = plt.subplots(1, max(len(tasks), 1), figsize=(6 * max(len(tasks), 1), 3.6), squeeze=False)
-    if not tasks:
-        axes[0, 0].text(0.5, 0.5, f"no generalization results yet\n({COMMAND})", ha="center", va="center")
-        axes[0, 0].set_axis_off()
-    for ax, task in zip(axes[0], tasks):
-        g = summary[summary["task"] == task]
-        methods, settings = sorted(g["method"].unique()), list(dict.fromkeys(g["setting"]))
-        width = 0.8 / len(settings)
+    groups = list(summary.groupby(["task", "suite_version"], sort=True)) if not summary.empty else []
+    if not groups:
+        fig, ax = plt.subplots(figsize=(8, 2.5))
+        ax.text(0.5, 0.5, f"no generalization results yet\n({COMMAND})", ha="center", va="center")
+        ax.set_axis_off()
+        return fig
+    heights = [0.62 * g["method"].nunique() * max(1, g["setting"].nunique() / 7) + 1.2 for _, g in groups]
+    fig, axes = plt.subplots(len(groups), 2, figsize=(12, sum(heights) + 0.6), squeeze=False, sharey="row",
+                             gridspec_kw={"height_ratios": heights, "width_ratios": [1.25, 1]},
+                             layout="constrained")
+    all_settings = list(dict.fromkeys(summary["setting"]))
+    colors = _setting_colors(all_settings)
+    seeds_drawn = False
+    for (ax_abs, ax_ratio), ((task, version), g) in zip(axes, groups):
+        methods, settings = _method_order(g["method"].unique()), list(dict.fromkeys(g["setting"]))
+        step = BAR / len(settings)
+        n_of = g.groupby("method")["n_seeds"].max()
         for i, setting in enumerate(settings):
-            s = g[g["setting"] == setting].set_index("method").reindex(methods)
-            ax.bar(np.arange(len(methods)) + i * width, s["mean"], width, yerr=s["std"].fillna(0), label=setting,
-                   capsize=2)
-        ax.set_xticks(np.arange(len(methods)) + 0.4 - width / 2, methods, rotation=20)
-        ax.set_ylim(0, 1000)
-        ax.set_title(f"{task}: return per setting (mean ± std over seeds)")
-        ax.legend(fontsize=7, ncol=2)
+            row = g[g["setting"] == setting].set_index("method").reindex(methods)
+            y = np.arange(len(methods)) - BAR / 2 + step * (i + 0.5)
+            ax_abs.barh(y, row["mean"], step, color=colors[setting], label=setting)
+            if setting != "clean":  # 1 by definition
+                ax_ratio.barh(y, row["ratio_to_clean"], step, color=colors[setting])
+            if per_run is None:
+                continue
+            for j, method in enumerate(methods):
+                runs = per_run[(per_run["task"] == task) & (per_run["suite_version"] == version)
+                               & (per_run["method"] == method) & (per_run["setting"] == setting)]
+                if runs["seed"].nunique() >= 2:  # one seed: the bar is the seed
+                    ax_abs.plot(runs["mean_return"], [y[j]] * len(runs), "o", ms=2.4, mfc="white", mec="black",
+                                mew=0.7, zorder=3, label="_seed")
+                    seeds_drawn = True
+        labels = [f"{m} (n={int(n_of[m])})" for m in methods]
+        ax_abs.set_yticks(np.arange(len(methods)), labels, fontsize=8)
+        ax_abs.set_ylim(len(methods) - 0.5, -0.5)  # the first method on top, each group's first setting on top
+        first_ablation = next((j for j, m in enumerate(methods) if "+" in m), None)
+        for ax in (ax_abs, ax_ratio):
+            ax.grid(axis="x", alpha=0.3)
+            ax.tick_params(axis="x", labelsize=8)
+            if first_ablation:  # plain methods above the line, ablations below
+                ax.axhline(first_ablation - 0.5, color="0.3", lw=0.8, ls="--")
+        if first_ablation:
+            ax_abs.text(990, first_ablation - 0.5, "ablations (<base>+<ablation>) below the line", ha="right",
+                        va="center", fontsize=7, color="0.3", bbox={"facecolor": "white", "edgecolor": "none",
+                                                                     "pad": 1})
+        ax_abs.set_xlim(0, 1000)
+        ax_abs.set_xlabel("episode return", fontsize=9)
+        ax_abs.set_title(f"{task} (suite version {version}): return under each setting\nbar: mean over seeds; "
+                         "dots: the seeds (where n ≥ 2); no error bars", fontsize=9)
+        top = np.nanmax(g["ratio_to_clean"].to_numpy(float), initial=1.0)
+        ax_ratio.set_xlim(0, max(1.1, float(np.ceil(top * 10 + 0.5) / 10)))
+        ax_ratio.axvline(1.0, color="black", lw=0.8)
+        ax_ratio.set_xlabel("mean under the setting / mean of the same runs on clean", fontsize=9)
+        ax_ratio.set_title("ratio to clean (1 = no loss; clean, 1 by definition, not drawn)", fontsize=9)
+        ax_ratio.tick_params(axis="y", left=False)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    keep = [(h, n) for h, n in zip(handles, names) if not n.startswith("_")]
+    if seeds_drawn:
+        from matplotlib.lines import Line2D
+
+        keep.append((Line2D([], [], ls="", marker="o", ms=3, mfc="white", mec="black", mew=0.7), "one seed"))
+    fig.legend([h for h, _ in keep], [n for _, n in keep], loc="outside upper center", ncol=len(keep),
+               fontsize=8, frameon=False)
+    fig.get_layout_engine().set(h_pad=0.08, w_pad=0.08)
+    return fig
+
+
+def plot(summary: pd.DataFrame, path: Path, per_run: pd.DataFrame | None = None) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig = figure(summary, per_run)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight", metadata={"Software": None})
+    fig.savefig(path, dpi=150, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
     return path
 
@@ -130,5 +215,5 @@ def report(roots: list[Path], out: Path, figures: Path) -> list[Path]:
     paths = [out / "generalization.md", out / "generalization.csv"]
     paths[0].write_text(render_md(summary, skipped))
     summary.to_csv(paths[1], index=False, float_format="%.4f")
-    paths.append(plot(summary, figures / "generalization.png"))
+    paths.append(plot(summary, figures / "generalization.png", per_run))
     return paths

@@ -19,9 +19,10 @@ import pandas as pd
 from omegaconf import OmegaConf
 
 from ccfdm.harness.presets import config_label
-from ccfdm.harness.records import (  # noqa: F401
-    CONFIG_NAME, EVAL_FIELDS, EVAL_NAME, META_NAME, EvalFormatError, check_finished_digests, check_meta, find_runs,
-    read_eval, read_meta, run_threads, training_commits, training_platforms)
+from ccfdm.harness.provenance import run_threads, training_commits, training_platforms
+from ccfdm.harness.record_csv import EVAL_FIELDS, EvalFormatError, read_eval
+from ccfdm.harness.run_layout import CONFIG_NAME, EVAL_NAME, META_NAME, find_runs
+from ccfdm.harness.run_meta import check_finished_digests, check_meta, read_meta
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [

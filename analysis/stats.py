@@ -17,6 +17,30 @@ CONFIDENCE = 0.95
 N_RESAMPLES = 10_000
 SEED = 0  # fixed, so regenerated tables are identical
 
+# The pages' one rule for intervals: a bootstrap interval, a probability of improvement or a verdict is shown
+# only where every side has at least this many seeds on every task it covers. Below it a percentile bootstrap
+# is no interval: with n seeds, n copies of the most extreme seed are resampled with probability n^-n (1/27 at
+# n = 3, above the 2.5% tail), so the "95% interval" of a mean is the seeds' own min and max; at 5 seeds that
+# chance is 1/3125. Below the rule the pages list the seeds themselves and say why no interval is given.
+MIN_SEEDS = 5
+
+
+def supports_interval(*seed_counts: int) -> bool:
+    """The pages' rule: every side (each count: one method's seeds on one task) has at least MIN_SEEDS seeds."""
+    return bool(seed_counts) and min(seed_counts) >= MIN_SEEDS
+
+
+def no_interval_why(*seed_counts: int, what: str = "interval") -> str:
+    """Why a page gives no interval (or no `what`), e.g. 'n = 3 vs 2 < 5 seeds: no interval'."""
+    shown = " vs ".join(str(n) for n in seed_counts)
+    return f"n = {shown} < {MIN_SEEDS} seeds: no {what}"
+
+
+def seeds_text(scores, digits: int = 0) -> str:
+    """The seeds' own scores, in seed order, e.g. 'n = 3: 427, 733, 736'."""
+    values = [f"{float(v):.{digits}f}" for v in scores]
+    return f"n = {len(values)}: {', '.join(values)}"
+
 
 def iqm(scores) -> float:
     """Interquartile mean: mean of the middle 50% of all runs pooled across tasks.
@@ -49,7 +73,7 @@ def stratified_bootstrap_ci(scores_per_task, statistic: str = "iqm", confidence:
     Runs are resampled with replacement within each task (one scipy sample per task,
     paired=False), then the aggregate is recomputed on the pooled resample. Every task needs at
     least 2 runs: a single-run task cannot be resampled and would fake certainty, so the
-    interval is (nan, nan) then ("CI n/a").
+    interval is (nan, nan) then. The pages show an interval only under the stricter MIN_SEEDS rule.
     """
     samples = [np.asarray(s, float).ravel() for s in scores_per_task]
     if not samples or min(len(s) for s in samples) < 2:

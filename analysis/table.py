@@ -9,8 +9,10 @@ Writes, under --out (default results/):
                                      table.md and table.tex
     generalization.md, .csv          returns under the visual perturbations of ccfdm.generalize, with
     figures/generalization.png       the ratio to clean (analysis/generalization.py)
-    ablations.md, .csv               each ablation beside its base method, the difference with a bootstrap
-                                     interval (analysis/ablations.py)
+    ablations.md, .csv               each ablation beside its base method on the same seeds, with the base's
+                                     full spread (analysis/ablations.py)
+    claims.md, .csv                  the paper's claims, the runs' evidence and a verdict by one rule
+                                     (analysis/claims.py)
 
     python -m analysis.table
     python -m analysis.table --runs results/runs other/runs --out /tmp/t --no-external
@@ -27,12 +29,12 @@ import pandas as pd
 
 from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS, add_input_options,
                       check_input_options, is_focus_label)
-from analysis import ablations, stats
+from analysis import ablations, claims, generalization, stats
 from analysis.collect import Column, collect_and_report
-from analysis.generalization import report
+from analysis.external import protocol_of
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
 from ccfdm.harness.protocol import budget_label
-from ccfdm.harness.records import DIRTY_MARK
+from ccfdm.harness.provenance import DIRTY_MARK
 
 TABLE_COLUMNS = ["task", "method", "env_steps", "mean", "std", "n_seeds", "source", "read_at_env_step",
                  "column", "cell"]
@@ -115,9 +117,28 @@ def _per_task(scores: pd.DataFrame, label: str, budget: int) -> dict[str, np.nda
             for t in TASKS if (sel["task"] == t).any()}
 
 
-def build_intervals(scores: pd.DataFrame, labels: list[str], focus: list[str]) -> tuple[pd.DataFrame, list[str]]:
-    """IQM and mean (normalised by 1000) with stratified bootstrap CIs; probability of improvement of each
-    `focus` label (a preset of the method under study, or an ablation of one) over each label of another method.
+def returns_text(per_task: dict[str, np.ndarray]) -> str:
+    """Each task's seeds as returns, e.g. 'cartpole_swingup: 427, 733, 736'."""
+    return "; ".join(f"{task}: {', '.join(f'{v * MAX_RETURN:.0f}' for v in s)}" for task, s in per_task.items())
+
+
+def rule_note(sides: dict[str, dict[str, np.ndarray]], what: str = "interval") -> str:
+    """'' where the interval rule (stats.MIN_SEEDS) allows an interval over these sides (name -> per-task
+    normalised scores); else why not, with each side's seeds, e.g.
+    'n = 3 < 5 seeds: no interval (cartpole_swingup: 427, 733, 736)'."""
+    if stats.supports_interval(*(len(s) for side in sides.values() for s in side.values())):
+        return ""
+    fewest = [min(len(s) for s in side.values()) for side in sides.values()]
+    shown = "; ".join(f"{name + ' ' if name else ''}{returns_text(side)}" for name, side in sides.items())
+    return f"{stats.no_interval_why(*fewest, what=what)} ({shown})"
+
+
+def build_intervals(scores: pd.DataFrame, labels: list[str], focus: list[str],
+                    external: frozenset[str] = frozenset()) -> tuple[pd.DataFrame, list[str]]:
+    """IQM and mean (normalised by 1000) with stratified bootstrap CIs where the interval rule allows one;
+    probability of improvement of each `focus` label (a preset of the method under study, or an ablation of one)
+    over each label of another method run under this suite's protocol (`external` labels, published curves of
+    another protocol, never enter it).
 
     `scores` holds per-run scores with a `column` label (ours and external; the paper gives only
     mean and std, so it cannot enter run-level statistics).
@@ -132,17 +153,17 @@ def build_intervals(scores: pd.DataFrame, labels: list[str], focus: list[str]) -
             note = []
             if len(per_task) < len(TASKS):
                 note.append(f"{len(per_task)}/{len(TASKS)} tasks")
-            singles = [t for t, s in per_task.items() if len(s) < 2]
-            if singles:
-                note.append("CI n/a: 1 run on " + ", ".join(singles))
+            why = rule_note({"": per_task})
+            if why:
+                note.append(why)
             base = {"env_steps": budget, "method": label, "versus": "", "n_tasks": len(per_task),
                     "n_runs": int(sum(len(s) for s in samples)), "tasks": ";".join(per_task),
                     "note": "; ".join(note)}
             for name, point in (("iqm", stats.iqm(samples)), ("mean", stats.mean_of_task_means(samples))):
-                low, high = stats.stratified_bootstrap_ci(samples, statistic=name)
+                low, high = (np.nan, np.nan) if why else stats.stratified_bootstrap_ci(samples, statistic=name)
                 rows.append({**base, "statistic": name, "value": point, "ci_low": low, "ci_high": high})
         if focus:
-            improvements, note = improvement_rows(scores, labels, focus, budget)
+            improvements, note = improvement_rows(scores, [x for x in labels if x not in external], focus, budget)
             rows += improvements
             notes += [note] if note else []
     return pd.DataFrame(rows, columns=INTERVAL_COLUMNS), notes
@@ -150,7 +171,8 @@ def build_intervals(scores: pd.DataFrame, labels: list[str], focus: list[str]) -
 
 def improvement_rows(scores: pd.DataFrame, labels: list[str], focus: list[str], budget: int) -> tuple[list[dict], str]:
     """P(X > Y) with its stratified bootstrap CI at one budget, for each `focus` label X with runs there and each
-    label Y of another method, over the tasks both have; and a note where no X has a run at that budget."""
+    label Y of another method, over the tasks both have, where the interval rule allows it (below it the row
+    gives the seeds and no P); and a note where no X has a run at that budget."""
     rows = []
     compared = [(x, x_all) for x, x_all in ((x, _per_task(scores, x, budget)) for x in focus) if x_all]
     for x, x_all in compared:
@@ -162,22 +184,27 @@ def improvement_rows(scores: pd.DataFrame, labels: list[str], focus: list[str], 
             if not common:
                 continue
             xs, ys = [x_all[t] for t in common], [y_all[t] for t in common]
-            low, high = stats.probability_of_improvement_ci(xs, ys)
-            singles = [t for t in common if min(len(x_all[t]), len(y_all[t])) < 2]
+            why = rule_note({"X": {t: x_all[t] for t in common}, "Y": {t: y_all[t] for t in common}},
+                            what="P(X > Y)")
+            if why:
+                value, low, high = np.nan, np.nan, np.nan
+            else:
+                value = stats.probability_of_improvement(xs, ys)
+                low, high = stats.probability_of_improvement_ci(xs, ys)
             rows.append({"env_steps": budget, "method": x, "statistic": "prob_improvement",
-                         "versus": label, "value": stats.probability_of_improvement(xs, ys),
-                         "ci_low": low, "ci_high": high, "n_tasks": len(common),
+                         "versus": label, "value": value, "ci_low": low, "ci_high": high, "n_tasks": len(common),
                          "n_runs": int(sum(len(a) + len(b) for a, b in zip(xs, ys))),
-                         "tasks": ";".join(common),
-                         "note": ("CI n/a: 1 run on " + ", ".join(singles)) if singles else ""})
+                         "tasks": ";".join(common), "note": why})
     note = "" if compared else (f"{budget_label(budget)}: no finished run of {' or '.join(FOCUS_AGENTS)} (or an "
                                 "ablation of one), so no probability of improvement.")
     return rows, note
 
 
 def _fmt_ci(value: float, low: float, high: float) -> str:
+    if pd.isna(value):
+        return "-"
     if pd.isna(low):
-        return f"{value:.3f} [CI n/a]"
+        return f"{value:.3f}"
     return f"{value:.3f} [{low:.3f}, {high:.3f}]"
 
 
@@ -240,15 +267,18 @@ def rules(focus: list[str]) -> list[str]:
         "default, `--no-external` leaves them out): per seed, the last evaluation at or before the row's env "
         "step (frames, action repeat included); seeds whose curve ends before that step are left out; † marks "
         "a cell read before the exact step. The shipped DrQ-v2 curves evaluate every 20k frames, so 100k and "
-        "500k are read exactly.",
+        "500k are read exactly. They ran another protocol (action repeat, algorithm and update count: the "
+        "interval section's note), so they are a reference beside our cells, not a like-for-like column.",
         "Interval estimates (Agarwal et al. 2021): scores normalised by 1000; IQM = 25% trimmed mean of all "
         "runs pooled over the tasks a method has; mean = mean over tasks of the per-task mean; 95% percentile "
         f"stratified bootstrap CIs ({stats.N_RESAMPLES} resamples of runs within each task, seed {stats.SEED}); "
-        "CI n/a when some task has a single run. Aggregates over different task sets are not directly "
+        f"no interval where some task has fewer than {stats.MIN_SEEDS} seeds (the row lists the seeds). "
+        "Aggregates over different task sets are not directly "
         "comparable (see 'Tasks'). The paper's columns have no per-run data and are not in this section."
         + (" Probability of improvement P(X > Y) = Mann-Whitney U / (n_x n_y) per task, averaged over the tasks "
-           f"both have; X is each label of {' or '.join(FOCUS_AGENTS)} with runs (ablations included), Y each label "
-           "of another method." if focus else ""),
+           f"both have, shown under the same rule; X is each label of {' or '.join(FOCUS_AGENTS)} with runs "
+           "(ablations included), Y each label of another method of this suite (published curves of another "
+           "protocol are not compared)." if focus else ""),
     ]
 
 
@@ -268,22 +298,32 @@ def table_rows(columns: list[Column], cells: pd.DataFrame):
 
 
 IV_HEADER = ["Env steps", "Method", "Tasks", "Runs", "IQM [95% CI]", "Mean [95% CI]", "Note"]
+INTERVAL_RULE = (f"The rule of every results page: an interval, a probability of improvement or a verdict is "
+                 f"shown only where each side has at least {stats.MIN_SEEDS} seeds on every task it covers; below "
+                 f"that a percentile bootstrap is no interval (with 3 seeds, three copies of the most extreme seed "
+                 f"are drawn with probability 1/27, above the 2.5% tail, so the '95% interval' is the seeds' min "
+                 f"and max), and the row lists the seeds instead.")
 
 
-def interval_rows(intervals: pd.DataFrame):
-    """IQM / mean rows (text cells), and the probability-of-improvement header and rows."""
-    iv_rows = []
+def interval_rows(intervals: pd.DataFrame, external: frozenset[str] = frozenset()):
+    """IQM / mean rows (text cells) of this suite's labels and of the published curves (`external`, another
+    protocol), and the probability-of-improvement header and rows."""
+    ours_rows, external_rows = [], []
     for (budget, method), g in intervals[intervals["statistic"] != "prob_improvement"].groupby(
             ["env_steps", "method"], sort=False):
         g = g.set_index("statistic")
-        iv_rows.append([budget_label(budget), method, str(g.loc["iqm", "n_tasks"]), str(g.loc["iqm", "n_runs"]),
-                        _fmt_ci(*g.loc["iqm", ["value", "ci_low", "ci_high"]]),
-                        _fmt_ci(*g.loc["mean", ["value", "ci_low", "ci_high"]]), g.loc["iqm", "note"] or ""])
+        note = g.loc["iqm", "note"] or ""
+        if method in external:
+            note = "; ".join(part for part in (protocol_of(method), note) if part)
+        (external_rows if method in external else ours_rows).append(
+            [budget_label(budget), method, str(g.loc["iqm", "n_tasks"]), str(g.loc["iqm", "n_runs"]),
+             _fmt_ci(*g.loc["iqm", ["value", "ci_low", "ci_high"]]),
+             _fmt_ci(*g.loc["mean", ["value", "ci_low", "ci_high"]]), note])
     poi = intervals[intervals["statistic"] == "prob_improvement"]
     poi_header = ["Env steps", "X", "Y", "P(X > Y) [95% CI]", "Tasks", "Note"]
     poi_rows = [[budget_label(r.env_steps), r.method, r.versus, _fmt_ci(r.value, r.ci_low, r.ci_high),
                  str(r.n_tasks), r.note] for r in poi.itertuples()]
-    return iv_rows, poi_header, poi_rows
+    return ours_rows, external_rows, poi_header, poi_rows
 
 
 def _mixed_cells(runs: pd.DataFrame, column: str, describe) -> list[str]:
@@ -308,7 +348,8 @@ def platform_notes(runs: pd.DataFrame) -> list[str]:
     return _mixed_cells(runs, "platforms", describe_platforms)
 
 
-def render_md(columns, cells, intervals, interval_notes, runset, notes, missing, focus, no_runs, ext_files) -> str:
+def render_md(columns, cells, intervals, interval_notes, runset, notes, missing, focus, no_runs, ext_files,
+              external: frozenset[str] = frozenset()) -> str:
     """results/table.md: Table 1, the interval estimates, the rules, and every run left out and why."""
     md = ["# Table 1: DMC scores at 100k and 500k environment steps", "",
           "Generated by `python -m analysis.table` from the run records; do not edit by hand.", ""]
@@ -320,15 +361,21 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
     header, md_rows, _, _ = table_rows(columns, cells)
     md += ["## Mean ± std over seeds", ""] + _md_table(header, md_rows) + [""]
 
-    iv_md, poi_header, poi_md = interval_rows(intervals)
+    iv_md, ext_md, poi_header, poi_md = interval_rows(intervals, external)
     md += ["## Interval estimates (Agarwal et al. 2021)", "",
-           "Normalised score (return / 1000), across tasks; ours and external curves (per-run data only).", ""]
+           "Normalised score (return / 1000), across tasks, of this suite's runs. " + INTERVAL_RULE, ""]
     md += (_md_table(IV_HEADER, iv_md) if iv_md else ["No per-run data at 100k or 500k."]) + [""]
+    if ext_md:
+        md += ["### Published curves, another protocol", "",
+               "A reference only: these curves ran another protocol (the note names it), so they enter no "
+               "probability of improvement.", ""] + _md_table(IV_HEADER, ext_md) + [""]
     if not focus:
         md += ["Probability of improvement skipped: no finished run of "
                + " or ".join(f"`{a}`" for a in FOCUS_AGENTS) + " (or an ablation of one).", ""]
     else:
-        md += ["### Probability of improvement", ""]
+        md += ["### Probability of improvement", "",
+               "Against this suite's other methods only, under the rule above: below it the row gives each side's "
+               "seeds and no P(X > Y).", ""]
         md += (_md_table(poi_header, poi_md) if poi_md else ["No method to compare with."]) + [""]
     md += [f"- {n}" for n in interval_notes] + ([""] if interval_notes else [])
 
@@ -362,14 +409,14 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
     return "\n".join(md) + "\n"
 
 
-def render_tex(columns, cells, intervals, runset, notes, focus) -> str:
+def render_tex(columns, cells, intervals, runset, notes, focus, external: frozenset[str] = frozenset()) -> str:
     """results/table.tex: this suite's columns and the paper's as two tables (each fits a page), the interval
     estimates and the probability of improvement; the rules and left-out runs as notes."""
     labels = [c.label for c in columns]
     kinds = {c.label: c.kind for c in columns}
     _, _, tex_rows, blocks = table_rows(columns, cells)
-    iv_md, poi_header, poi_md = interval_rows(intervals)
-    iv_tex = [[tex_escape(c) for c in row] for row in iv_md]
+    iv_md, ext_md, poi_header, poi_md = interval_rows(intervals, external)
+    iv_tex = [[tex_escape(c) for c in row] for row in iv_md + ext_md]
     tex = ["% Generated by `python -m analysis.table`; do not edit by hand.",
            "% Requires \\usepackage{booktabs,graphicx}."]
     caption = (r"Mean $\pm$ sample std over seeds (n seeds) of the evaluation return at exactly 100k and 500k "
@@ -385,9 +432,10 @@ def render_tex(columns, cells, intervals, runset, notes, focus) -> str:
         tex += [""] + _tex_table([r"Env steps", "Task"] + [tex_escape(labels[i]) for i in idx], rows, blocks,
                                  title + caption, notes_tex if kinds[labels[idx[0]]] != "paper" else [])
     if iv_tex:
-        tex += [""] + _tex_table([tex_escape(h) for h in IV_HEADER], iv_tex, [], r"IQM and mean normalised "
+        tex += [""] + _tex_table([tex_escape(h) for h in IV_HEADER], iv_tex, [len(iv_md)], r"IQM and mean normalised "
                                  r"score (return / 1000) across tasks with 95\% stratified bootstrap "
-                                 r"confidence intervals (Agarwal et al.\ 2021).")
+                                 r"confidence intervals (Agarwal et al.\ 2021) where every task has at least "
+                                 + str(stats.MIN_SEEDS) + r" seeds; published curves of another protocol last.")
     if poi_md:
         tex += [""] + _tex_table([tex_escape(h) for h in poi_header], [[tex_escape(c) for c in r] for r in poi_md],
                                  [], r"Probability of improvement (Agarwal et al.\ 2021).")
@@ -421,13 +469,14 @@ def main(argv=None) -> int:
     cells = build_cells(columns, ours, data["ext"], data["paper"])
     labels = [c.label for c in columns if c.kind != "paper"]
     focus = [label for label in labels if is_focus_label(label) and (ours["method"] == label).any()]
-    intervals, interval_notes = build_intervals(data["run_scores"], labels, focus)
+    external = frozenset(c.label for c in columns if c.kind == "external")
+    intervals, interval_notes = build_intervals(data["run_scores"], labels, focus, external)
     no_runs = ours.empty
     our_cells = cells[cells["source"] == "ours"]
     missing = missing_commands(our_cells[our_cells["n_seeds"] == 0])
     md = render_md(columns, cells, intervals, interval_notes, runset, data["notes"], missing, focus, no_runs,
-                   data["ext_files"])
-    tex = render_tex(columns, cells, intervals, runset, data["notes"], focus)
+                   data["ext_files"], external)
+    tex = render_tex(columns, cells, intervals, runset, data["notes"], focus, external)
 
     args.out.mkdir(parents=True, exist_ok=True)
     paths = {name: args.out / name for name in ("table.md", "table.tex", "table.csv", "table_intervals.csv")}
@@ -436,7 +485,9 @@ def main(argv=None) -> int:
     cells.to_csv(paths["table.csv"], index=False)
     intervals.to_csv(paths["table_intervals.csv"], index=False)
 
-    gen_paths = report(args.runs, args.out, args.out / "figures") + ablations.report(ours, runset.runs, args.out)
+    gen_paths = generalization.report(args.runs, args.out, args.out / "figures")
+    gen_paths += ablations.report(ours, runset.runs, args.out)
+    gen_paths += claims.report(ours, data["paper"], generalization.load(args.runs)[0], args.out)
     used = ours["origin"].nunique()
     print(f"wrote {', '.join(str(p) for p in [*paths.values(), *gen_paths])}")
     print(f"runs: {used} averaged in, {len(data['notes'])} not averaged in (see notes), "

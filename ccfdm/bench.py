@@ -31,14 +31,15 @@ import numpy as np
 import torch
 
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.cfg import agent_names, compose
+from ccfdm.harness.configs import compose
+from ccfdm.harness.registry import agent_names
 from ccfdm.harness.envs import configure_gl
 from ccfdm.harness.loop import run
 from ccfdm.harness.measure import (FixedBatchReplay, PassCounter, bench_agent, bench_render, make_agent,
                                    random_batch, sync, time_updates)
 from ccfdm.harness.nets import ConvCompute, ConvTrunk
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
-from ccfdm.harness.records import now_iso
+from ccfdm.harness.provenance import now_iso
 from ccfdm.harness.replay import FrameReplay
 from ccfdm.harness.runtime import base_meta, resolve_device, retain_freed_memory
 from ccfdm.reference_update import reference_update
@@ -192,7 +193,8 @@ def main(argv=None):
     p.add_argument("--updates-only", action="store_true",
                    help="time only the updates (no replay, render, conv, bf16, reference or end-to-end)")
     p.add_argument("--profile", default=None, metavar="AGENT",
-                   help="only profile AGENT's update (torch.profiler, operators by self CPU time) at the first batch size")
+                   help="only profile AGENT's update (torch.profiler, operators by self CPU time) at the first "
+                        "batch size")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    help="agent override for --profile, e.g. agent.update_schedule=merged (repeatable)")
     p.add_argument("--malloc", choices=("retain", "default"), default="retain",

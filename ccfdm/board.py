@@ -17,7 +17,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from ccfdm.harness import board
-from ccfdm.harness.records import CONFIG_NAME, find_runs
+from ccfdm.harness.run_layout import CONFIG_NAME, find_runs
 
 
 def events(roots: list[Path]) -> int:
@@ -35,8 +35,8 @@ def events(roots: list[Path]) -> int:
 
 def serve(root: Path, port: int) -> int:
     address = f"http://127.0.0.1:{port}/"
-    print(f"TensorBoard over {root} at {address} (Ctrl-C stops it; from another machine: ssh -L {port}:localhost:{port})",
-          flush=True)
+    print(f"TensorBoard over {root} at {address} (Ctrl-C stops it; from another machine: "
+          f"ssh -L {port}:localhost:{port})", flush=True)
     cmd = [sys.executable, "-m", "tensorboard.main", "--logdir", str(root), "--host", "127.0.0.1", "--port", str(port)]
     try:
         return subprocess.run(cmd).returncode

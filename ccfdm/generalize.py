@@ -37,7 +37,9 @@ from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run, run_like_training
 from ccfdm.harness.perturb import SETTINGS, SUITE_VERSION, Perturber, episode_rng
-from ccfdm.harness.records import GENERALIZATION_CSV, GENERALIZATION_JSON, atomic_write_text, now_iso
+from ccfdm.harness.disk import atomic_write_text
+from ccfdm.harness.provenance import now_iso
+from ccfdm.harness.run_layout import GENERALIZATION_CSV, GENERALIZATION_JSON
 from ccfdm.harness.runtime import base_meta
 from ccfdm.harness.runtime import resolve_device
 
@@ -94,8 +96,8 @@ def _evaluate_settings(cfg, state, run_dir, settings, n, env_step, device) -> li
             run_like_training(agent, run_dir)  # clean then repeats the run's own evaluation to the digit
         env.render()  # GL contexts exist before any texture upload
         perturber = Perturber(env.physics, int(cfg.env.camera_id))
-        returns = evaluate_policy(agent, env, n, before_episode=lambda ep: perturber.apply(
-            SETTINGS[name], episode_rng(name, ep)))
+        returns = evaluate_policy(agent, env, n, before_episode=lambda ep, perturber=perturber, name=name:
+                                  perturber.apply(SETTINGS[name], episode_rng(name, ep)))
         rows.append({"setting": name, "episodes": n, "mean_return": f"{np.mean(returns):.4f}",
                      "std_return": f"{np.std(returns):.4f}", "episode_returns": ";".join(f"{r:.4f}" for r in returns),
                      "checkpoint_env_step": env_step, "suite_version": SUITE_VERSION})

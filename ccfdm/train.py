@@ -25,12 +25,12 @@ def check_command_line(args: list[str]) -> str | None:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from ccfdm.harness import cfg as config_lib
+    from ccfdm.harness.configs import compose
 
     if any(a.startswith("-") or a.lstrip("+~").startswith("hydra") for a in args):
         return None
     try:
-        config_lib.compose(args)
+        compose(args)
     except ValueError as err:
         return str(err)
     except (HydraException, OmegaConfBaseException) as err:

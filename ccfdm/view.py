@@ -44,6 +44,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import subprocess
 import sys
 import uuid
@@ -353,13 +354,48 @@ def view(args) -> Path | None:
         subprocess.Popen(rerun_cli() + [str(path)], start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     elif args.serve:
-        cmd = serve_command(path, args.web_port, args.grpc_port)
         print(f"serving on http://127.0.0.1:{args.web_port} (Ctrl-C stops it)", file=sys.stderr)
-        try:
-            subprocess.run(cmd, check=False)
-        except KeyboardInterrupt:
-            pass
+        serve(serve_command(path, args.web_port, args.grpc_port))
     return path
+
+
+def serve(cmd: list[str]) -> None:
+    """Runs the web viewer's server `cmd` until it ends, Ctrl-C or a SIGTERM of this process. The server runs in a
+    process group of its own (the `rerun` command starts the viewer binary as its child), which is stopped with
+    this process: SIGTERM, then SIGKILL after 10 s, so nothing of it outlives this process holding the ports."""
+    def stop(signum, frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    server = None
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        server = subprocess.Popen(cmd, process_group=0)
+        server.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if server is not None:
+            stop_group(server)
+
+
+def stop_group(process: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """SIGTERM to the process group that `process` leads, SIGKILL to what is left of it after `grace_s`."""
+    import psutil
+
+    try:
+        members = [psutil.Process(process.pid), *psutil.Process(process.pid).children(recursive=True)]
+    except psutil.NoSuchProcess:
+        members = []
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(process.pid, sig)
+        except ProcessLookupError:  # nothing left in the group
+            break
+        _, alive = psutil.wait_procs(members, timeout=grace_s)
+        if not alive:
+            break
+    process.wait()
 
 
 def main(argv=None) -> int:

@@ -1,16 +1,18 @@
-# The CPU results campaign: cartpole_swingup at 100k env steps, the pixel agents a 2-core machine can
-# afford (the paper preset at batch 128 as the batch-size ablation's cell; the official code's preset for
-# the other ablations), trained in the background by `make campaign` (python -m sweeps.operations.campaign).
-# Runs live in the campaign's store outside the checkout; finished runs are harvested into results/runs.
+# The CPU results campaign at 100k env steps: the paper's headline comparison (CCFDM, the official code's preset,
+# against CURL) on reacher_easy, where the paper claims its largest 100k gain, and on cartpole_swingup, with the
+# pixel agents a 2-core machine can afford there (the paper preset at batch 128 as the batch-size ablation's cell;
+# the official code's preset for the other ablations), trained in the background by `make campaign`
+# (python -m sweeps.operations.campaign). Runs live in the campaign's store outside the checkout; finished runs
+# are harvested into results/runs.
 defaults:
   - _common
   - _self_
 sweep:
   name: cpu_campaign
-  tasks: [cartpole_swingup]
+  tasks: [cartpole_swingup, reacher_easy]
   methods: [ccfdm_code, ccfdm+batch_size_128, curl, rad, sac_pixel,
             ccfdm_code+no_curiosity, ccfdm_code+no_fdm, ccfdm_code+similarity_dot]
-  seeds: [1, 2, 3]
+  seeds: [1, 2, 3, 4, 5]
   budget: 100000
 queue:                       # the queue of a tool, not a sweep: `make campaign` trains it, `make sweep` does not offer it
   tool: sweeps.operations.campaign
@@ -18,9 +20,19 @@ queue:                       # the queue of a tool, not a sweep: `make campaign`
   # (docs/campaign.md "Two runs at once"). A run's thread count is recorded and kept on resume.
   workers: 2
   threads: 1
-  # The queue's head, in this order (<method>/<seed>); the other cells follow seed by seed in methods' order.
-  # Runs committed in results/runs already are skipped.
-  order: [ccfdm_code/2, ccfdm+batch_size_128/1,                       # the seed-2 round; batch 128 under Algorithm 1
-          curl/2, ccfdm_code/3, curl/3,                               # CCFDM (official code) against CURL at 3 seeds
-          ccfdm_code+no_curiosity/1, ccfdm_code+no_fdm/1, ccfdm_code+similarity_dot/1,   # the ablations
-          rad/2, sac_pixel/2, ccfdm+batch_size_128/2, rad/3, sac_pixel/3, ccfdm+batch_size_128/3]
+  # The queue's head, in this order (<task>/<method>/<seed>); the other cells follow seed by seed in the order of
+  # tasks and methods. Runs committed in results/runs already are skipped.
+  order: [reacher_easy/ccfdm_code/1, reacher_easy/curl/1,      # the headline claim where the paper claims its
+          reacher_easy/ccfdm_code/2, reacher_easy/curl/2,      # largest 100k gain (811 vs 517), seed by seed
+          reacher_easy/ccfdm_code/3, reacher_easy/curl/3,
+          cartpole_swingup/ccfdm_code/4, cartpole_swingup/curl/4,   # cartpole's headline comparison at 4, 5 seeds
+          cartpole_swingup/ccfdm_code/5, cartpole_swingup/curl/5,
+          reacher_easy/ccfdm_code/4, reacher_easy/curl/4,      # reacher_easy at 4, 5 seeds if still undecided
+          reacher_easy/ccfdm_code/5, reacher_easy/curl/5,
+          cartpole_swingup/rad/2, cartpole_swingup/sac_pixel/3,     # the rest of cartpole's 3-seed round
+          cartpole_swingup/ccfdm+batch_size_128/2,
+          cartpole_swingup/rad/3, cartpole_swingup/ccfdm+batch_size_128/3,
+          cartpole_swingup/ccfdm_code+no_curiosity/2, cartpole_swingup/ccfdm_code+no_fdm/2,   # the ablations'
+          cartpole_swingup/ccfdm_code+similarity_dot/2,                                       # seeds 2 and 3
+          cartpole_swingup/ccfdm_code+no_curiosity/3, cartpole_swingup/ccfdm_code+no_fdm/3,
+          cartpole_swingup/ccfdm_code+similarity_dot/3]

@@ -20,8 +20,10 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.registry import agent_names
 from ccfdm.harness.presets import split_label
-from ccfdm.harness.records import config_fingerprint, run_dir_for
+from ccfdm.harness.provenance import config_fingerprint
+from ccfdm.harness.run_layout import run_dir_for
 from sweeps.common import (
     SWEEPS_DIR, ExistingRun, compose_run, is_locked, read_run, scan_runs, split_method,
 )
@@ -125,7 +127,7 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
     seeds = [int(x) for x in s.seeds]
     if any(x < 0 for x in seeds):
         raise ValueError(f"sweep.seeds: must be >= 0, got {list(seeds)}")
-    agents = config_lib.agent_names()
+    agents = agent_names()
     extra = [str(o) for o in s.overrides]
     for o in extra:
         key = o.lstrip("+~").split("=", 1)[0]

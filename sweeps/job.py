@@ -26,7 +26,8 @@ from sweeps.common import compose_run, read_run, run_lock
 def run_cell(plan_file: str, index: int) -> str:
 
     with open(plan_file) as f:
-        cells = json.load(f)["cells"]
+        plan = json.load(f)
+    cells = plan["cells"]
     cell, n = cells[index], len(cells)
     print(f"[sweep] {index + 1} of {n} started: {cell['method']} {cell['task']} seed {cell['seed']}: "
           f"{cell['run_dir']}", flush=True)
@@ -36,7 +37,7 @@ def run_cell(plan_file: str, index: int) -> str:
             ignore_time_limit_signal()
             return "locked"
         try:
-            record = run(compose_run(cell["overrides"]))
+            record = run(compose_run(with_wandb_group(cell["overrides"], plan["sweep"])))
             status = str(record.meta.get("status"))
         except (ValueError, RunFailed) as err:  # recorded in meta.json; the other jobs go on
             print(f"[sweep] {cell['run_dir']}: error: {err}", file=sys.stderr, flush=True)
@@ -45,6 +46,13 @@ def run_cell(plan_file: str, index: int) -> str:
     done = sum((read_run(Path(c["run_dir"])) or _NONE).status == "finished" for c in cells)
     print(f"[sweep] {index + 1} of {n} {status}: {cell['run_dir']} ({done} of {n} finished)", flush=True)
     return status
+
+
+def with_wandb_group(overrides: list[str], sweep: str) -> list[str]:
+    """The cell's overrides, with the sweep's name as its W&B group (for `logger.wandb`) unless they set one."""
+    if any(o.lstrip("+").startswith("logger.wandb_group=") for o in overrides):
+        return list(overrides)
+    return [*overrides, f"logger.wandb_group={sweep}"]
 
 
 def ignore_time_limit_signal() -> None:

@@ -37,8 +37,11 @@ import zlib
 from pathlib import Path
 
 from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.configs import compose
+from ccfdm.harness.registry import agent_names
 from ccfdm.harness.protocol import budget_label
-from ccfdm.harness.records import RunRecord, eval_returns
+from ccfdm.harness.record_csv import eval_returns
+from ccfdm.harness.records import RunRecord
 from ccfdm.harness.loop import RunFailed, RunPruned, run
 from sweeps.common import (compose_run, flock, lock_held, parse_budget, parse_list, parse_seeds,
                            run_lock)
@@ -106,6 +109,9 @@ def parse_args(argv=None):
     p.add_argument("--no-setup", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--create-only", action="store_true", help="create (or check) the study and stop")
     p.add_argument("--summary-only", action="store_true", help="write the summary and stop")
+    p.add_argument("--board", action="store_true",
+                   help="serve optuna-dashboard over the study of --study-dir on 127.0.0.1 (make tune-board)")
+    p.add_argument("--port", type=int, default=8080, help="--board: the dashboard's port (default 8080)")
     p.add_argument("--smoke", action="store_true", help=f"tiny runs ({SMOKE_BUDGET} env steps, small nets)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra ccfdm.train override")
     return p.parse_args(join_range_values(list(sys.argv[1:] if argv is None else argv)))
@@ -258,17 +264,16 @@ class Tuner:
     @staticmethod
     def check_agent(agent: str) -> None:
         """Only agents with a curiosity weight C and decay gamma (the CCFDM presets) can be tuned."""
-        tunable = [a for a in config_lib.agent_names()
-                   if all(PARAMS[k][0].split(".", 1)[1] in config_lib.compose([f"agent={a}"]).agent for k in PARAMS)]
+        if agent not in agent_names():
+            raise ValueError(f"--agent: unknown agent {agent!r}; valid agents: {', '.join(agent_names())}")
+        tunable = [a for a in agent_names()
+                   if all(PARAMS[k][0].split(".", 1)[1] in compose([f"agent={a}"]).agent for k in PARAMS)]
         if agent not in tunable:
             raise ValueError(f"--agent: {agent!r} has no curiosity weight C or decay gamma to tune; "
                              f"agents that have them: {', '.join(tunable)}")
 
     def check_config(self) -> None:
         """Compose and validate a run at both corners of the space: bad input stops here."""
-        if self.args.agent not in config_lib.agent_names():
-            raise ValueError(f"agent: unknown agent {self.args.agent!r}; "
-                             f"valid agents: {', '.join(config_lib.agent_names())}")
         for corner in (0, 1):
             params = {k: self.ranges[k][corner] for k in PARAMS}
             config_lib.validate(compose_run(self.run_overrides(params, self.seeds[0], Path("_"), 0)))
@@ -471,7 +476,7 @@ class Tuner:
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 ours: list = []  # this worker's trial (the study's last one may be another worker's)
                 study.optimize(self.objective, n_trials=1, catch=(RunFailed,),
-                               callbacks=[lambda _study, frozen: ours.append(frozen)])
+                               callbacks=[lambda _study, frozen, ours=ours: ours.append(frozen)])
             ran += 1
             for t in ours:
                 print(f"[tune] trial {t.number}: {t.state.name} value={t.value} params={t.params}", flush=True)
@@ -570,8 +575,55 @@ def write_summary(study, study_dir: Path) -> dict:
     return summary
 
 
+DASHBOARD_INSTALL = "pip install -e '.[dashboard]'"
+
+
+def board_storage(args):
+    """The storage of the study in --study-dir as its study.json records it (--storage wins: a PostgreSQL URL is
+    recorded without its password); ValueError naming the field when there is none to open."""
+    if not args.study_dir:
+        raise ValueError("study_dir: --board serves the study of a study dir: pass --study-dir (STUDY_DIR=...)")
+    study_dir = Path(args.study_dir)
+    marker = study_dir / "study.json"
+    if not marker.is_file():
+        raise ValueError(f"study_dir: {study_dir} holds no study (no study.json): run `make tune STUDY_DIR=...` first")
+    recorded = json.loads(marker.read_text())
+    spec = args.storage or recorded.get("storage")
+    if spec == shown_storage(None):
+        spec = None  # the study dir's own journal.log
+    elif spec and "://" in spec and "***" in spec:
+        raise ValueError(f"storage: {spec} is recorded without its password: pass the URL, STORAGE=postgresql://...")
+    if spec is None and not (study_dir / "journal.log").is_file():
+        raise ValueError(f"storage: {study_dir / 'journal.log'} does not exist")
+    return recorded.get("study"), open_storage(spec, study_dir)
+
+
+def serve_board(args) -> int:
+    """optuna-dashboard over the study's own storage, on 127.0.0.1 until Ctrl-C."""
+    if importlib.util.find_spec("optuna_dashboard") is None:
+        print(f"error: optuna-dashboard is not installed; install the project's dashboard extra: {DASHBOARD_INSTALL}",
+              file=sys.stderr)
+        return 2
+    try:
+        name, storage = board_storage(args)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    from optuna_dashboard import run_server
+
+    print(f"[tune] optuna-dashboard of study {name!r} at http://127.0.0.1:{args.port}/dashboard/ (Ctrl-C stops it; "
+          f"from another machine: ssh -L {args.port}:localhost:{args.port})", flush=True)
+    try:
+        run_server(storage, host="127.0.0.1", port=args.port)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.board:
+        return serve_board(args)
     try:
         tuner = Tuner(args)
         study = tuner.create_study() if not args.no_setup else None

@@ -33,3 +33,40 @@ from tests.tiny_configs import make_tiny_cfg  # noqa: E402
 @pytest.fixture
 def tiny_cfg():
     return make_tiny_cfg
+
+
+def _random_batch(batch_size, obs_shape, action_dim=1, seed=0, pixels=True, *, generator=None,
+                  action_range=(-1.0, 1.0), reward_high=1.0):
+    """A replay Batch of random transitions: obs and next_obs uint8 pixels in 0..255 (pixels=False: float32
+    state features, standard normal), actions uniform in action_range, rewards uniform in [0, reward_high),
+    discount 1.
+
+    Drawn from one torch.Generator (seeded with `seed`, or `generator` to draw several batches from one stream)
+    in the order obs, action, reward, next_obs: the tests that pin numbers rely on these exact draws."""
+    import torch
+
+    from ccfdm.harness.replay import Batch
+
+    g = torch.Generator().manual_seed(seed) if generator is None else generator
+    shape = (batch_size, *obs_shape)
+
+    def obs():
+        if pixels:
+            return torch.randint(0, 256, shape, dtype=torch.uint8, generator=g)
+        return torch.randn(shape, generator=g)
+
+    first = obs()
+    action = torch.rand(batch_size, action_dim, generator=g)
+    low, high = action_range
+    if (low, high) != (0.0, 1.0):
+        action = action * (high - low) + low
+    reward = torch.rand(batch_size, 1, generator=g)
+    if reward_high != 1.0:
+        reward = reward * reward_high
+    return Batch(obs=first, action=action, reward=reward, discount=torch.ones(batch_size, 1), next_obs=obs())
+
+
+@pytest.fixture
+def random_batch():
+    """random_batch(batch_size, obs_shape, action_dim=1, seed=0, pixels=True, ...) -> a random replay Batch."""
+    return _random_batch

@@ -46,8 +46,13 @@ train:
   rerun_eval_hook: ccfdm.view.record_training_eval   # what rerun_eval calls after each evaluation (located by name)
   tensorboard: true          # TensorBoard scalars and hparams in <run_dir>/tensorboard/ (needs the tensorboard extra)
 
+logger:                      # views of the CSV records beside TensorBoard (bookkeeping keys: no part of the fingerprint)
+  wandb: false               # W&B: the same scalars live, the config as W&B config (the wandb extra); WANDB_MODE, default offline
+  wandb_project: ccfdm
+  wandb_group: null          # null: the study's name for a tune trial, else <task>/<method>/<budget>; a sweep sets its name
+
 hydra:
-  help:                      # the agents of the registry (ccfdm.harness.cfg.agent_names), not the core file they include
+  help:                      # the agents of the registry (ccfdm.harness.registry.agent_names), not the core file they include
     template: |-
       python -m ccfdm.train agent=<agent> task=<task> seed=<n> env_steps=<budget> run_dir=<path> [key=value ...]
 

@@ -16,7 +16,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from ccfdm.harness.records import EVAL_NAME, TRAIN_NAME, read_rows
+from ccfdm.harness.record_csv import read_rows
+from ccfdm.harness.run_layout import EVAL_NAME, TRAIN_NAME
 
 BOARD_DIR = "tensorboard"  # <run_dir>/tensorboard/: the events of one run
 METRIC_TAG = "eval/mean_return"  # the HParams view's metric: its last value is the final evaluation
@@ -66,6 +67,17 @@ def _number(text) -> float | None:
         return None
 
 
+def train_scalars(row: dict) -> dict[str, float]:
+    """A train.csv row as the scalars every view shows (TensorBoard, W&B): tag -> value, the counters left out."""
+    return {train_tag(name): x for name, value in row.items()
+            if name not in NOT_SCALARS and (x := _number(value)) is not None}
+
+
+def eval_scalars(row: dict) -> dict[str, float]:
+    """An eval.csv row as the scalars every view shows: eval/mean_return, eval/std_return."""
+    return {f"eval/{name}": x for name in EVAL_SCALARS if (x := _number(row.get(name))) is not None}
+
+
 class Board:
     """The events writer of one run; every method is a no-op when TensorBoard is off or not installed."""
 
@@ -91,20 +103,15 @@ class Board:
         if self.writer is None:
             return
         step = int(float(row["env_step"]))
-        for name, value in row.items():
-            x = _number(value)
-            if name in NOT_SCALARS or x is None:
-                continue
-            self.writer.add_scalar(train_tag(name), x, step)
+        for tag, x in train_scalars(row).items():
+            self.writer.add_scalar(tag, x, step)
 
     def eval_row(self, row: dict) -> None:
         if self.writer is None:
             return
         step = int(float(row["env_step"]))
-        for name in EVAL_SCALARS:
-            x = _number(row.get(name))
-            if x is not None:
-                self.writer.add_scalar(f"eval/{name}", x, step)
+        for tag, x in eval_scalars(row).items():
+            self.writer.add_scalar(tag, x, step)
 
     def hparams(self) -> None:
         """The config as the HParams plugin's session, in this run's own events (not a sub-run)."""

@@ -1,5 +1,5 @@
-"""Config helpers: validation before any compute, agent construction (the resolvers and `compose`:
-`ccfdm.harness.configs`).
+"""Config helpers: validation before any compute, agent construction (the resolvers and `compose` are
+`ccfdm.harness.configs`, the list of agents `ccfdm.harness.registry`).
 
 Every invalid value raises ValueError naming its field, before an environment or network is built.
 """
@@ -15,9 +15,9 @@ from omegaconf import DictConfig
 
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.agent_config import typed_agent_config
-from ccfdm.harness.configs import CONFIG_DIR, compose, method_label, register_resolvers  # noqa: F401 (cfg.compose)
 from ccfdm.harness.envs import configure_gl, split_task
-from ccfdm.harness.registry import agent_names  # noqa: F401  (cfg.agent_names: the registry)
+from ccfdm.harness.registry import agent_names
+from ccfdm.harness.wandb_sink import validate as validate_wandb
 
 
 class ConfigError(ValueError):
@@ -90,6 +90,7 @@ def validate(cfg: DictConfig) -> None:
     if e.shadow_size is not None:
         _positive_int(e.shadow_size, "env.shadow_size")
     compute_lib.validate(cfg.compute)
+    validate_wandb(cfg)
     check_device(cfg.device, "device")
     if t.replay_device != "auto":
         check_device(t.replay_device, "train.replay_device")

@@ -9,11 +9,13 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.registry import agent_names
 from ccfdm.harness import faults
 from ccfdm.harness.nets import ConvCompute
-from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME, RunRecord, atomic_write,
-                                   config_fingerprint, run_threads)
+from ccfdm.harness.disk import atomic_write
+from ccfdm.harness.provenance import config_fingerprint, run_threads
+from ccfdm.harness.records import RunRecord
+from ccfdm.harness.run_layout import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME
 
 
 def save_checkpoint(record: RunRecord, state: dict) -> None:
@@ -91,7 +93,7 @@ def load_run(run_dir: Path, checkpoint: Path | None):
         raise RunLoadError(f"no checkpoint at {ckpt}: the run has not saved one yet "
                            "(train it, or pass --checkpoint PATH)")
     cfg = OmegaConf.load(config_path)
-    if cfg.get("agent", {}).get("name") not in config_lib.agent_names():
+    if cfg.get("agent", {}).get("name") not in agent_names():
         raise RunLoadError(f"{config_path}: unknown agent {cfg.get('agent', {}).get('name')!r}")
     try:
         state = read_torch_file(ckpt, map_location="cpu")
@@ -99,7 +101,7 @@ def load_run(run_dir: Path, checkpoint: Path | None):
         counters = state.get("counters") or {"env_step": state["env_step"]}  # final_agent.pt: networks only
     except Exception as exc:
         raise RunLoadError(f"checkpoint {ckpt} is unreadable or not a ccfdm.train checkpoint "
-                           f"({type(exc).__name__}: {exc})")
+                           f"({type(exc).__name__}: {exc})") from exc
     if agent_state.get("name") != cfg.agent.name:
         raise RunLoadError(f"checkpoint {ckpt} is of agent {agent_state.get('name')!r}, but {config_path} says "
                            f"{cfg.agent.name!r}: pass the checkpoint of this run (--checkpoint) "

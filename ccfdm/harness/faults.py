@@ -4,8 +4,11 @@ an exact moment (`make soak` and the tests use them; databases test crash recove
     CCFDM_FAILPOINT=<name>@<n>    the n-th time (1-based) the run passes <name>
 
     checkpoint.write     the checkpoint's bytes are written but not yet renamed in: the process kills itself (SIGKILL)
-    evaluation.episode   an evaluation episode has ended, its row not yet written: the process kills itself (SIGKILL)
-    critic_loss          the critic loss of that update becomes NaN (the run must fail, naming it)
+    evaluation.row       an evaluation has played its episodes, its row not yet written: the process kills itself
+    replay.reward        that sampled batch's rewards come back NaN, as from a corrupted replay: the critic loss of
+                         that update is NaN, and the run must fail, naming it
+
+They sit at the I/O boundaries (a file written, a row written, a batch read), never inside a loss or a policy.
 
 Unset, as in every real run, `hit` is one dictionary lookup. Standard library only.
 """
@@ -16,7 +19,8 @@ import os
 import signal
 
 FAILPOINT_ENV = "CCFDM_FAILPOINT"
-FAILPOINTS = ("checkpoint.write", "evaluation.episode", "critic_loss")
+FAILPOINTS = ("checkpoint.write", "evaluation.row", "replay.reward")
+KILL_POINTS = ("checkpoint.write", "evaluation.row")  # the others return True and let the caller fail
 _hits: dict[str, int] = {}
 
 
@@ -41,6 +45,6 @@ def hit(name: str) -> bool:
     _hits[name] = _hits.get(name, 0) + 1
     if _hits[name] != _ARMED[1]:
         return False
-    if name != "critic_loss":
+    if name in KILL_POINTS:
         os.kill(os.getpid(), signal.SIGKILL)
     return True

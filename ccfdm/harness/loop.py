@@ -25,14 +25,19 @@ from tqdm import tqdm
 
 from ccfdm.harness import board as board_lib
 from ccfdm.harness import cfg as config_lib
+from ccfdm.harness.configs import method_label
 from ccfdm.harness import compute as compute_lib
+from ccfdm.harness import faults
 from ccfdm.harness import interrupts
+from ccfdm.harness import wandb_sink
 from ccfdm.harness.cfg import ConfigError
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
-from ccfdm.harness.records import (DISK_FULL_ERRNOS, RunRecord, atomic_write_text, check_record_digests,
-                                   config_fingerprint, now_iso, record_digests, run_threads)
+from ccfdm.harness.disk import DISK_FULL_ERRNOS, atomic_write_text
+from ccfdm.harness.provenance import config_fingerprint, now_iso, run_threads
+from ccfdm.harness.records import RunRecord
+from ccfdm.harness.run_meta import check_record_digests, record_digests
 from ccfdm.harness.replay import FrameReplay
 from ccfdm.harness.runtime import (base_meta, global_rng_state, resolve_device, retain_freed_memory, seed_everything,
                                    set_global_rng_state)
@@ -72,7 +77,7 @@ class RunPruned(Exception):
 class MetricWindow:
     """Each update's metrics summed on the device since the last train.csv row, read as means once per row
     (one host sync per row, none per update). A metric some updates skip (the actor's, every
-    actor_update_freq updates) is averaged over the updates that produced it."""
+    agent.actor_update_every updates) is averaged over the updates that produced it."""
 
     def __init__(self):
         self.sums: dict[str, torch.Tensor] = {}
@@ -210,6 +215,7 @@ class Trainer:
             "episode_returns": ";".join(f"{r:.4f}" for r in returns),
             "wall_time_s": f"{self.wall_time():.1f}",
         }
+        faults.hit("evaluation.row")  # make soak kills here: the evaluation played, its row not yet written
         self.record.eval.write(row)
         self.board.eval_row(row)
         if self.on_eval is not None:
@@ -250,7 +256,11 @@ class Trainer:
         state = load_checkpoint(self.record, map_location=self.device)
         if state.get("fingerprint") != self.fingerprint:
             raise ValueError(f"checkpoint: {self.record.checkpoint_path} belongs to another config")
-        check_record_digests(self.record.dir, state.get("records"), state["counters"]["env_step"])
+        if "records" not in state or "metric_window" not in state:
+            raise ValueError(f"checkpoint: {self.record.checkpoint_path} was written by an earlier suite, without the "
+                             "record digests or the metric window that an exact resume needs; move the run dir "
+                             "aside to train it again")
+        check_record_digests(self.record.dir, state["records"], state["counters"]["env_step"])
         self.agent.load_state_dict(state["agent"])
         self.replay.load_snapshots(self.record.replay_dir, state["replay"])
         c = state["counters"]
@@ -258,17 +268,12 @@ class Trainer:
         self.last_eval, self.last_train_return = c["last_eval"], c["last_train_return"]
         self.wall_offset = c["wall_time"]
         set_global_rng_state(state["rng"])
-        if "metric_window" in state:  # checkpoints written before it held the window resume with an empty one
-            self.metrics.load_state_dict(state["metric_window"], self.device)
+        self.metrics.load_state_dict(state["metric_window"], self.device)
         self.action_rng.bit_generator.state = state["action_rng"]
         for env, s in zip((self.env, self.eval_env), state["env_rng"]):
             env.set_rng_state(s)
-        records = state.get("records")  # rows written after the checkpoint are recomputed
-        for log in (self.record.eval, self.record.train):
-            if records:
-                log.truncate_to(records[log.path.name]["bytes"])
-            else:  # a checkpoint from before the digests
-                log.truncate_after(self.env_step)
+        for log in (self.record.eval, self.record.train):  # rows written after the checkpoint are recomputed
+            log.truncate_to(state["records"][log.path.name]["bytes"])
         self.last_checkpoint_step = self.env_step
         return True
 
@@ -309,7 +314,7 @@ class Trainer:
             atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
             self.record.write_meta(
                 task=cfg.task, agent=cfg.agent.name,
-                method=config_lib.method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
+                method=method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
                 ablation=cfg.ablation, seed=cfg.seed, env_steps=cfg.env_steps, action_repeat=cfg.action_repeat,
                 batch_size=cfg.agent.batch_size, config_fingerprint=self.fingerprint,
                 status="running", start_time=now_iso(), end_time=None, failure=None,
@@ -332,6 +337,7 @@ class Trainer:
         # TensorBoard events: rebuilt from the CSVs as the checkpoint left them, then written live
         self.board = board_lib.rebuild(self.record.dir, self.resolved, enabled=bool(tc.get("tensorboard", True)),
                                        say=lambda note: print(note, file=sys.stderr))
+        self.board = wandb_sink.beside(self.board, self.record.dir, self.resolved)  # W&B fed the same rows
         self.t_start = time.time()
         if not resumed:
             if tc.eval_at_start:

@@ -9,7 +9,6 @@ from __future__ import annotations
 from typing import Callable
 
 from ccfdm.harness.interrupts import check as check_interrupts
-from ccfdm.harness.faults import hit as failpoint
 
 # Action repeat per task (PlaNet / CURL / CCFDM protocol). Scores count env (physics) steps,
 # i.e. agent steps x action repeat.
@@ -62,5 +61,4 @@ def evaluate_policy(agent, env, episodes: int, before_episode: Callable[[int], N
             obs, reward, done, _ = env.step(agent.act(obs, eval_mode=True))
             total += reward
         returns.append(total)
-        failpoint("evaluation.episode")  # make soak kills here, before the row is written (ccfdm.harness.faults)
     return returns

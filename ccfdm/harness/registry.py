@@ -1,7 +1,7 @@
 """The agents of the suite: one file each in ccfdm/config/agent/ (plus the class its `_target_` names).
 
 The one list of agents: the paper grid, the analysis' default columns, the bench and `--help` read it
-here, so adding an agent is one config file and one class, and nothing else. Standard library only.
+here (what else adding an agent takes: the README's "Where to change what"). Standard library only.
 """
 
 from __future__ import annotations

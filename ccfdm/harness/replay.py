@@ -26,7 +26,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ccfdm.harness.records import atomic_write
+from ccfdm.harness import faults
+from ccfdm.harness.disk import atomic_write
 
 _CHUNK = re.compile(r"chunk_(\d{12})_(\d{12})\.npz$")
 
@@ -143,6 +144,8 @@ class FrameReplay:
         )
         if device is not None and torch.device(device) != self.device:
             batch = Batch(*(t.to(device, non_blocking=True) for t in batch))
+        if faults.hit("replay.reward"):  # a test-only setting (ccfdm.harness.faults): a corrupted replay's rewards
+            batch = batch._replace(reward=batch.reward * float("nan"))
         return batch
 
     # ---- memory --------------------------------------------------------------------------------
@@ -165,7 +168,7 @@ class FrameReplay:
         }
 
     def save_new(self, directory: str | os.PathLike) -> Path | None:
-        """Write the slots added since the last snapshot as one chunk (atomic); prune dead chunks."""
+        """Write the slots added since the last snapshot as one chunk (atomic); `prune_snapshots` deletes dead ones."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         start = max(self.saved_upto, self.total - self.capacity)
@@ -184,7 +187,7 @@ class FrameReplay:
 
     def prune_snapshots(self, directory: str | os.PathLike, upto: int) -> None:
         """Delete chunks entirely older than the ring at `upto` (they can never be read again)."""
-        for path, start, end in _chunks(directory):
+        for path, _start, end in _chunks(directory):
             if end <= upto - self.capacity:
                 path.unlink()
 

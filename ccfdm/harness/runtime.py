@@ -14,7 +14,7 @@ from importlib.metadata import PackageNotFoundError, version
 import numpy as np
 import torch
 
-from ccfdm.harness.records import git_state, portable_argv
+from ccfdm.harness.provenance import git_state, portable_argv
 
 
 def resolve_device(name: str) -> torch.device:

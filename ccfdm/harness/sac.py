@@ -36,8 +36,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ccfdm.harness import faults
-from ccfdm.harness.agent_config import SCHEDULES, SACConfig  # noqa: F401 (sac.SCHEDULES: the schedules above)
+from ccfdm.harness.agent_config import SACConfig
 from ccfdm.harness.augment import AUGMENTATIONS, center_crop
 from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, gaussian_entropy, make_encoder,
                                 soft_update, weight_init)
@@ -221,8 +220,6 @@ class SACAgent:
         for conv in convs:
             q1, q2 = self.critic.q_from_conv(conv, ctx.batch.action)
             loss = loss + F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        if faults.hit("critic_loss"):  # a test-only setting (ccfdm.harness.faults): the run must fail, naming it
-            loss = loss * float("nan")
         ctx.metrics.update(critic_loss=loss.detach(), q1=q1.detach().mean())
         return loss
 

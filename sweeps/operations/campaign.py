@@ -2,12 +2,13 @@
 store outside the checkout, and harvested into `results/runs` when they finish.
 
     python -m sweeps.operations.campaign start    [--store DIR] [--sweep cpu_campaign]   (make campaign)
-                                                  [--only rad/2] [--workers 1] [--threads 2]
+                                                  [--only cartpole_swingup/rad/2] [--workers 1] [--threads 2]
     python -m sweeps.operations.campaign status   [--store DIR]                          (make campaign-status)
+    python -m sweeps.operations.campaign stop     [--store DIR] [--timeout S]            (make campaign-stop)
     python -m sweeps.operations.campaign harvest  [--store DIR]                          (make campaign-harvest)
 
 The queue is a sweep spec (`sweeps/cpu_campaign.yaml`): its `queue.order` first, then the other cells seed by
-seed in the order of its methods; `queue.workers` runs train at once, each new one at `queue.threads`
+seed in the order of its tasks and methods; `queue.workers` runs train at once, each new one at `queue.threads`
 CPU threads (two one-thread runs finish more env steps per hour on 2 cores than one two-thread run). A start
 may set its own plan instead: only some runs of the queue (`--only`; the worker stops after them), `--workers`,
 `--threads` for the runs it starts; e.g. one run alone at two threads, which finishes sooner, in a sitting.
@@ -40,15 +41,17 @@ from omegaconf import OmegaConf
 from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.loop import RunOutOfSpace
-from ccfdm.harness.records import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
-                                   STOP_NAME, TRAIN_NAME, RunRecord, eval_returns, read_meta, read_rows, run_threads,
-                                   training_platforms)
+from ccfdm.harness.provenance import run_threads, training_platforms
+from ccfdm.harness.record_csv import eval_returns, read_rows
+from ccfdm.harness.records import RunRecord
+from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
+                                      STOP_NAME, TRAIN_NAME)
+from ccfdm.harness.run_meta import read_meta
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config
 from sweeps.operations.landing import RESULTS_RUNS, land, portable_records, same_run
 
-ROOT = PROJECT_ROOT  # the checkout
 RESULTS = RESULTS_RUNS
 
 
@@ -60,25 +63,30 @@ def default_store() -> Path:
 
 
 def queue(store: Path, sweep: str, selection: dict):
-    """The campaign's cells in training order: first the spec's `queue.order` ("<method>/<seed>" entries, the
-    runs that answer the most), then the others seed by seed in the order of its methods.
-    `selection`: overrides (extra ccfdm.train overrides), methods, seeds, budget (None: the spec's)."""
+    """The campaign's cells in training order: first the spec's `queue.order` ("<task>/<method>/<seed>" entries,
+    the runs that answer the most), then the others seed by seed in the order of its tasks and methods.
+    `selection`: overrides (extra ccfdm.train overrides), tasks, methods, seeds, budget (None: the spec's)."""
     spec = load_spec(sweep, runs_root=str(store / "runs"), extra_overrides=selection.get("overrides"),
-                     methods=selection.get("methods"), seeds=selection.get("seeds"), budget=selection.get("budget"))
+                     tasks=selection.get("tasks"), methods=selection.get("methods"), seeds=selection.get("seeds"),
+                     budget=selection.get("budget"))
+    tasks = [str(t) for t in spec.sweep.tasks]
     methods = [str(m) for m in spec.sweep.methods]
     cells = expand(spec)
     head = [str(entry) for entry in (spec.get("queue") or {}).get("order") or []]
-    spec_methods = [str(m) for m in load_sweep_config(sweep).sweep.methods]  # before a --methods selection
+    grid = load_sweep_config(sweep).sweep  # before a --tasks or --methods selection
     for entry in head:
-        method, _, seed = entry.rpartition("/")
-        if method not in spec_methods or not seed.isdigit():
-            raise ValueError(f"queue.order: {entry!r} is not <method>/<seed> of a method in sweep.methods")
+        parts = entry.split("/")
+        task, method, seed = parts if len(parts) == 3 else ("", "", "")
+        if task not in [str(t) for t in grid.tasks] or method not in [str(m) for m in grid.methods] \
+                or not seed.isdigit():
+            raise ValueError(f"queue.order: {entry!r} is not <task>/<method>/<seed> of a task in sweep.tasks and "
+                             f"a method in sweep.methods")
 
     def rank(c: Cell):
         entry = entry_of(c)
         if entry in head:
-            return (0, head.index(entry), 0)
-        return (1, c.seed, methods.index(c.method) if c.method in methods else len(methods))
+            return (0, head.index(entry), 0, 0)
+        return (1, c.seed, tasks.index(c.task), methods.index(c.method) if c.method in methods else len(methods))
     return sorted(cells, key=rank)
 
 
@@ -98,24 +106,25 @@ def settings(sweep: str, workers=None, threads=None) -> dict:
 
 
 def entry_of(cell: Cell) -> str:
-    """A run's name in `queue.order` and in a start's --only: <method>/<seed>."""
-    return f"{cell.method}/{cell.seed}"
+    """A run's name in `queue.order` and in a start's --only: <task>/<method>/<seed>."""
+    return f"{cell.task}/{cell.method}/{cell.seed}"
 
 
 def only_these(cells: list[Cell], only: list[str] | None) -> list[Cell]:
-    """The cells a start's --only names (<method>/<seed> entries), in the queue's order; all of them for None."""
+    """The cells a start's --only names (<task>/<method>/<seed> entries), in the queue's order; all of them for None."""
     if only is None:
         return cells
     known = {entry_of(c) for c in cells}
     for entry in only:
         if entry not in known:
             example = f" (e.g. {entry_of(cells[0])!r})" if cells else ""
-            raise ValueError(f"--only: {entry!r} is not <method>/<seed> of a run in this campaign's queue{example}")
+            raise ValueError(f"--only: {entry!r} is not <task>/<method>/<seed> of a run in this campaign's "
+                             f"queue{example}")
     return [c for c in cells if entry_of(c) in only]
 
 
 def plan_text(plan: dict) -> str:
-    """A worker's plan in words, e.g. '2 at once, new runs at 1 thread' or '..., only rad/2'."""
+    """A worker's plan in words, e.g. '2 at once, new runs at 1 thread' or '..., only cartpole_swingup/rad/2'."""
     shown = f"{plan['workers']} at once, new runs at {plan['threads']} thread{'s' if plan['threads'] != 1 else ''}"
     return shown + (f", only {', '.join(plan['only'])}" if plan.get("only") else "")
 
@@ -171,7 +180,7 @@ def stop(store: Path, timeout: float) -> int:
 # ---- start / worker --------------------------------------------------------------------------------
 def start(store: Path, sweep: str, selection: dict, workers=None, threads=None, only: list[str] | None = None) -> int:
     """Leave a worker training the queue in the background. `workers`, `threads` (None: the spec's) and `only`
-    (<method>/<seed> entries; None: every run) are this start's plan; the next start sets its own."""
+    (<task>/<method>/<seed> entries; None: every run) are this start's plan; the next start sets its own."""
     cells = queue(store, sweep, selection)  # validates every run's config before anything starts
     plan = {**settings(sweep, workers, threads), "only": only}
     chosen = only_these(cells, only)
@@ -181,7 +190,8 @@ def start(store: Path, sweep: str, selection: dict, workers=None, threads=None, 
         print(f"campaign: no run store at {store} (a new machine or a first start): starting the queue from the top "
               f"(runs committed in results/runs already are not trained again)")
     old = json.loads(known.read_text()) if known.exists() else {}
-    if old and (old.get("sweep") != sweep or old.get("selection") != selection):
+    unselected = {"tasks": None}  # a store recorded before a field was selectable selected all of it
+    if old and (old.get("sweep") != sweep or {**unselected, **old.get("selection", {})} != selection):
         print(f"error: --store: {store} belongs to campaign {old.get('sweep')!r} with {old.get('selection')}; "
               f"use another store", file=sys.stderr)
         return 2
@@ -204,7 +214,7 @@ def start(store: Path, sweep: str, selection: dict, workers=None, threads=None, 
     log_file = open(store / "campaign.log", "ab")
     proc = subprocess.Popen(
         [sys.executable, "-m", "sweeps.operations.campaign", "worker", "--store", str(store)],
-        cwd=ROOT, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+        cwd=PROJECT_ROOT, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
         preexec_fn=lowest_priority)
     print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
           f"({len(cells)} runs in the queue; {plan_text(plan)}); log {store / 'campaign.log'}")
@@ -335,7 +345,7 @@ def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -
         thread_override = [f"compute.threads={threads}"] if run is None and threads != "auto" else []
         log(f"{cell.method} {cell.task} seed {cell.seed}: {'resuming' if run else 'starting'} {cell.run_dir}")
         child = subprocess.Popen([sys.executable, "-m", "ccfdm.train", *cell.overrides, *thread_override,
-                                  "train.progress=false"], cwd=ROOT)
+                                  "train.progress=false"], cwd=PROJECT_ROOT)
         children.add(child)
         rc = child.wait()
         children.discard(child)
@@ -363,7 +373,7 @@ def generalize(run_dir: Path) -> None:
     if (run_dir / GENERALIZATION_CSV).exists() or config is None or config.agent.obs_type != "pixels":
         return
     log(f"{run_dir}: generalization evaluation")
-    rc = subprocess.run([sys.executable, "-m", "ccfdm.generalize", str(run_dir)], cwd=ROOT).returncode
+    rc = subprocess.run([sys.executable, "-m", "ccfdm.generalize", str(run_dir)], cwd=PROJECT_ROOT).returncode
     log(f"{run_dir}: generalization exit {rc}")
 
 
@@ -410,7 +420,8 @@ def status(store: Path, results: Path = RESULTS) -> int:
             last_eval = "-" if row["last_eval"] is None else f"{row['last_eval']:.1f}"
             eta = "-" if row["status"] == "finished" or not row["speed"] > 0 else _fmt(row["remaining"] / row["speed"])
             shown_speed = f"{row['speed']:.1f}" if row["speed"] > 0 else "-"  # the warm-up logs no training row
-            print(f"{row['name']:<52} {row['status']:<11} {row['env_step']:>9} {last_eval:>10} {shown_speed:>9} {eta:>8}")
+            print(f"{row['name']:<52} {row['status']:<11} {row['env_step']:>9} {last_eval:>10} {shown_speed:>9} "
+                  f"{eta:>8}")
     return 0
 
 
@@ -462,7 +473,8 @@ def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
         return None
     state = json.loads(known.read_text())
     lines = ["# The CPU campaign, as its run records show it", "",
-             f"Written by `make campaign-harvest` (`python -m sweeps.operations.campaign harvest`) from the store of campaign "
+             "Written by `make campaign-harvest` (`python -m sweeps.operations.campaign harvest`) from the store of "
+             "campaign "
              f"`{state['sweep']}` (`sweeps/{state['sweep']}.yaml`); `make campaign-status` shows the live state. "
              "Finished runs' records are in `results/runs`; the order and the thread counts: `docs/campaign.md`.",
              "", "| run | status | env step | last eval | wall time | threads | CPU platform | "
@@ -565,12 +577,13 @@ def main(argv=None) -> int:
     p.add_argument("--store", type=Path, default=None, help="run store (default: $CCFDM_CAMPAIGN_STORE or "
                    "~/.cache/ccfdm/campaign)")
     p.add_argument("--sweep", default="cpu_campaign", help="the sweep spec of the queue (sweeps/<name>.yaml)")
+    p.add_argument("--tasks", default=None, help="a subset of the spec's tasks, comma-separated")
     p.add_argument("--methods", default=None, help="a subset of the spec's methods, comma-separated")
     p.add_argument("--seeds", default=None, help="seeds instead of the spec's, e.g. 1-3 or 1,4")
     p.add_argument("--budget", default=None, help="env steps instead of the spec's, e.g. 100k")
     p.add_argument("--override", action="append", default=[], help="extra ccfdm.train override for every run")
     p.add_argument("--only", default=None, help="start: train only these runs of the queue, comma-separated "
-                   "<method>/<seed> (e.g. rad/2), then stop")
+                   "<task>/<method>/<seed> (e.g. cartpole_swingup/rad/2), then stop")
     p.add_argument("--workers", default=None, help="start: runs at once instead of the spec's queue.workers")
     p.add_argument("--threads", default=None, help="start: CPU threads of each new run (auto or N) instead of "
                    "the spec's queue.threads; a resumed run keeps its own")
@@ -578,7 +591,8 @@ def main(argv=None) -> int:
     store = (args.store or default_store()).resolve()
     try:
         if args.command == "start":
-            selection = {"overrides": args.override, "methods": parse_list(args.methods, "--methods"),
+            selection = {"overrides": args.override, "tasks": parse_list(args.tasks, "--tasks"),
+                         "methods": parse_list(args.methods, "--methods"),
                          "seeds": parse_seeds(args.seeds, "--seeds"),
                          "budget": parse_budget(args.budget, "--budget") if args.budget else None}
             return start(store, args.sweep, selection, workers=as_count(args.workers),

@@ -30,10 +30,9 @@ import sys
 import zipfile
 from pathlib import Path
 
-from ccfdm.harness.records import PROJECT_ROOT
+from ccfdm.harness.run_layout import PROJECT_ROOT
 from sweeps.operations.wheels import PROJECT_PACKAGES, build_project_wheel, pip, platform_tags
 
-ROOT = PROJECT_ROOT  # the checkout
 TARGET_PYTHON = "3.12"
 MAX_BUNDLE_BYTES = 40 * 2**20
 # What the GPU image already has (the lent machines' 'cuda' image: Python 3.12, torch 2.11 and the scientific
@@ -55,10 +54,12 @@ UNNEEDED_REQUIREMENTS = {
 # Imports of the project that a window never makes (imported inside the commands that need them).
 NOT_IN_WINDOW = {
     "optuna": "sweeps.tune (make tune)",
+    "optuna-dashboard": "sweeps.tune --board (make tune-board)",
     "psutil": "sweeps.operations.campaign status (make campaign-status)",
     "sqlalchemy": "sweeps.tune (make tune with an RDB storage; Optuna's own dependency)",
     "rerun-sdk": "ccfdm.view (make view, train.rerun_eval)",
     "tensorboard": "ccfdm.harness.board (optional: a window's runs write no events; make board-events adds them)",
+    "wandb": "ccfdm.harness.wandb_sink (optional, logger.wandb=true: a window's runs log to W&B only when asked)",
     "hydra-joblib-launcher": "make sweep with hydra/launcher=joblib",
     "hydra-submitit-launcher": "make sweep with hydra/launcher=slurm",
 }
@@ -86,7 +87,7 @@ def canonical(name: str) -> str:
 def pinned_versions() -> dict[str, str]:
     """constraints.txt as {canonical name: version}."""
     pins = {}
-    for line in (ROOT / "constraints.txt").read_text().splitlines():
+    for line in (PROJECT_ROOT / "constraints.txt").read_text().splitlines():
         if "==" in line and not line.startswith("#"):
             name, _, ver = line.strip().partition("==")
             pins[canonical(name)] = ver
@@ -205,8 +206,8 @@ def project_imports() -> dict[str, set[str]]:
     stdlib = set(sys.stdlib_module_names)
     found: dict[str, set[str]] = {}
     for pkg in PROJECT_PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        for path in sorted((PROJECT_ROOT / pkg).rglob("*.py")):
+            module = ".".join(path.relative_to(PROJECT_ROOT).with_suffix("").parts)
             for node in ast.walk(ast.parse(path.read_text(), str(path))):
                 if isinstance(node, ast.Import):
                     names = [a.name for a in node.names]
@@ -406,7 +407,7 @@ def bundle_size(out: Path) -> int:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, default=ROOT / "device-bundle", help="the bundle folder (replaced)")
+    p.add_argument("--out", type=Path, default=PROJECT_ROOT / "device-bundle", help="the bundle folder (replaced)")
     p.add_argument("--verify", type=Path, default=None, metavar="MANIFEST",
                    help="instead of building: check an installed bundle (imports, every kept task renders); JSON out")
     p.add_argument("--max-mib", type=float, default=MAX_BUNDLE_BYTES / 2**20,

@@ -44,16 +44,16 @@ import torch
 
 from ccfdm.harness.measure import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.cfg import compose
+from ccfdm.harness.configs import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
-from ccfdm.harness.records import META_NAME, PROJECT_ROOT, TRAIN_NAME, sealed_meta_text
+from ccfdm.harness.run_layout import META_NAME, PROJECT_ROOT, TRAIN_NAME
+from ccfdm.harness.run_meta import sealed_meta_text
 from ccfdm.harness.runtime import library_versions
 from sweeps.operations.landing import RESULTS_RUNS, portable_records
 from sweeps.common import compose_run, read_run
 from sweeps.grid import expand, load_spec, make_plan
 
-ROOT = PROJECT_ROOT  # the checkout
 WINDOW_SPEC = "gpu_window"
 CONCURRENCY_LEVELS = (1, 2, 4, 8, 12)
 # What comes back from the lent machines: at most 8 files (7 archives plus window.json), each of at most 16 MiB;
@@ -187,7 +187,7 @@ def child_env(work: Path) -> dict:
 def start_train(overrides: list[str], core: int, work: Path, log: Path) -> subprocess.Popen:
     with open(log, "ab") as out:
         return subprocess.Popen([sys.executable, "-m", "ccfdm.train", *overrides, "train.progress=false"],
-                                cwd=ROOT, env=child_env(work), stdout=out, stderr=subprocess.STDOUT,
+                                cwd=PROJECT_ROOT, env=child_env(work), stdout=out, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, preexec_fn=lambda: os.sched_setaffinity(0, {core}))
 
 
@@ -516,15 +516,15 @@ def main(argv=None) -> int:
     p.add_argument("--work", type=Path, default=None, help="scratch for the runs' checkpoints (default: a temp dir)")
     p.add_argument("--keep-work", action="store_true", help="leave the scratch folder (checkpoints, logs) behind")
     p.add_argument("--archives", type=int, default=ARCHIVE_MAX_FILES,
-                   help=f"at most this many record archives (default {ARCHIVE_MAX_FILES}: with window.json, the 8 files "
-                        "a lent machine returns)")
+                   help=f"at most this many record archives (default {ARCHIVE_MAX_FILES}: with window.json, the 8 "
+                        "files a lent machine returns)")
     p.add_argument("--archive-mib", type=float, default=ARCHIVE_MAX_BYTES / 2**20,
                    help=f"at most this size per archive (default {ARCHIVE_MAX_BYTES // 2**20} MiB)")
     args = p.parse_args(argv)
-    for field, value in (("--minutes", args.minutes), ("--archives", args.archives),
-                         ("--archive-mib", args.archive_mib)):
+    for option, value in (("--minutes", args.minutes), ("--archives", args.archives),
+                          ("--archive-mib", args.archive_mib)):
         if not value > 0:
-            print(f"error: {field}: must be > 0, got {value}", file=sys.stderr)
+            print(f"error: {option}: must be > 0, got {value}", file=sys.stderr)
             return 2
     try:
         summary = window(args.minutes, args.out, args.device, args.tiny, args.work, max_archives=args.archives,

@@ -1,4 +1,5 @@
-"""`python -m sweeps.operations.import_records <archive> [<archive> ...]`: a GPU window's runs into results/runs, then the table.
+"""`python -m sweeps.operations.import_records <archive> [<archive> ...]`: a GPU window's runs into results/runs,
+then the table.
 
 Each archive (sweeps.operations.gpu_window's records-<k>.tar.gz) holds window.json and runs/<task>/<method>/<budget>/
 seed<k>/{config.yaml, meta.json, eval.csv, train.csv}. Every run is checked before anything is written:
@@ -22,12 +23,11 @@ from pathlib import Path, PurePosixPath
 
 from omegaconf import OmegaConf
 
-from ccfdm.harness.records import (CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT, SMALL_RECORDS, config_fingerprint,
-                                   run_dir_for)
+from ccfdm.harness.provenance import config_fingerprint
+from ccfdm.harness.run_layout import CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT, SMALL_RECORDS, run_dir_for
 from sweeps.grid import expand, load_spec
 from sweeps.operations.landing import RESULTS_RUNS, land
 
-ROOT = PROJECT_ROOT  # the checkout
 GRID_SPEC = "paper_grid"  # the cells of the table; its ablation labels name the other methods
 
 
@@ -145,7 +145,7 @@ def main(argv=None) -> int:
         table = [sys.executable, "-m", "analysis.table", "--runs", str(runs_root)]
         if args.table_out is not None:
             table += ["--out", str(args.table_out)]
-        return subprocess.run(table, cwd=ROOT).returncode
+        return subprocess.run(table, cwd=PROJECT_ROOT).returncode
     return 0
 
 

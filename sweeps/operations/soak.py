@@ -53,9 +53,12 @@ from pathlib import Path
 
 from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.loop import RunOutOfSpace
-from ccfdm.harness.records import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT,
-                                   STOP_NAME, TRAIN_NAME, atomic_write_text, check_finished_digests, git_state, now_iso,
-                                   read_meta, read_rows)
+from ccfdm.harness.disk import atomic_write_text
+from ccfdm.harness.provenance import git_state, now_iso
+from ccfdm.harness.record_csv import read_rows
+from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT,
+                                      STOP_NAME, TRAIN_NAME)
+from ccfdm.harness.run_meta import check_finished_digests, read_meta
 from ccfdm.harness.runtime import cpu_platform, library_versions
 from sweeps.common import lock_holder_pid
 
@@ -114,7 +117,7 @@ def checkpoint_step(run_dir: Path) -> int | None:
     return int(torch.load(path, map_location="cpu", weights_only=False)["counters"]["env_step"])
 
 
-def same_records(run_dir: Path, reference: Path) -> list[str]:
+def records_differing(run_dir: Path, reference: Path) -> list[str]:
     """The record files whose rows differ from the reference's (timing columns aside); [] if all equal."""
     return [name for name in (EVAL_NAME, TRAIN_NAME) if rows(run_dir / name) != rows(reference / name)]
 
@@ -132,7 +135,7 @@ def finish(run_dir: Path, kind: str, reference: Path, result: dict) -> None:
         result["failures"].append(f"{run_dir.name}: the last resume exited {done.returncode} with status {status}: "
                                   f"{(done.stderr.strip().splitlines() or ['?'])[-1]}")
         return
-    differ = same_records(run_dir, reference)
+    differ = records_differing(run_dir, reference)
     if differ:
         result["failures"].append(f"{run_dir.name}: {', '.join(differ)} differ from the uninterrupted run's")
 
@@ -150,7 +153,7 @@ def scenario_kill9(work: Path, references: dict[str, Path], kills: int, rng: ran
         # first at the failpoints (inside a checkpoint write, inside an evaluation), then at random moments of what
         # is left of the run (so the kills spread over all of it); a run that finishes first is compared with the
         # reference and the rest land on a new one
-        plan = ["checkpoint.write@2", "evaluation.episode@2"][:count] + [None] * max(0, count - 2)
+        plan = ["checkpoint.write@2", "evaluation.row@2"][:count] + [None] * max(0, count - 2)
         attempt, runs = 0, 0
         while plan and attempt < 3 * count:
             attempt += 1
@@ -357,7 +360,7 @@ def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
 def scenario_nonfinite(work: Path) -> dict:
     result = new_result("nonfinite")
     run_dir = work / "nonfinite-pixel"
-    env = {**os.environ, FAILPOINT_ENV: "critic_loss@150"}
+    env = {**os.environ, FAILPOINT_ENV: "replay.reward@150"}
     got = subprocess.run(command(run_dir, "pixel"), cwd=PROJECT_ROOT, capture_output=True, text=True, env=env,
                          timeout=900)
     result["injections"] = 1
@@ -529,7 +532,8 @@ def scenario_campaign(work: Path, rng: random.Random) -> dict:
         (f"the second start exited {again.returncode}", again.returncode != 0),
         ("it did not say what it found", not any("left running by a lost process" in f for f in found)),
         ("the run did not resume from its checkpoint", not resumed),
-        (f"stop exited {stopped.returncode}", stopped.returncode != 0)] if bad]
+        (f"stop exited {stopped.returncode}", stopped.returncode != 0),
+        ("its meta.json records no second segment", len(meta.get("segments") or []) < 2)] if bad]
     result["message"] = (found or [""])[0].replace(str(work), "<work>")
     if problems:
         result["failures"].append("; ".join(problems))

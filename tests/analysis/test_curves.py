@@ -12,12 +12,15 @@ def test_curves_without_runs(tmp_path):
 
 
 def test_each_task_figure_has_the_first_100k_beside_the_whole_axis(tmp_path, fixture_runs, monkeypatch):
+    import matplotlib.pyplot as plt
+
     from analysis import curves
 
     right_ends = {}
 
     def record(fig, out_dir, name, formats):
-        right_ends[name] = [ax.get_xlim()[1] for ax in fig.axes]
+        right_ends[name] = [ax.get_xlim()[1] for ax in fig.axes if ax.axison]  # not the legends' cells
+        plt.close(fig)
         return []
 
     monkeypatch.setattr(curves, "_save", record)
@@ -82,3 +85,163 @@ def test_method_colours_are_fixed_and_distinct():
     for i in range(len(rgb)):
         for j in range(i):
             assert sum((x - y) ** 2 for x, y in zip(rgb[i], rgb[j])) ** 0.5 > 0.25, (list(a)[i], list(a)[j])
+
+
+# The pages' interval rule on the curves: below stats.MIN_SEEDS seeds one thin line per seed and no band, at or
+# above it the mean with its 95% bootstrap band.
+
+def _seed_curves(label, seeds, steps=(10_000, 20_000, 30_000), task="cartpole_swingup"):
+    import pandas as pd
+
+    return pd.DataFrame([{"task": task, "env_step": s, "label": label, "seed": seed, "score": 100.0 * seed + s / 1000}
+                         for seed in range(1, seeds + 1) for s in steps])
+
+
+def _bands(ax):
+    from matplotlib.collections import PolyCollection
+
+    return [c for c in ax.collections if isinstance(c, PolyCollection)]
+
+
+def _empty_paper():
+    import pandas as pd
+
+    return pd.DataFrame(columns=["task", "method", "env_steps", "mean", "std"])
+
+
+def test_three_seeds_draw_one_line_per_seed_and_no_band():
+    import matplotlib.pyplot as plt
+
+    from analysis.curves import FIXED_COLORS, plot_task
+
+    fig, ax = plt.subplots()
+    plot_task(ax, "cartpole_swingup", _seed_curves("curl", 3), {"curl": FIXED_COLORS["curl"]}, _empty_paper(),
+              100_000, ours_labels={"curl"})
+    seed_lines = [ln for ln in ax.lines if ln.get_label() == "_seed"]
+    assert len(seed_lines) == 3 and all(ln.get_color() == FIXED_COLORS["curl"] for ln in seed_lines)
+    assert all(ln.get_linewidth() < 1 and ln.get_alpha() < 1 for ln in seed_lines)  # thin and lighter
+    assert _bands(ax) == [], "no bootstrap band at n = 3: it would be the seeds' min-max envelope"
+    assert ax.get_legend_handles_labels()[1] == ["curl (n=3, one line per seed)"]
+    plt.close(fig)
+
+
+def test_five_seeds_draw_the_mean_with_its_bootstrap_band():
+    import matplotlib.pyplot as plt
+
+    from analysis.curves import plot_task
+
+    fig, ax = plt.subplots()
+    plot_task(ax, "cartpole_swingup", _seed_curves("DrQ-v2", 5), {"DrQ-v2": "#17becf"}, _empty_paper(), 100_000)
+    assert len(_bands(ax)) == 1 and [ln for ln in ax.lines if ln.get_label() == "_seed"] == []
+    assert ax.get_legend_handles_labels()[1] == ["DrQ-v2 (n=5, mean, 95% bootstrap band)"]
+    plt.close(fig)
+
+
+def test_band_only_at_steps_with_five_seeds_and_seed_lines_elsewhere():
+    import matplotlib.pyplot as plt
+    import numpy as np
+    import pandas as pd
+
+    from analysis.curves import plot_task
+
+    curves = pd.concat([_seed_curves("curl", 5, steps=(10_000, 20_000)),
+                        _seed_curves("curl", 3, steps=(30_000, 40_000))], ignore_index=True)
+    fig, ax = plt.subplots()
+    plot_task(ax, "cartpole_swingup", curves, {"curl": "#1f77b4"}, _empty_paper(), 100_000, ours_labels={"curl"})
+    (band,) = _bands(ax)
+    assert band.get_paths()[0].vertices[:, 0].max() <= 20_000  # the band stops where n falls to 3
+    seed_lines = [ln for ln in ax.lines if ln.get_label() == "_seed"]
+    assert len(seed_lines) == 5  # five seeds exist, but each is drawn only where fewer than five are
+    for ln in seed_lines:
+        x, y = np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)
+        assert set(x[~np.isnan(y)]) <= {30_000, 40_000}
+    assert "band where n ≥ 5, else one line per seed" in ax.get_legend_handles_labels()[1][0]
+    plt.close(fig)
+
+
+def test_fig3_interval_only_where_every_task_has_five_runs():
+    import matplotlib.pyplot as plt
+    import pandas as pd
+    from matplotlib.container import ErrorbarContainer
+
+    from analysis import BUDGETS
+    from analysis.curves import plot_fig3
+
+    def scores(label, seeds):
+        return [{"column": label, "task": t, "env_steps": b, "score": 400.0 + 50 * s + 10 * i}
+                for i, t in enumerate(TASKS) for b in BUDGETS for s in range(seeds)]
+
+    rows = scores("curl", 5) + scores("rad", 5)
+    rows = [r for r in rows if not (r["column"] == "rad" and r["task"] == TASKS[0] and r["score"] >= 550)]  # 3 runs
+    fig, ax = plt.subplots()
+    plot_fig3(ax, pd.DataFrame(rows), _empty_paper(), {})
+    bars = {c.get_label(): c for c in ax.containers if isinstance(c, ErrorbarContainer)}
+    assert list(bars) == ["curl [95% CI]"] and bars["curl [95% CI]"].has_yerr
+    legend = ax.get_legend_handles_labels()[1]
+    assert "rad [no interval: a task has n = 3 < 5 runs]" in legend
+    plt.close(fig)
+
+
+def _ablation_tree(root, make_run, eval_grid):
+    for seed, final in zip((1, 2, 3), (600.0, 650.0, 700.0)):
+        make_run(root, "cartpole_swingup", "ccfdm_code", seed, 100_000, eval_grid(final, 100_000))
+        make_run(root, "cartpole_swingup", "curl", seed, 100_000, eval_grid(final - 100, 100_000))
+    for ablation, final in (("no_fdm", 500.0), ("no_curiosity", 550.0), ("similarity_dot", 580.0)):
+        make_run(root, "cartpole_swingup", f"ccfdm_code+{ablation}", 1, 100_000, eval_grid(final, 100_000))
+    make_run(root, "cartpole_swingup", "ccfdm+batch_size_128", 1, 100_000, eval_grid(450.0, 100_000))
+    return root
+
+
+def test_ablations_have_their_own_panel_beside_their_base_in_distinct_colours(tmp_path, make_run, eval_grid,
+                                                                           monkeypatch):
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+
+    from analysis import curves
+
+    panels = {}
+
+    def record(fig, out_dir, name, formats):
+        panels[name] = [(ax.get_xlim()[1], [(ln.get_label(), ln.get_color()) for ln in ax.lines
+                                             if not ln.get_label().startswith("_")])
+                        for ax in fig.axes if ax.axison]
+        plt.close(fig)
+        return []
+
+    monkeypatch.setattr(curves, "_save", record)
+    root = _ablation_tree(tmp_path / "runs", make_run, eval_grid)
+    assert main(["--runs", str(root), "--out", str(tmp_path / "out")]) == 0
+    task = panels["curves_cartpole_swingup"]
+    assert [right for right, _ in task] == [100_000 * 1.03, 500_000 * 1.03, 100_000 * 1.03]  # no empty 500k
+    methods, ablations = [[lab for lab, _ in lines] for _, lines in task[1:]]
+    assert any(lab.startswith("curl (n=3") for lab in methods) and not any("+" in lab for lab in methods)
+    assert sorted(lab.split(" (")[0] for lab in ablations) == [
+        "ccfdm", "ccfdm+batch_size_128", "ccfdm_code", "ccfdm_code+no_curiosity", "ccfdm_code+no_fdm",
+        "ccfdm_code+similarity_dot"]
+    assert "ccfdm_code (base; n=3, one line per seed)" in ablations
+    assert "ccfdm (base; no runs on this task)" in ablations
+    assert not any("+" in lab for _, lines in panels["curves_all"] for lab, _ in lines)
+    for _, lines in task + panels["curves_all"]:
+        rgb = [to_rgb(c) for _, c in lines]
+        for i in range(len(rgb)):
+            for j in range(i):
+                assert sum((x - y) ** 2 for x, y in zip(rgb[i], rgb[j])) ** 0.5 > 0.25, (lines[i], lines[j])
+    base_colour = dict(task[0][1])["ccfdm_code (n=3, one line per seed)"]
+    assert dict(task[2][1])["ccfdm_code (base; n=3, one line per seed)"] == base_colour  # fixed across panels
+
+
+def test_ablation_colours_are_fixed_distinct_and_away_from_their_bases():
+    from matplotlib.colors import to_rgb
+
+    from analysis.curves import FIXED_COLORS, method_colors
+
+    labels = ["ccfdm_code+no_fdm", "ccfdm_code+no_curiosity", "ccfdm+batch_size_128", "ccfdm_code+similarity_dot",
+              "ccfdm", "ccfdm_code"]
+    a = method_colors(labels)
+    b = method_colors(list(reversed(labels)) + ["curl", "DrQ-v2"])
+    assert all(a[k] == b[k] for k in a)
+    assert a["ccfdm"] == FIXED_COLORS["ccfdm"] and a["ccfdm_code"] == FIXED_COLORS["ccfdm_code"]
+    rgb = {k: to_rgb(v) for k, v in a.items()}
+    for i, k in enumerate(labels):
+        for other in labels[:i]:
+            assert sum((x - y) ** 2 for x, y in zip(rgb[k], rgb[other])) ** 0.5 > 0.25, (k, other)

@@ -55,3 +55,16 @@ def test_mean_ci_over_seeds():
     low, high = stats.mean_ci_over_seeds([1.0, 2, 3, 4])
     assert low < 2.5 < high
     assert np.isnan(stats.mean_ci_over_seeds([3.0])[0])
+
+
+def test_the_interval_rule_wants_five_seeds_on_every_side_because_below_that_the_bootstrap_is_the_range():
+    assert stats.MIN_SEEDS == 5
+    assert stats.supports_interval(5, 7) and not stats.supports_interval(5, 4) and not stats.supports_interval()
+    # Three seeds: the percentile bootstrap's "95% interval" of the mean is the seeds' own min and max, since a
+    # resample of three copies of an extreme seed has probability 1/27 > 2.5%.
+    seeds = [427.4, 733.3, 735.7]
+    low, high = stats.mean_ci_over_seeds(seeds)
+    assert (low, high) == pytest.approx((min(seeds), max(seeds)))
+    assert stats.no_interval_why(3, 2) == "n = 3 vs 2 < 5 seeds: no interval"
+    assert stats.no_interval_why(1, what="P(X > Y)") == "n = 1 < 5 seeds: no P(X > Y)"
+    assert stats.seeds_text([733.3, 427.4, 735.7]) == "n = 3: 733, 427, 736"

@@ -66,7 +66,7 @@ def test_aggregation_on_fixture_runs(tmp_path, fixture_runs, capsys):
 def test_markdown_and_latex_parse(tmp_path, fixture_runs):
     out = run_table(tmp_path, fixture_runs)
     tables = md_tables((out / "table.md").read_text())
-    assert len(tables) == 3  # mean ± std, intervals, probability of improvement
+    assert len(tables) == 4  # mean ± std, intervals, published curves' intervals, probability of improvement
     for rows in tables:
         assert len({len(r) for r in rows}) == 1
     main_table = tables[0]
@@ -83,42 +83,49 @@ def test_markdown_and_latex_parse(tmp_path, fixture_runs):
     assert "800 $\\pm$ 100 (n=3)" in tex and "cartpole\\_swingup" in tex
 
 
-def test_intervals(tmp_path, fixture_runs):
+def test_intervals_follow_the_rule_and_published_curves_of_another_protocol_stay_out_of_the_comparison(
+        tmp_path, fixture_runs):
     out = run_table(tmp_path, fixture_runs)
     iv = pd.read_csv(out / "table_intervals.csv")
     ccfdm = iv[(iv["method"] == "ccfdm") & (iv["statistic"] == "iqm") & (iv["env_steps"] == 100_000)].iloc[0]
     assert ccfdm["n_tasks"] == 2 and ccfdm["n_runs"] == 5  # 3 cartpole + 2 walker
     assert ccfdm["value"] == pytest.approx(pd.Series([0.7, 0.8, 0.9, 0.1, 0.15]).pipe(
         lambda s: s.sort_values().iloc[1:4].mean()))
-    assert ccfdm["ci_low"] <= ccfdm["value"] <= ccfdm["ci_high"]
+    assert pd.isna(ccfdm["ci_low"]), "3 and 2 seeds: below the rule, no interval"
+    assert "n = 2 < 5 seeds: no interval (cartpole_swingup: 700, 800, 900; walker_walk: 100, 150)" in ccfdm["note"]
     drq = iv[(iv["method"] == "DrQ-v2") & (iv["statistic"] == "iqm") & (iv["env_steps"] == 500_000)].iloc[0]
     assert drq["n_tasks"] == 4 and drq["n_runs"] == 40 and drq["ci_low"] < drq["value"] < drq["ci_high"]
     poi = iv[iv["statistic"] == "prob_improvement"]
     vs_curl = poi[(poi["versus"] == "curl") & (poi["env_steps"] == 100_000)].iloc[0]
-    assert vs_curl["value"] == 1.0  # cartpole only (curl has no walker run): 700, 800, 900 all > 600
-    assert "CI n/a" in vs_curl["note"]
-    assert set(poi["versus"]) == {"curl", "DrQ-v2"}
+    assert pd.isna(vs_curl["value"]), "700, 800, 900 all beat 600, yet 3 seeds against 1 decide nothing"
+    assert vs_curl["note"] == ("n = 3 vs 1 < 5 seeds: no P(X > Y) (X cartpole_swingup: 700, 800, 900; "
+                               "Y cartpole_swingup: 600)")
+    assert set(poi["versus"]) == {"curl"}, "DrQ-v2 ran another protocol: not compared"
+    md = (out / "table.md").read_text()
+    block = md.split("### Published curves, another protocol")[1].split("###")[0]
+    assert "| DrQ-v2 |" in block and "action repeat 2 on every task" in block
+    assert "| 100k | ccfdm | curl | - | 1 |" in md and "[CI n/a]" not in md
 
 
 def test_probability_of_improvement_of_each_ccfdm_label_over_each_other_method(tmp_path, make_run, eval_grid):
     """Both presets of the method under study, and their ablations, against every other method: never against
-    one another (the ablation table compares those)."""
+    one another (the ablation table compares those); a P(X > Y) and its interval only at 5 seeds a side."""
     root = tmp_path / "runs"
-    for seed, final in ((1, 700.0), (2, 400.0)):
+    for seed, final in enumerate((700.0, 400.0, 650.0, 720.0, 690.0), 1):
         make_run(root, "cartpole_swingup", "ccfdm_code", seed, 100_000, eval_grid(final, 100_000))
     make_run(root, "cartpole_swingup", "ccfdm+batch_size_128", 1, 100_000, eval_grid(650.0, 100_000))
-    for seed, final in ((1, 450.0), (2, 500.0)):
+    for seed, final in enumerate((450.0, 500.0, 480.0, 800.0, 300.0), 1):
         make_run(root, "cartpole_swingup", "curl", seed, 100_000, eval_grid(final, 100_000))
     out = run_table(tmp_path, root, "--no-external")
     poi = pd.read_csv(out / "table_intervals.csv").query("statistic == 'prob_improvement'")
     poi = poi.set_index(["method", "versus"])
     assert set(poi.index) == {("ccfdm_code", "curl"), ("ccfdm+batch_size_128", "curl")}
-    assert poi.loc[("ccfdm_code", "curl"), "value"] == 0.5  # 700 beats both curl seeds, 400 neither
-    assert poi.loc[("ccfdm+batch_size_128", "curl"), "value"] == 1.0
+    assert poi.loc[("ccfdm_code", "curl"), "value"] == pytest.approx(17 / 25)  # 400 beats 300 only, the rest 4 of 5
     low, high = poi.loc[("ccfdm_code", "curl"), ["ci_low", "ci_high"]]
-    assert low <= 0.5 <= high  # two seeds on each side: an interval
+    assert low <= 0.68 <= high and low < high  # five seeds on each side: an interval
+    assert pd.isna(poi.loc[("ccfdm+batch_size_128", "curl"), "value"]), "one seed: no P(X > Y)"
     md = (out / "table.md").read_text()
-    assert "| 100k | ccfdm_code | curl | 0.500 [" in md
+    assert "| 100k | ccfdm_code | curl | 0.680 [" in md
     assert "500k: no finished run of ccfdm or ccfdm_code" in md
 
 

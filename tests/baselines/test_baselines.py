@@ -1,13 +1,16 @@
 """Baselines on the SAC core: DrQ's K/M averaging by hand, CURL's loss, and every agent end to end."""
 
+import functools
 import json
 
 import pytest
 import torch
 import torch.nn.functional as F
 
-from ccfdm.harness.cfg import compose, instantiate_agent
-from ccfdm.harness.replay import Batch, FixedBatchReplay
+from ccfdm.harness.cfg import instantiate_agent
+from ccfdm.harness.configs import compose
+from ccfdm.harness.replay import FixedBatchReplay
+from tests.run_checks import assert_finished_run
 
 OBS = (9, 56, 56)
 
@@ -19,14 +22,13 @@ def make(name, *over):
     return instantiate_agent(cfg, OBS, (1,), "cpu")
 
 
-def batch(b=10):
-    g = torch.Generator().manual_seed(0)
-    return Batch(torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g), torch.rand(b, 1, generator=g),
-                 torch.rand(b, 1, generator=g), torch.ones(b, 1),
-                 torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g))
+@pytest.fixture
+def batch(random_batch):
+    """batch(): 10 random transitions from seed 0, actions in [0, 1) as these tests have always drawn them."""
+    return functools.partial(random_batch, batch_size=10, obs_shape=OBS, action_range=(0.0, 1.0))
 
 
-def test_drq_target_is_the_mean_over_K_and_the_loss_the_sum_over_M():
+def test_drq_target_is_the_mean_over_K_and_the_loss_the_sum_over_M(batch):
     agent = make("drq")
     assert agent.num_target_augs == 2 and agent.num_q_augs == 2
     torch.manual_seed(1)
@@ -52,10 +54,9 @@ def test_drq_k1_m1_is_allowed_and_drq_uses_tanh():
     assert agent.num_target_augs == 1 and agent.critic.encoder.head.tanh
 
 
-def test_curl_loss_uses_an_independent_crop_and_trains_W():
+def test_curl_loss_uses_an_independent_crop_and_trains_W(batch):
     agent = make("curl", "agent.render_size=64")
-    b = batch()._replace(obs=torch.randint(0, 256, (10, 9, 64, 64), dtype=torch.uint8),
-                         next_obs=torch.randint(0, 256, (10, 9, 64, 64), dtype=torch.uint8))
+    b = batch(obs_shape=(9, 64, 64))
     W = agent.W.detach().clone()
 
     metrics = agent.update(FixedBatchReplay(b), 0)
@@ -82,3 +83,5 @@ def test_each_agent_trains_end_to_end_on_real_dm_control(tmp_path, tiny_cfg, age
     own_loss = {"curl": "curl_infonce", "ccfdm": "intrinsic_reward", "ccfdm_code": "curl_infonce"}
     extra = own_loss.get(agent, "critic_loss")
     assert extra in header
+    # evaluated once, at the end (no evaluation at the start); its own loss logged and finite as the SAC losses
+    assert_finished_run(tmp_path / agent, 1000, [1000], losses=("critic_loss", "actor_loss", extra))

@@ -2,15 +2,16 @@
 official code's update written out pass by pass."""
 
 import copy
+import functools
 import math
 
 import pytest
 import torch
 
 from ccfdm.agent import curiosity_reward, fdm_prediction_error
-from ccfdm.harness.cfg import compose
+from ccfdm.harness.configs import compose
 from ccfdm.reference_update import reference_update
-from ccfdm.harness.replay import Batch, FixedBatchReplay
+from ccfdm.harness.replay import FixedBatchReplay
 from ccfdm.harness.sac import UpdateContext
 
 OBS = (9, 64, 64)
@@ -33,15 +34,10 @@ def test_curiosity_reward_normalisation_and_decay():
     assert torch.allclose(r500k, r0 * math.exp(-10)), "the paper's gamma: weight ~0 at 500k"
 
 
-def batch(b=12, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    return Batch(
-        obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
-        action=torch.rand(b, 1, generator=g) * 2 - 1,
-        reward=torch.rand(b, 1, generator=g) * 3,
-        discount=torch.ones(b, 1),
-        next_obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
-    )
+@pytest.fixture
+def batch(random_batch):
+    """batch(seed=0): 12 random transitions, actions in [-1, 1), rewards in [0, 3)."""
+    return functools.partial(random_batch, batch_size=12, obs_shape=OBS, reward_high=3.0)
 
 
 def make(preset, **over):
@@ -53,7 +49,7 @@ def make(preset, **over):
     return instantiate_agent(cfg, OBS, (1,), "cpu")
 
 
-def test_running_maxima_update_and_persist():
+def test_running_maxima_update_and_persist(batch):
     agent = make("ccfdm_code")
     agent.update(FixedBatchReplay(batch()), env_step=0)
     assert float(agent.max_extrinsic) == pytest.approx(float(batch().reward.max()))
@@ -65,7 +61,7 @@ def test_running_maxima_update_and_persist():
 
 
 @pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
-def test_intrinsic_reward_reaches_the_td_target_and_nothing_else(preset, monkeypatch):
+def test_intrinsic_reward_reaches_the_td_target_and_nothing_else(preset, monkeypatch, batch):
     agent = make(preset)
     seen = []
     real = agent.td_target
@@ -90,7 +86,7 @@ def test_intrinsic_reward_reaches_the_td_target_and_nothing_else(preset, monkeyp
 
 
 @pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
-def test_key_encoder_gets_no_gradient_and_moves_only_by_ema(preset, monkeypatch):
+def test_key_encoder_gets_no_gradient_and_moves_only_by_ema(preset, monkeypatch, batch):
     agent = make(preset)
     replay = FixedBatchReplay(batch())
     agent.num_updates = 1  # next update is #2: no EMA step
@@ -117,7 +113,7 @@ def test_key_encoder_gets_no_gradient_and_moves_only_by_ema(preset, monkeypatch)
 
 
 @pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
-def test_actor_never_changes_the_conv(preset):
+def test_actor_never_changes_the_conv(preset, batch):
     agent = make(preset)
     for opt in [agent.critic_opt, *agent.aux_opts]:  # frozen critic and FDM: any conv change would be the actor's
         for group in opt.param_groups:
@@ -131,7 +127,7 @@ def test_actor_never_changes_the_conv(preset):
     assert any(not torch.equal(v, actor[k]) for k, v in agent.actor.state_dict().items())
 
 
-def test_similarity_and_fdm_switches():
+def test_similarity_and_fdm_switches(batch):
     assert make("ccfdm", similarity="dot").W is None
     agent = make("ccfdm", fdm=False, curiosity=False)
     assert agent.dynamics is None and "dynamics" not in agent.modules(), "no FDM: no h and g at all"
@@ -143,7 +139,7 @@ def test_similarity_and_fdm_switches():
         validate(compose(["agent=ccfdm", "agent.similarity=cosine"]))
 
 
-def contexts(agent, n, seed=0):
+def contexts(agent, batch, n, seed=0):
     """n update contexts with fixed augmented views (same for both agents)."""
     torch.manual_seed(seed)
     out = []
@@ -183,10 +179,10 @@ def assert_same_parameters(agent, ref, atol=1e-5):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_optimised_ccfdm_code_update_equals_the_official_order_reference(seed):
+def test_optimised_ccfdm_code_update_equals_the_official_order_reference(seed, batch):
     agent = with_sgd(make("ccfdm_code"))
     ref = copy.deepcopy(agent)
-    for i, ctx in enumerate(contexts(agent, 4, seed=seed)):
+    for i, ctx in enumerate(contexts(agent, batch, 4, seed=seed)):
         torch.manual_seed(100 + i)
         agent.num_updates += 1
         agent.update_from_context(fresh(ctx))
@@ -224,7 +220,7 @@ def test_paper_preset_takes_curls_cheetah_learning_rate_and_the_code_preset_its_
     assert (a.actor_lr, a.critic_lr) == (pytest.approx(1e-3), pytest.approx(1e-3))
 
 
-def step_order(agent, n=2):
+def step_order(agent, batch, n=2):
     """The names of the steps each of n updates ran, in order."""
     calls = []
     for name in ("critic_step", "actor_step", "aux_step", "target_step"):
@@ -248,15 +244,15 @@ def step_order(agent, n=2):
     ("aux_first", ["aux", "critic", "actor", "target"], ["aux", "critic"]),
     ("merged", ["critic+aux", "actor", "target"], ["critic+aux"]),
 ])
-def test_each_schedule_runs_its_plain_sequence(schedule, first, second):
+def test_each_schedule_runs_its_plain_sequence(schedule, first, second, batch):
     over = {"update_schedule": schedule, "aux_update_every": 1}
     if schedule == "merged":
         over["double_encoder_step"] = False
-    orders = step_order(make("ccfdm_code", **over))
+    orders = step_order(make("ccfdm_code", **over), batch)
     assert orders == [first, second], "update 1 runs every step, update 2 skips the every-2nd actor and target"
 
 
-def test_schedules_cost_their_stated_conv_passes():
+def test_schedules_cost_their_stated_conv_passes(batch):
     from ccfdm.harness.measure import PassCounter
 
     def passes(preset, **over):

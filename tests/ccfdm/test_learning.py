@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from ccfdm.harness.cfg import compose, instantiate_agent
+from ccfdm.harness.cfg import instantiate_agent
+from ccfdm.harness.configs import compose
 from ccfdm.harness.envs import DMCEnv
 from ccfdm.harness.replay import FixedBatchReplay, FrameReplay
 

@@ -12,9 +12,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from ccfdm.harness.cfg import compose, validate
+from ccfdm.harness.cfg import validate
+from ccfdm.harness.configs import compose
 from ccfdm.harness.loop import RunFailed, run
-from ccfdm.harness.records import sealed_meta_text
+from ccfdm.harness.run_meta import sealed_meta_text
+from tests.run_checks import assert_finished_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -54,7 +56,7 @@ def test_short_real_run_writes_all_records(tmp_path, tiny_cfg):
 @pytest.mark.integration
 def test_state_agent_runs(tmp_path, tiny_cfg):
     run(tiny_cfg(tmp_path / "state", agent="sac_state"))
-    assert json.loads((tmp_path / "state" / "meta.json").read_text())["status"] == "finished"
+    assert_finished_run(tmp_path / "state", 1000, [0, 1000])
 
 
 RESUME_ARGS = [
@@ -136,10 +138,11 @@ def test_sigterm_and_sigint_end_the_run_as_interrupted_in_one_line_and_it_resume
 
 @pytest.mark.integration
 def test_a_nan_critic_loss_fails_the_run_naming_it_before_the_physics_sees_a_nan_action(tmp_path):
-    # The failpoint poisons the loss itself, so the weights turn NaN too: the next action is NaN, which the physics
-    # would refuse (mjWARN_BADCTRL) before any train.csv row showed the loss.
+    # The failpoint poisons one sampled batch's rewards (a corrupted replay), so the critic loss and then the weights
+    # turn NaN: the next action is NaN, which the physics would refuse (mjWARN_BADCTRL) before any train.csv row
+    # showed the loss.
     run_dir = tmp_path / "nan"
-    env = {**os.environ, "CCFDM_FAILPOINT": "critic_loss@30"}
+    env = {**os.environ, "CCFDM_FAILPOINT": "replay.reward@30"}
     proc = subprocess.run([sys.executable, "-m", "ccfdm.train", *STATE_ARGS, "env_steps=3000", f"run_dir={run_dir}"],
                           cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
@@ -217,12 +220,15 @@ def test_other_dm_control_task_by_name(tmp_path, tiny_cfg):
     run(tiny_cfg(tmp_path / "hop", "task=hopper_stand", "action_repeat=4", agent="sac_state"))
     meta = json.loads((tmp_path / "hop" / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["action_repeat"] == 4
+    rows = assert_finished_run(tmp_path / "hop", 1000, [0, 1000])
+    assert [int(r["agent_step"]) for r in rows] == [0, 250], "1000 env steps at action repeat 4"
 
 
 def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, tiny_cfg):
     run_dir = tmp_path / "corrupt"
     cfg = tiny_cfg(run_dir)
-    from ccfdm.harness.records import RunRecord, config_fingerprint
+    from ccfdm.harness.provenance import config_fingerprint
+    from ccfdm.harness.records import RunRecord
     from omegaconf import OmegaConf
 
     rec = RunRecord(run_dir)
@@ -296,12 +302,22 @@ def test_corrupt_meta_or_eval_csv_names_the_file(tmp_path, tiny_cfg):
     with pytest.raises(ConfigError, match=r"meta\.json: not valid JSON"):
         run(tiny_cfg(bad_meta))
     assert (bad_meta / "meta.json").read_text() == "{not json"
-    from ccfdm.harness.records import CSVLog
 
-    csv_path = tmp_path / "eval.csv"
-    csv_path.write_text("env_step,mean_return\n0,1.0\nabc,2.0\n")
-    with pytest.raises(ValueError, match=r"eval\.csv: line 3 has no numeric env_step \('abc'\)"):
-        CSVLog(csv_path).truncate_after(1000)
+
+@pytest.mark.integration
+def test_a_checkpoint_without_record_digests_is_refused_and_nothing_is_cut(tmp_path, tiny_cfg):
+    run_dir = tmp_path / "run"
+    run(tiny_cfg(run_dir, agent="sac_state"))
+    meta = json.loads((run_dir / "meta.json").read_text())
+    (run_dir / "meta.json").write_text(sealed_meta_text({**meta, "status": "running"}))  # as a killed run leaves it
+    ckpt = run_dir / "checkpoints" / "latest.pt"
+    state = torch.load(ckpt, weights_only=False)
+    del state["records"]  # as a suite before the record digests wrote it
+    torch.save(state, ckpt)
+    before = {name: (run_dir / name).read_bytes() for name in ("eval.csv", "train.csv")}
+    with pytest.raises(ValueError, match=r"checkpoint: .*latest\.pt was written by an earlier suite"):
+        run(tiny_cfg(run_dir, agent="sac_state"))
+    assert {name: (run_dir / name).read_bytes() for name in before} == before
 
 
 @pytest.mark.integration
@@ -357,6 +373,7 @@ def test_an_exit_asked_from_outside_marks_the_run_interrupted_and_a_resume_clear
     meta = json.loads((tmp_path / "r" / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["failure"] is None
     assert len(meta["segments"]) == 2 and meta["segments"][1]["env_steps"][0] >= 1000, "resumed, not restarted"
+    assert_finished_run(tmp_path / "r", 3000, [0, 1000, 2000, 3000])  # each evaluation once across the two
 
 
 def test_a_budget_without_updates_says_so(tmp_path, tiny_cfg, capsys):

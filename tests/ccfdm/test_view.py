@@ -162,3 +162,153 @@ def test_command_line_bad_input_exits_2_without_traceback(tmp_path):
                           cwd=ROOT, env=env, timeout=120)
     assert proc.returncode == 2
     assert "config.yaml is missing" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# ---- the served web viewer ----------------------------------------------------------------------------
+def start_serving(run_dir: Path, name: str, log: Path, *extra: str):
+    """`python -m ccfdm.view <run> --serve` on two free loopback ports, in a session of its own; (process, ports)."""
+    from tests.browser import free_port, wait_for_http
+
+    web, grpc = free_port(), free_port()
+    env = {k: v for k, v in os.environ.items() if k != "RERUN"}  # conftest turns Rerun off
+    env["PYTHONPATH"] = str(ROOT)
+    cmd = [sys.executable, "-m", "ccfdm.view", str(run_dir), "--device", "cpu", "--name", name, *extra, "--serve",
+           "--web-port", str(web), "--grpc-port", str(grpc)]
+    with open(log, "w") as out:
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_for_http(f"http://127.0.0.1:{web}/", proc)
+    except BaseException:
+        kill_session(proc)
+        raise
+    return proc, web, grpc
+
+
+def kill_session(proc) -> None:
+    """Whatever a test left running of a server it started (its whole session)."""
+    import signal
+
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=30)
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
+def test_serve_stopped_by_a_signal_stops_its_web_viewer_and_frees_the_ports(ccfdm_run, tmp_path, signame):
+    import signal
+
+    import psutil
+
+    from tests.browser import port_is_free
+
+    proc, web, grpc = start_serving(ccfdm_run, f"serve-{signame}", tmp_path / "serve.log", "--max-steps", "2")
+    try:
+        server = psutil.Process(proc.pid).children(recursive=True)
+        assert server, "the web viewer runs as a child process"
+        os.kill(proc.pid, getattr(signal, signame))  # the parent alone, as `kill` or a process manager sends it
+        assert proc.wait(timeout=30) == 0
+        _, alive = psutil.wait_procs(server, timeout=15)
+        assert not alive, f"still running after {signame} of ccfdm.view: {alive}"
+        assert port_is_free(web) and port_is_free(grpc)
+    finally:
+        kill_session(proc)
+
+
+def frame_in_screenshot(shot, frames) -> float:
+    """How far the screenshot's picture of a frame is from the nearest recorded frame: the mean absolute difference
+    (0-255) between a recorded frame and the screenshot's block whose pixels have that frame's colours, sampled
+    at the frame's resolution. inf where no block of at least the frame's size has them."""
+    import numpy as np
+
+    best = float("inf")
+    h, w = frames[0].shape[:2]
+    for frame in frames:
+        colours = frame.reshape(-1, 3) @ np.array([1 << 16, 1 << 8, 1])
+        pixels = shot.astype(np.int64) @ np.array([1 << 16, 1 << 8, 1])
+        ys, xs = np.nonzero(np.isin(pixels, colours))
+        if len(ys) < h * w:
+            continue
+        # the block: the densest h x w-or-larger square of matching pixels, around their median
+        y0, x0 = int(np.median(ys)), int(np.median(xs))
+        rows = ys[np.abs(xs - x0) < 2 * w * 8]
+        cols = xs[np.abs(ys - y0) < 2 * h * 8]
+        top, bottom, left, right = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+        if bottom - top < h or right - left < w:
+            continue
+        yy = top + ((np.arange(h) + 0.5) * (bottom - top) / h).astype(int)
+        xx = left + ((np.arange(w) + 0.5) * (right - left) / w).astype(int)
+        block = shot[np.ix_(yy, xx)]
+        best = min(best, float(np.abs(block.astype(float) - frame.astype(float)).mean()))
+    return best
+
+
+def recorded(rrd: Path):
+    """The recording read back through rerun's dataframe API, indexed by env_step: its rows as a pandas frame."""
+    from rerun.chunk import RrdReader
+
+    store = RrdReader(rrd).stream().collect()
+    return store.reader(index="env_step", contents=["/frames/render", "/reward/**", "/ccfdm/fdm_error"]).to_pandas()
+
+
+@pytest.mark.system
+def test_the_web_viewer_in_headless_chromium_shows_the_frames_and_series_of_the_recorded_episode(ccfdm_run, tmp_path):
+    import base64
+    import io
+    import re
+    import time
+
+    import numpy as np
+    from PIL import Image
+
+    from tests.browser import CHROMIUM, SOFTWARE_GL_FLAGS, chromium_page
+
+    if CHROMIUM is None:
+        pytest.skip("no chromium (apt-get install chromium)")
+    pytest.importorskip("playwright", reason="the browser extra: pip install -e .[browser]")
+    pytest.importorskip("datafusion", reason="rerun's dataframe API: pip install -e .[browser]")
+    steps = 20
+    proc, web, grpc = start_serving(ccfdm_run, "browser", tmp_path / "serve.log", "--max-steps", str(steps))
+    try:
+        # The recording the server serves, entity by entity, against the episode it recorded.
+        rows = recorded(ccfdm_run / "rerun" / "browser.rrd")
+        played = re.search(r"episode 0: return (-?[\d.]+)", (tmp_path / "serve.log").read_text())
+        ar = OmegaConf.load(ccfdm_run / "config.yaml").action_repeat
+        series = rows.dropna(subset=["/reward/return:Scalars:scalars"])
+        assert series["env_step"].tolist() == [ar * i for i in range(steps)], "one row per agent step"
+        returns = np.array([v[0] for v in series["/reward/return:Scalars:scalars"]])
+        rewards = np.array([v[0] for v in series["/reward/extrinsic:Scalars:scalars"]])
+        assert returns == pytest.approx(np.cumsum(rewards), rel=1e-5), "the return is the sum of the rewards so far"
+        assert played and round(float(returns[-1]), 2) == float(played.group(1)), "the return the episode printed"
+        errors = np.array([v[0] for v in series["/ccfdm/fdm_error:Scalars:scalars"]])
+        assert len(errors) == steps and np.isfinite(errors).all() and (errors > 0).all()
+        frames = []
+        for buffer, fmt in rows.dropna(subset=["/frames/render:Image:buffer"])[
+                ["/frames/render:Image:buffer", "/frames/render:Image:format"]].itertuples(index=False):
+            frames.append(np.asarray(buffer[0], dtype=np.uint8).reshape(fmt[0]["height"], fmt[0]["width"], 3))
+        assert len(frames) == steps + 1, "a frame per agent step and the last observation"
+
+        # The browser: the viewer loads the recording from the server and paints the frame.
+        url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
+        with chromium_page(tmp_path / "chromium", SOFTWARE_GL_FLAGS) as page:
+            cdp = page.context.new_cdp_session(page)  # a screenshot that does not wait for web fonts (none load here)
+            page.goto(url)
+            deadline, distance = time.time() + 300, float("inf")
+            while distance > 2.0:
+                assert time.time() < deadline, "the viewer never painted a recorded frame"
+                time.sleep(3)
+                png = base64.b64decode(cdp.send("Page.captureScreenshot", {"format": "png"})["data"])
+                shot = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+                top_left = shot[: shot.shape[0] // 2, : shot.shape[1] // 2]  # the blueprint's rendered-frame view
+                distance = frame_in_screenshot(top_left, frames)
+            time.sleep(3)  # the series views finish painting
+            (tmp_path / "rerun-web-viewer.png").write_bytes(
+                base64.b64decode(cdp.send("Page.captureScreenshot", {"format": "png"})["data"]))
+            title = page.title()
+        assert title == "Rerun Viewer"
+        assert frames[-1].std() > 5, "the recorded frame itself is not blank"
+        print(f"screenshot: {tmp_path / 'rerun-web-viewer.png'}")
+    finally:
+        kill_session(proc)

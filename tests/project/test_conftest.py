@@ -1,5 +1,5 @@
 """The test session's throwaway cache ($CCFDM_CACHE, tests/conftest.py): one per session, shared by its xdist
-workers and the processes they start, and gone when the session ends."""
+workers and the processes they start, and gone when the session ends. The random_batch fixture's draws."""
 
 import os
 import subprocess
@@ -43,3 +43,21 @@ def test_a_session_with_two_workers_shares_one_cache_and_leaves_none_behind(tmp_
     caches = {path for record in records for path in record}
     assert len(caches) == 1 and Path(caches.pop()).parent == scratch  # one cache, in the session's temp dir
     assert list(scratch.glob("ccfdm-test-cache-*")) == []  # and it is gone
+
+
+def test_random_batch_draws_obs_action_reward_next_obs_in_that_order_from_its_seed(random_batch):
+    """The order the tests that pin numbers rely on (the SAC, CCFDM and ablation updates on fixed batches)."""
+    import torch
+
+    g = torch.Generator().manual_seed(4)
+    by_hand = (torch.randint(0, 256, (6, 9, 8, 8), dtype=torch.uint8, generator=g),
+               torch.rand(6, 2, generator=g) * 2 - 1, torch.rand(6, 1, generator=g), torch.ones(6, 1),
+               torch.randint(0, 256, (6, 9, 8, 8), dtype=torch.uint8, generator=g))
+    batch = random_batch(6, (9, 8, 8), 2, seed=4)
+    assert all(a.dtype == b.dtype and torch.equal(a, b) for a, b in zip(batch, by_hand, strict=True))
+    state = random_batch(6, (5,), seed=4, pixels=False, action_range=(0.0, 1.0), reward_high=3.0)
+    assert state.obs.dtype == state.next_obs.dtype == torch.float32 and state.obs.shape == (6, 5)
+    assert 0 <= state.action.min() and state.action.max() < 1 and 0 <= state.reward.min() and state.reward.max() < 3
+    g = torch.Generator().manual_seed(4)
+    first, second = random_batch(6, (9, 8, 8), 2, generator=g), random_batch(6, (9, 8, 8), 2, generator=g)
+    assert torch.equal(first.obs, batch.obs) and not torch.equal(second.obs, first.obs), "one stream, drawn on"

@@ -12,7 +12,8 @@ PACKAGES = ("ccfdm", "baselines", "sweeps", "analysis")
 METHODS = {"ccfdm.agent": "ccfdm", "ccfdm.reference_update": "ccfdm"}
 TOOLS = {"ccfdm.train", "ccfdm.view", "ccfdm.bench", "ccfdm.generalize", "ccfdm.board"}
 # The command-line tools of the sweeps: they stand beside ccfdm's, on one floor above the harness.
-SWEEP_TOOLS = {"sweeps.launch", "sweeps.tune", "sweeps.job", "sweeps.operations.campaign", "sweeps.operations.gpu_window",
+SWEEP_TOOLS = {"sweeps.launch", "sweeps.tune", "sweeps.job", "sweeps.operations.campaign",
+               "sweeps.operations.gpu_window",
                "sweeps.operations.import_records", "sweeps.operations.device_bundle", "sweeps.operations.wheelhouse",
                "sweeps.operations.soak"}
 
@@ -80,8 +81,10 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
-STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.records", "ccfdm.harness.faults",
-                  "ccfdm.harness.interrupts"}
+STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.faults",
+                  "ccfdm.harness.interrupts", "ccfdm.harness.run_layout", "ccfdm.harness.disk",
+                  "ccfdm.harness.provenance", "ccfdm.harness.record_csv", "ccfdm.harness.run_meta",
+                  "ccfdm.harness.records"}
 # The harness modules that read the suite's config (OmegaConf and Hydra, no torch): the analysis composes a
 # run's preset with them to tell which label its recorded config earns.
 CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.configs", "ccfdm.harness.presets"}
@@ -108,7 +111,8 @@ def test_analysis_reads_files_only():
                     top = name.split(".")[0]
                     assert top in sys.stdlib_module_names | {"__future__"} | libraries or \
                         name in STDLIB_HARNESS | (CONFIG_HARNESS if libraries else set()), \
-                        f"{module} imports {name}: it must stay {'config-only' if libraries else 'standard-library only'}"
+                        f"{module} imports {name}: it must stay " \
+                        f"{'config-only' if libraries else 'standard-library only'}"
 
 
 def test_no_tool_imports_another_tool():

@@ -2,7 +2,7 @@
 
 import re
 import tomllib
-from importlib.metadata import PackageNotFoundError, version
+from importlib.metadata import PackageNotFoundError, distributions, version
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -23,11 +23,28 @@ def test_the_lock_pins_what_is_installed():
         try:
             installed = version(name)
         except PackageNotFoundError:
-            stale[name] = (pinned, None)
+            # The lock also pins the optional extras CI installs (wandb, dashboard, browser); a pin that is absent
+            # is fine only where nothing installed requires it.
+            if normalized(name) in required_by_installed():
+                stale[name] = (pinned, None)
             continue
         if installed != pinned:
             stale[name] = (pinned, installed)
     assert not stale, f"constraints.txt differs from the tested environment (pinned, installed): {stale}; `make lock`"
+
+
+def normalized(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def required_by_installed() -> set[str]:
+    """The names every installed distribution requires unconditionally (markers with `extra` left out)."""
+    names = set()
+    for dist in distributions():
+        for req in dist.requires or []:
+            if "extra" not in req.partition(";")[2]:
+                names.add(normalized(re.split(r"[\s;<>=!~\[(]", req, maxsplit=1)[0]))
+    return names
 
 
 def test_licence_file_matches_pyproject():

@@ -83,7 +83,7 @@ def test_plan_of_an_empty_root(tmp_path):
 def test_one_compose_per_task_and_method_names_every_seeds_fingerprint(tmp_path):
     from omegaconf import OmegaConf
 
-    from ccfdm.harness.records import config_fingerprint
+    from ccfdm.harness.provenance import config_fingerprint
     from sweeps.common import compose_run
 
     spec = load_spec("ablations", tasks=["cartpole_swingup"], seeds=[1, 2], runs_root=str(tmp_path))

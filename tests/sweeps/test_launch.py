@@ -11,6 +11,7 @@ import pytest
 from sweeps.common import run_lock
 from sweeps.grid import expand, load_spec, make_plan
 from sweeps.launch import main
+from tests.run_checks import assert_finished_run
 
 TINY = ["--set", "profile=tiny", "--set", "train.progress=false"]
 
@@ -32,6 +33,8 @@ def test_relaunch_of_a_finished_sweep_trains_nothing(tmp_path, capsys):
     runs = tmp_path / "runs" / "cartpole_swingup" / "sac_state" / "1k"
     metas = {s: json.loads((runs / f"seed{s}" / "meta.json").read_text()) for s in (1, 2)}
     assert all(m["status"] == "finished" and m["method"] == "sac_state" for m in metas.values())
+    for s in (1, 2):
+        assert_finished_run(runs / f"seed{s}", 1000, [0, 1000])
     before = snapshot(tmp_path / "runs")
     capsys.readouterr()
     # second launch: the plan says done, nothing is launched, no file changes
@@ -156,8 +159,8 @@ def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypat
 
 
 def test_recorded_command_lines_are_relative_to_the_project_root():
-    from ccfdm.harness.records import portable_argv
-    from sweeps.operations.campaign import ROOT
+    from ccfdm.harness.provenance import portable_argv
+    from ccfdm.harness.run_layout import PROJECT_ROOT as ROOT
 
     assert portable_argv([f"{ROOT}/sweeps/job.py", f"plan_file={ROOT}/results/sweeps/x/plan.json", "seed=1"]) == \
         ["sweeps/job.py", "plan_file=results/sweeps/x/plan.json", "seed=1"]

@@ -9,6 +9,7 @@ import optuna
 import pytest
 
 import sweeps.tune as tune
+from tests.run_checks import assert_finished_run
 
 SAC_STATE_PARAMS = {"C": ("agent.init_temperature", 0.01, 1.0), "gamma": ("agent.alpha_lr", 1e-6, 1e-4)}
 
@@ -42,7 +43,8 @@ def test_tiny_study_prunes_resumes_and_retries(tmp_path, monkeypatch, capsys):
     trials = load(sd, name).trials
     assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE", "PRUNED"]
     assert json.loads((sd / "trials" / "0002" / "seed1" / "meta.json").read_text())["status"] == "pruned"
-    assert json.loads((sd / "trials" / "0000" / "seed1" / "meta.json").read_text())["status"] == "finished"
+    evals = assert_finished_run(sd / "trials" / "0000" / "seed1", 1000, [0, 1000])
+    assert trials[0].value == float(evals[-1]["mean_return"]), "the trial's value: its final evaluation"
 
     # the study holds 3 finished trials: the same command runs nothing more
     assert tune.main(base + ["--trials", "3"]) == 0
@@ -155,6 +157,9 @@ def test_agent_without_c_and_gamma_and_negative_ranges_are_one_line(tmp_path, ca
     assert tune.main(["--agent", "curl", "--smoke", "--study-dir", str(tmp_path / "s1")]) == 2
     err = capsys.readouterr().err
     assert "--agent: 'curl' has no curiosity weight C or decay gamma" in err and "ccfdm_code" in err
+    assert tune.main(["--agent", "ccfdm9", "--smoke", "--study-dir", str(tmp_path / "s0")]) == 2
+    err = capsys.readouterr().err
+    assert "--agent: unknown agent 'ccfdm9'; valid agents: " in err and "curl" in err, "not 'has no C or gamma'"
     assert tune.main(["--gamma-range", "-1,1", "--smoke", "--study-dir", str(tmp_path / "s2")]) == 2
     assert "gamma_range: low must be > 0" in capsys.readouterr().err, "the negative value is read as a value"
 
@@ -214,3 +219,75 @@ def test_an_rdb_storage_connects_through_the_retrying_connect(tmp_path, monkeypa
     storage.engine.dispose()  # every pooled connection gone: the next query makes a new one through the listener
     assert storage.get_all_studies() == []
     assert connects == [300.0], "one new connection, which waits out a refusal for up to the grace period"
+
+
+def test_tune_board_without_optuna_dashboard_says_how_to_install_it(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "optuna_dashboard", None)  # as if the extra were not installed
+    assert tune.main(["--board", "--study-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "optuna-dashboard" in err[0] and "pip install -e '.[dashboard]'" in err[0]
+
+
+def test_tune_board_of_a_folder_without_a_study_names_the_field(tmp_path, capsys):
+    pytest.importorskip("optuna_dashboard")
+    assert tune.main(["--board", "--study-dir", str(tmp_path / "none")]) == 2
+    assert "study_dir:" in capsys.readouterr().err
+
+
+@pytest.mark.system
+def test_make_tune_board_serves_the_study_and_headless_chromium_shows_its_trials_parameters_and_views(
+        tmp_path, monkeypatch):
+    import os
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    from tests.browser import CHROMIUM, chromium_page, free_port, wait_for_http
+
+    if CHROMIUM is None:
+        pytest.skip("no chromium (apt-get install chromium)")
+    pytest.importorskip("optuna_dashboard", reason="the dashboard extra: pip install -e .[dashboard]")
+    pytest.importorskip("playwright", reason="the browser extra: pip install -e .[browser]")
+    monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)  # a smoke study of real tiny runs, named C and gamma
+    sd = tmp_path / "study"
+    name = "sac_state-cartpole_swingup-1k-smoke"
+    assert tune.main(["--agent", "sac_state", "--smoke", "--study-dir", str(sd), "--trials", "3",
+                      "--pruner", "none"]) == 0
+    trials = load(sd, name).trials
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 3
+
+    port, root = free_port(), Path(__file__).resolve().parents[2]
+    with open(tmp_path / "board.log", "w") as log:
+        server = subprocess.Popen(["make", "--no-print-directory", "tune-board", f"STUDY_DIR={sd}",
+                                   f"DASHBOARD_PORT={port}"], cwd=root, stdout=log, stderr=subprocess.STDOUT,
+                                  start_new_session=True)
+    url = f"http://127.0.0.1:{port}/dashboard"
+    try:
+        wait_for_http(f"http://127.0.0.1:{port}/api/studies", server)
+        with chromium_page(tmp_path / "chromium") as page:
+            def show(path: str, *texts: str) -> str:
+                page.goto(url + path, wait_until="domcontentloaded", timeout=180_000)
+                for text in texts:  # the page fills itself from the dashboard's API
+                    page.get_by_text(text, exact=False).first.wait_for(timeout=180_000)
+                return page.inner_text("body")
+
+            assert name in show("/", name)
+            listed = show("/studies/0/trials", "3 Trials", "Parameter")
+            for t in trials:  # each trial's C and gamma as the study holds them
+                assert f"Trial {t.number}" in listed
+            shown = re.findall(r"^(C|gamma)\s+([-+.\deE]+)$", listed, flags=re.M)
+            assert {(k, float(v)) for k, v in shown} >= {(k, t.params[k]) for k in ("C", "gamma") for t in trials[:1]}
+            analytics = show("/studies/0/analytics", "Contour", "Param C")  # the plots, once they have loaded
+            assert "Param C" in analytics and "gamma" in analytics
+            overview = show("/studies/0", "Hyperparameter Importance")
+            page.wait_for_timeout(5_000)  # the importance bars are computed by the server from the complete trials
+            page.screenshot(path=str(tmp_path / "optuna-dashboard.png"), full_page=True)
+            importance = page.inner_text("body").split("Hyperparameter Importance", 1)[1]
+            assert "C" in importance and "gamma" in importance, "importances of both parameters"
+        assert overview
+        print(f"screenshot: {tmp_path / 'optuna-dashboard.png'}")
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=30)

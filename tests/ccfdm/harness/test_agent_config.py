@@ -7,7 +7,8 @@ from omegaconf import OmegaConf
 
 from ccfdm.agent import CCFDMConfig
 from ccfdm.harness.agent_config import SACConfig, typed_agent_config
-from ccfdm.harness.cfg import agent_names, compose
+from ccfdm.harness.configs import compose
+from ccfdm.harness.registry import agent_names
 
 
 @pytest.mark.parametrize("name", agent_names())

@@ -53,7 +53,7 @@ def test_events_of_a_committed_run_are_made_from_its_csvs(tmp_path):
 
 
 def test_hparams_of_two_runs_of_a_sweep_differ_only_where_their_configs_do():
-    from ccfdm.harness.cfg import compose
+    from ccfdm.harness.configs import compose
 
     base = ["agent=ccfdm", "task=cartpole_swingup", "run_dir=_"]
     a = OmegaConf.to_container(compose(base + ["seed=1"]), resolve=True)
@@ -91,7 +91,7 @@ def test_a_resumed_run_writes_each_step_once_and_its_events_equal_its_csvs(tmp_p
     assert [s for s, _ in scalars(run_dir)["eval/mean_return"]] == [0, 1000, 2000, 3000]
 
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+from tests.browser import CHROMIUM, CHROMIUM_FLAGS  # noqa: E402
 
 
 @pytest.mark.system
@@ -130,8 +130,7 @@ def test_make_board_serves_a_page_that_headless_chromium_renders_with_the_runs_s
                 pass
             assert time.time() < deadline and server.poll() is None, "TensorBoard never served the run's scalars"
             time.sleep(1)
-        flags = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        flags = [CHROMIUM, "--headless", *CHROMIUM_FLAGS,
                  f"--user-data-dir={tmp_path / 'chromium'}", "--window-size=1400,1000"]
         url = f"http://127.0.0.1:{port}/#timeseries"
         shot = tmp_path / "board.png"

@@ -73,7 +73,7 @@ def test_bad_compute_settings_name_their_field(field, value):
 
 
 def test_bf16_runs_carry_their_precision_in_the_method_label():
-    from ccfdm.harness.cfg import compose, method_label
+    from ccfdm.harness.configs import compose, method_label
 
     assert method_label("ccfdm", None, "bf16") == "ccfdm+bf16"
     assert method_label("ccfdm", "no_fdm", "fp32") == "ccfdm+no_fdm"
@@ -88,7 +88,7 @@ def test_the_plain_pass_is_kept_unless_another_is_clearly_faster():
 
 
 def test_a_run_keeps_its_thread_count_on_resume_and_an_explicit_other_count_is_refused():
-    from ccfdm.harness.records import run_threads
+    from ccfdm.harness.provenance import run_threads
 
     auto, one, two = (OmegaConf.create({"threads": t}) for t in ("auto", 1, 2))
     assert compute.resolve_threads(one, None) == 1

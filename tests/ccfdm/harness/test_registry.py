@@ -1,7 +1,7 @@
 import pytest
 
 from ccfdm.harness import registry
-from ccfdm.harness.cfg import compose
+from ccfdm.harness.configs import compose
 
 
 def test_the_class_read_from_an_agent_file_is_the_one_hydra_instantiates():

@@ -2,6 +2,7 @@
 
 import copy
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -9,23 +10,18 @@ import torch
 from omegaconf import OmegaConf
 
 from ccfdm.harness.agent_config import typed_agent_config
-from ccfdm.harness.cfg import compose
+from ccfdm.harness.configs import compose
 from ccfdm.harness.nets import soft_update
-from ccfdm.harness.replay import Batch, FixedBatchReplay
+from ccfdm.harness.replay import FixedBatchReplay
 from ccfdm.harness.sac import SACAgent
 
 OBS = (9, 56, 56)
 
 
-def fixed_batch(b=16, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    return Batch(
-        obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
-        action=torch.rand(b, 1, generator=g) * 2 - 1,
-        reward=torch.rand(b, 1, generator=g),
-        discount=torch.ones(b, 1),
-        next_obs=torch.randint(0, 256, (b, *OBS), dtype=torch.uint8, generator=g),
-    )
+@pytest.fixture
+def fixed_batch(random_batch):
+    """fixed_batch(seed=0): 16 random transitions (actions in [-1, 1), rewards in [0, 1))."""
+    return functools.partial(random_batch, batch_size=16, obs_shape=OBS)
 
 
 def make_agent(**kw):
@@ -47,7 +43,7 @@ def critic_loss_on(agent, batch):
     return float(loss)
 
 
-def test_update_on_a_fixed_batch_lowers_the_critic_loss():
+def test_update_on_a_fixed_batch_lowers_the_critic_loss(fixed_batch):
     agent = make_agent()
     replay = FixedBatchReplay(fixed_batch())
     before = critic_loss_on(agent, replay.batch)
@@ -56,7 +52,7 @@ def test_update_on_a_fixed_batch_lowers_the_critic_loss():
     assert critic_loss_on(agent, replay.batch) < 0.5 * before
 
 
-def test_actor_step_leaves_the_conv_untouched_and_trains_the_actor():
+def test_actor_step_leaves_the_conv_untouched_and_trains_the_actor(fixed_batch):
     agent = make_agent(critic_lr=0.0)  # critic step moves nothing, so any conv change would be the actor's
     conv_before = copy.deepcopy(agent.critic.encoder.trunk.state_dict())
     actor_before = copy.deepcopy(agent.actor.state_dict())
@@ -69,7 +65,7 @@ def test_actor_step_leaves_the_conv_untouched_and_trains_the_actor():
     assert not any(p is q for p in agent.actor.parameters() for q in agent.critic.encoder.trunk.parameters())
 
 
-def test_actor_and_temperature_every_second_update():
+def test_actor_and_temperature_every_second_update(fixed_batch):
     agent = make_agent()
     replay = FixedBatchReplay(fixed_batch())
     assert "actor_loss" in agent.update(replay, 0)
@@ -103,7 +99,7 @@ def test_target_ema_uses_head_and_encoder_taus():
         assert torch.allclose(p, torch.full_like(p, 0.05))
 
 
-def test_log_std_bounds_and_squashed_actions():
+def test_log_std_bounds_and_squashed_actions(fixed_batch):
     agent = make_agent()
     conv = agent.critic.encoder.trunk(fixed_batch().obs) * 1e3  # extreme features
     mu, pi, log_pi, log_std = agent.actor(conv.detach())
@@ -111,7 +107,7 @@ def test_log_std_bounds_and_squashed_actions():
     assert pi.abs().max() <= 1 and mu.abs().max() <= 1 and torch.isfinite(log_pi).all()
 
 
-def test_checkpoint_round_trip_restores_identical_updates():
+def test_checkpoint_round_trip_restores_identical_updates(fixed_batch):
     a = make_agent()
     replay = FixedBatchReplay(fixed_batch())
     a.update(replay, 0)

@@ -17,6 +17,10 @@ import optuna
 from sweeps.tune import rdb_url
 
 TRIALS, BUDGET = 2, 2000  # smoke runs: evaluations and checkpoints every 1000 env steps
+# Hang guards, not budgets: the tests act on the trials' progress (a checkpoint, an evaluation), and these only end
+# a test that makes none. They allow for a loaded machine: beside other test sessions on 2 cores (load 15) a smoke
+# trial's evaluation at env step 0 took 46 s and its first 1000 env steps more than 300 s.
+FIRST_CHECKPOINT_S, STUDY_S = 1200, 1800
 
 
 def tune_command(url: str, study_dir: Path, worker_id: int) -> list[str]:
@@ -59,10 +63,10 @@ def test_two_workers_share_a_study_and_a_killed_workers_trial_is_retried(postgre
         return None
 
     try:
-        killed_number = wait_for(checkpointed_trial, "worker 0's first checkpoint", timeout=300)
+        killed_number = wait_for(checkpointed_trial, "worker 0's first checkpoint", timeout=FIRST_CHECKPOINT_S)
         os.killpg(doomed.pid, signal.SIGKILL)
         doomed.wait()
-        assert survivor.wait(timeout=600) == 0, logs[1].read_text()[-3000:]
+        assert survivor.wait(timeout=STUDY_S) == 0, logs[1].read_text()[-3000:]
     finally:
         for worker in (doomed, survivor):
             if worker.poll() is None:
@@ -104,12 +108,18 @@ def test_a_server_restart_under_a_running_study_costs_no_trial_and_prints_no_tra
     study_dir, log = tmp_path / "study", tmp_path / "worker.log"
     cmd = tune_command(postgres.url, study_dir, 0) + ["--study-name", "restarted"]  # the last one counts
     worker = start(cmd, log)
-    wait_for(lambda: True if "env step 1000:" in log.read_text() else None, "a trial's first evaluation", 600)
-    restarted = _as_server_user([str(postgres_bin() / "pg_ctl"), "-D", str(postgres.data), "-l",
-                                 str(postgres.data.parent / "postgres.log"), "-w", "-m", "fast", "restart"],
-                                timeout=120, stdin=subprocess.DEVNULL)
-    assert restarted.returncode == 0, restarted.stderr
-    assert worker.wait(timeout=600) == 0
+    try:
+        wait_for(lambda: True if "env step 1000:" in log.read_text() else None, "a trial's first evaluation",
+                 FIRST_CHECKPOINT_S)
+        restarted = _as_server_user([str(postgres_bin() / "pg_ctl"), "-D", str(postgres.data), "-l",
+                                     str(postgres.data.parent / "postgres.log"), "-w", "-m", "fast", "restart"],
+                                    timeout=120, stdin=subprocess.DEVNULL)
+        assert restarted.returncode == 0, restarted.stderr
+        assert worker.wait(timeout=STUDY_S) == 0
+    finally:
+        if worker.poll() is None:
+            os.killpg(worker.pid, signal.SIGKILL)
+            worker.wait()
     assert "Traceback" not in log.read_text(), "the pooled connections the restart dropped are replaced (pre-ping)"
     study = optuna.load_study(study_name="restarted", storage=rdb_url(postgres.url))
     assert [t.state.name for t in study.trials] == ["COMPLETE"] * TRIALS

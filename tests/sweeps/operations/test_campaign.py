@@ -12,29 +12,44 @@ import psutil
 import pytest
 from omegaconf import OmegaConf
 
-from ccfdm.harness.records import check_finished_digests
+from ccfdm.harness.run_meta import check_finished_digests
 from ccfdm.harness.runtime import cpu_platform
 from sweeps.operations import campaign
 from sweeps.common import flock, lock_holder_pid
 
 TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]
+CARTPOLE = "cartpole_swingup"  # the queue's task of the tests that train or stand in for runs
 
 
-def test_queue_runs_the_specs_order_first_then_seed_by_seed_in_its_method_order(tmp_path):
+def test_queue_runs_the_specs_order_first_then_seed_by_seed_in_its_task_and_method_order(tmp_path):
     cells = campaign.queue(tmp_path, "cpu_campaign", {})
-    order = [f"{c.method}/{c.seed}" for c in cells]
-    head = list(campaign.load_sweep_config("cpu_campaign").queue.order)
+    order = [f"{c.task}/{c.method}/{c.seed}" for c in cells]
+    spec = campaign.load_sweep_config("cpu_campaign")
+    head = list(spec.queue.order)
     assert order[:len(head)] == head
-    assert head[:2] == ["ccfdm_code/2", "ccfdm+batch_size_128/1"]
-    rest = [(c.seed, c.method) for c in cells[len(head):]]
-    methods = list(campaign.load_sweep_config("cpu_campaign").sweep.methods)
-    assert rest == sorted(rest, key=lambda sm: (sm[0], methods.index(sm[1]))), "then seed by seed, methods' order"
-    assert len(order) == len(set(order)) == 3 * len(methods)
+    assert head[:2] == ["reacher_easy/ccfdm_code/1", "reacher_easy/curl/1"]
+    tasks, methods = list(spec.sweep.tasks), list(spec.sweep.methods)
+    rest = [(c.seed, c.task, c.method) for c in cells[len(head):]]
+    assert rest == sorted(rest, key=lambda stm: (stm[0], tasks.index(stm[1]), methods.index(stm[2]))), \
+        "then seed by seed, in tasks' and methods' order"
+    assert len(order) == len(set(order)) == len(tasks) * len(methods) * len(spec.sweep.seeds)
     ablated = next(c for c in cells if c.method == "ccfdm_code+no_fdm")
     assert "agent.fdm=false" in ablated.overrides and "agent.curiosity=false" in ablated.overrides
-    assert all("env_steps=100000" in c.overrides and c.task == "cartpole_swingup" for c in cells)
+    assert all("env_steps=100000" in c.overrides and f"task={c.task}" in c.overrides for c in cells)
     assert all(Path(c.run_dir).is_relative_to(tmp_path / "runs") for c in cells)
     assert campaign.settings("cpu_campaign") == {"workers": 2, "threads": 1}
+
+
+@pytest.mark.parametrize("entry", ["ccfdm_code/2", "walker_walk/curl/1", "reacher_easy/drq9/1", "reacher_easy/curl/x"])
+def test_a_queue_order_entry_outside_the_grid_is_refused_naming_the_field(monkeypatch, tmp_path, entry):
+    spec = campaign.load_sweep_config("cpu_campaign")
+    spec.queue.order = [entry]
+    monkeypatch.setattr(campaign, "load_sweep_config", lambda name: spec)
+    monkeypatch.setattr(campaign, "load_spec", lambda *a, **kw: OmegaConf.merge(spec, {"sweep": {
+        "methods": ["curl"], "seeds": [1], "runs_root": str(tmp_path)}}))
+    monkeypatch.setattr(campaign, "expand", lambda spec: [])
+    with pytest.raises(ValueError, match=rf"queue\.order: '{entry}' is not <task>/<method>/<seed>"):
+        campaign.queue(tmp_path, "cpu_campaign", {})
 
 
 @pytest.mark.parametrize("queue, message", [
@@ -49,7 +64,8 @@ def test_bad_queue_settings_are_refused_naming_the_field(monkeypatch, queue, mes
 
 
 def test_a_start_says_what_it_finds_of_the_runs_that_did_not_finish(tmp_path):
-    cells = campaign.queue(tmp_path, "cpu_campaign", {"methods": ["rad", "curl", "sac_pixel"], "seeds": [1]})
+    cells = campaign.queue(tmp_path, "cpu_campaign", {"tasks": [CARTPOLE], "methods": ["rad", "curl", "sac_pixel"],
+                                                      "seeds": [1]})
     for cell, status in zip(cells, ("running", "interrupted", "failed")):
         Path(cell.run_dir).mkdir(parents=True)
         (Path(cell.run_dir) / "meta.json").write_text(json.dumps({"status": status, "segments": [
@@ -64,7 +80,8 @@ def test_a_start_says_what_it_finds_of_the_runs_that_did_not_finish(tmp_path):
 def test_the_worker_trains_as_many_runs_at_once_as_its_slots_new_ones_at_the_campaigns_threads(
         tmp_path, monkeypatch):
     store, results = tmp_path / "store", tmp_path / "results_runs"
-    selection = {"overrides": TINY, "methods": ["sac_pixel", "rad", "curl"], "seeds": [1], "budget": 1000}
+    selection = {"overrides": TINY, "tasks": [CARTPOLE], "methods": ["sac_pixel", "rad", "curl"], "seeds": [1],
+                 "budget": 1000}
     store.mkdir()
     cells = campaign.queue(store, "cpu_campaign", selection)
     (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
@@ -93,7 +110,8 @@ def test_the_worker_trains_as_many_runs_at_once_as_its_slots_new_ones_at_the_cam
 def test_a_start_may_train_only_some_runs_alone_at_more_threads_and_the_next_start_sets_its_own_plan(
         tmp_path, monkeypatch, capsys):
     store, results = tmp_path / "store", tmp_path / "results_runs"
-    args = ["--store", str(store), "--methods", "sac_pixel,rad,curl", "--seeds", "1", "--budget", "1000",
+    args = ["--store", str(store), "--tasks", CARTPOLE, "--methods", "sac_pixel,rad,curl", "--seeds", "1",
+            "--budget", "1000",
             *[f"--override={o}" for o in TINY]]
 
     class Worker:  # the background process `start` leaves; the test runs the worker in the foreground below
@@ -103,8 +121,9 @@ def test_a_start_may_train_only_some_runs_alone_at_more_threads_and_the_next_sta
             assert argv[-3:-2] == ["worker"]
 
     monkeypatch.setattr(campaign.subprocess, "Popen", Worker)
-    assert campaign.main(["start", *args, "--only", "curl/1,sac_pixel/1", "--workers", "1", "--threads", "2"]) == 0
-    assert "1 at once, new runs at 2 threads, only curl/1, sac_pixel/1" in capsys.readouterr().out
+    only = "cartpole_swingup/curl/1,cartpole_swingup/sac_pixel/1"
+    assert campaign.main(["start", *args, "--only", only, "--workers", "1", "--threads", "2"]) == 0
+    assert f"1 at once, new runs at 2 threads, only {only.replace(',', ', ')}" in capsys.readouterr().out
     live, most, trained = set(), [0], []
 
     class Trained:  # stands in for ccfdm.train
@@ -123,7 +142,7 @@ def test_a_start_may_train_only_some_runs_alone_at_more_threads_and_the_next_sta
     assert [next(a for a in argv if a.startswith("agent=")) for argv in trained] == ["agent=sac_pixel", "agent=curl"]
     assert most[0] == 1 and all("compute.threads=2" in argv for argv in trained), "alone, at the start's threads"
     campaign.status(store, results)
-    assert "plan of its last start: 1 at once, new runs at 2 threads, only curl/1, sac_pixel/1" in \
+    assert f"plan of its last start: 1 at once, new runs at 2 threads, only {only.replace(',', ', ')}" in \
         capsys.readouterr().out
     monkeypatch.setattr(campaign.subprocess, "Popen", Worker)
     assert campaign.main(["start", *args]) == 0
@@ -131,8 +150,9 @@ def test_a_start_may_train_only_some_runs_alone_at_more_threads_and_the_next_sta
 
 
 @pytest.mark.parametrize("plan, message", [
-    (["--only", "rad/9"], r"--only: 'rad/9' is not <method>/<seed> of a run in this campaign's queue"),
-    (["--only", "rad"], r"--only: 'rad' is not <method>/<seed>"),
+    (["--only", "cartpole_swingup/rad/9"],
+     r"--only: 'cartpole_swingup/rad/9' is not <task>/<method>/<seed> of a run in this campaign's queue"),
+    (["--only", "rad/1"], r"--only: 'rad/1' is not <task>/<method>/<seed>"),
     (["--workers", "0"], r"--workers: must be an integer >= 1, got 0"),
     (["--threads", "two"], r"--threads: must be auto or an integer >= 1, got 'two'"),
 ])
@@ -183,6 +203,12 @@ def test_a_second_start_while_a_worker_runs_does_nothing(tmp_path, monkeypatch, 
     assert spawned == [] and "already running" in capsys.readouterr().out
     assert campaign.main(["start", "--store", str(store), "--seeds", "2"]) == 2, "another selection: refused"
     assert "--store" in capsys.readouterr().err
+    state = json.loads((store / "campaign.json").read_text())
+    del state["selection"]["tasks"]  # a store recorded before tasks were selectable: it selected all of them
+    (store / "campaign.json").write_text(json.dumps(state))
+    with flock(store / "campaign.lock"):
+        assert campaign.main(["start", "--store", str(store), "--seeds", "1"]) == 0
+    assert "already running" in capsys.readouterr().out
 
 
 def test_bad_selection_is_refused_before_anything_is_written(tmp_path, capsys):
@@ -193,7 +219,8 @@ def test_bad_selection_is_refused_before_anything_is_written(tmp_path, capsys):
 
 def test_runs_committed_in_results_already_are_not_trained_again(tmp_path, monkeypatch, capsys):
     store, results = tmp_path / "store", tmp_path / "results_runs"
-    selection = {"overrides": TINY, "methods": ["sac_pixel", "rad"], "seeds": [1], "budget": 1000}
+    selection = {"overrides": TINY, "tasks": [CARTPOLE], "methods": ["sac_pixel", "rad"], "seeds": [1],
+                 "budget": 1000}
     store.mkdir()
     cells = campaign.queue(store, "cpu_campaign", selection)
     (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
@@ -227,9 +254,9 @@ def test_runs_committed_in_results_already_are_not_trained_again(tmp_path, monke
 @pytest.mark.integration
 def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records(tmp_path, capsys):
     store, results = tmp_path / "store", tmp_path / "results_runs"
-    args = ["--store", str(store), "--methods", "sac_pixel", "--seeds", "1", "--budget", "1000",
+    args = ["--store", str(store), "--tasks", CARTPOLE, "--methods", "sac_pixel", "--seeds", "1", "--budget", "1000",
             *[f"--override={o}" for o in TINY]]
-    selection = {"overrides": TINY, "methods": ["sac_pixel"], "seeds": [1], "budget": 1000}
+    selection = {"overrides": TINY, "tasks": [CARTPOLE], "methods": ["sac_pixel"], "seeds": [1], "budget": 1000}
     store.mkdir()  # what `start` writes before it leaves the worker in the background; here it runs in the foreground
     cells = campaign.queue(store, "cpu_campaign", selection)
     (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
@@ -248,7 +275,7 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
                                                         "generalization.json", "meta.json", "train.csv"]
     for name in ("config.yaml", "meta.json", "generalization.json"):
         text = (target / name).read_text()
-        assert str(tmp_path) not in text and str(campaign.ROOT) not in text, f"{name} has absolute paths"
+        assert str(tmp_path) not in text and str(campaign.PROJECT_ROOT) not in text, f"{name} has absolute paths"
     meta = json.loads((target / "meta.json").read_text())
     assert meta["status"] == "finished" and len(meta["segments"]) == 1
     check_finished_digests(target, meta)  # the records landed are those meta.json vouches for: the table takes them
@@ -264,7 +291,7 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
         "a finished run whose records are in results/runs reads as committed, as one harvested by another store"
     assert cells_of[6] == meta["cpu_platform"] == cpu_platform()
     assert cells_of[7] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
-    assert str(tmp_path) not in page and str(campaign.ROOT) not in page, "no paths of this machine"
+    assert str(tmp_path) not in page and str(campaign.PROJECT_ROOT) not in page, "no paths of this machine"
     # the final networks load into a fresh agent of the same config
     import torch
 
@@ -301,6 +328,9 @@ def test_the_worker_runs_at_the_lowest_priority_in_its_own_session():
         proc.wait()
 
 
+# Two processes that spin for seconds want both cores to themselves: the system tier runs in one pytest process, the
+# fast tier's workers would take the cores they measure.
+@pytest.mark.system
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="two spinning processes need two cores")
 def test_cores_in_use_tells_the_campaigns_processes_from_the_others():
     # A sleeping "worker" whose child spins (as the worker and its run), and a spinning process outside it.
@@ -323,13 +353,14 @@ def test_cores_in_use_tells_the_campaigns_processes_from_the_others():
 @pytest.mark.integration
 def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits(tmp_path, capsys):
     store = tmp_path / "store"
-    selection = {"overrides": ["profile=tiny"], "methods": ["sac_pixel"], "seeds": [1], "budget": 4000}
+    selection = {"overrides": ["profile=tiny"], "tasks": [CARTPOLE], "methods": ["sac_pixel"], "seeds": [1],
+                 "budget": 4000}
     store.mkdir()
     cells = campaign.queue(store, "cpu_campaign", selection)
     (store / "campaign.json").write_text(json.dumps({"sweep": "cpu_campaign", "selection": selection,
                                                      "runs": [c.run_dir for c in cells]}))
     worker = subprocess.Popen([sys.executable, "-m", "sweeps.operations.campaign", "worker", "--store", str(store)],
-                              cwd=campaign.ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              cwd=campaign.PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     run_dir = Path(cells[0].run_dir)
     deadline = time.time() + 300
     while not ((run_dir / "eval.csv").exists() and len((run_dir / "eval.csv").read_text().splitlines()) >= 3):

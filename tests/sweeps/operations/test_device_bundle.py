@@ -1,5 +1,5 @@
-"""sweeps.operations.device_bundle: every import is covered by the bundle and the image's packages; a trimmed wheel keeps
-a RECORD that pip accepts; the real bundle (network or cached downloads) stays under 40 MiB and installs
+"""sweeps.operations.device_bundle: every import is covered by the bundle and the image's packages; a trimmed wheel
+keeps a RECORD that pip accepts; the real bundle (network or cached downloads) stays under 40 MiB and installs
 offline into a fresh Python 3.12 whose only packages are the image's (torch aside: it cannot be had here),
 where every project module that needs no torch imports and every kept suite task loads, steps and renders."""
 

@@ -1,5 +1,6 @@
-"""sweeps.operations.gpu_window: the tiny window end to end on a CPU (preflight, bench, runs until the deadline, archives),
-its records imported by sweeps.operations.import_records; the archive limits; the refusals before any compute."""
+"""sweeps.operations.gpu_window: the tiny window end to end on a CPU (preflight, bench, runs until the deadline,
+archives), its records imported by sweeps.operations.import_records; the archive limits; the refusals before any
+compute."""
 
 import json
 import subprocess
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from sweeps.operations.gpu_window import ARCHIVE_MAX_BYTES, WindowError, pack, preflight, window_queue
+from tests.run_checks import assert_finished_run
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -17,8 +19,8 @@ ROOT = Path(__file__).resolve().parents[3]
 @pytest.mark.integration
 def test_tiny_window_end_to_end_then_import(tmp_path):
     out, work, runs = tmp_path / "out", tmp_path / "work", tmp_path / "runs"
-    proc = subprocess.run([sys.executable, "-m", "sweeps.operations.gpu_window", "--minutes", "3", "--out", str(out), "--tiny",
-                           "--work", str(work)], cwd=ROOT, capture_output=True, text=True, timeout=400)
+    proc = subprocess.run([sys.executable, "-m", "sweeps.operations.gpu_window", "--minutes", "3", "--out", str(out),
+                           "--tiny", "--work", str(work)], cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stderr[-2000:]
     files = sorted(out.iterdir())
     assert 2 <= len(files) <= 8 and all(f.stat().st_size <= ARCHIVE_MAX_BYTES for f in files)
@@ -40,8 +42,8 @@ def test_tiny_window_end_to_end_then_import(tmp_path):
             assert str(tmp_path) not in tar.extractfile(member).read().decode(), f"{member.name}: absolute path"
 
     def imported(*extra):
-        return subprocess.run([sys.executable, "-m", "sweeps.operations.import_records", *archives, "--runs-root", str(runs),
-                               "--table-out", str(tmp_path / "table"), *extra],
+        return subprocess.run([sys.executable, "-m", "sweeps.operations.import_records", *archives,
+                               "--runs-root", str(runs), "--table-out", str(tmp_path / "table"), *extra],
                               cwd=ROOT, capture_output=True, text=True)
 
     refused = imported()  # tiny runs are not the suite's configs
@@ -51,6 +53,7 @@ def test_tiny_window_end_to_end_then_import(tmp_path):
     for rel in summary["finished"]:
         meta = json.loads((runs / rel / "meta.json").read_text())
         assert meta["status"] == "finished" and meta["window"]["device"] == "cpu"
+        assert_finished_run(runs / rel, 1000, [1000])  # the tiny window's 1000 steps, no evaluation at the start
         assert meta["window"]["speed_levers"]["tf32"] is False and meta["speed_levers"]["compile"] is False
     assert (tmp_path / "table" / "table.md").exists()
     again = imported("--allow-overrides")
@@ -76,8 +79,8 @@ def test_pack_splits_into_archives_under_the_limit(tmp_path):
 
 
 def test_a_window_without_a_gpu_is_refused_at_once(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "sweeps.operations.gpu_window", "--minutes", "8", "--out", str(tmp_path / "o")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "sweeps.operations.gpu_window", "--minutes", "8",
+                           "--out", str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "--tiny" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 

@@ -1,0 +1,74 @@
+"""What docs/presets.md ("The ablations, and what each removes") and docs/protocol.md (crop offsets) say about the
+configs stays true: `ccfdm_code+no_fdm` is CURL at half the contrastive frequency, an ablation label alone does not
+change a config, and the crop agents' offsets are 0..15 (CURL's code) or 0..16 (RAD's)."""
+
+import pytest
+import torch
+
+from ccfdm.harness.ablations import ablation_overrides
+from ccfdm.harness.augment import CROP_OFFSETS, random_crop
+from ccfdm.harness.cfg import instantiate_agent
+from ccfdm.harness.configs import compose
+from ccfdm.harness.presets import preset_agent
+
+# Fields only CCFDM has: with agent.fdm and agent.curiosity false nothing reads them (curl_weight: 0.2 included).
+INERT = {"fdm", "curiosity", "curl_weight", "similarity", "intrinsic_weight", "intrinsic_decay", "curiosity_error",
+         "curiosity_query", "fdm_hidden_dim", "fdm_hidden_layers", "fdm_init"}
+
+
+@pytest.mark.parametrize("task, differs", [
+    ("cartpole_swingup", {"aux_update_every"}),
+    ("cheetah_run", {"aux_update_every", "actor_lr", "critic_lr"}),  # CURL's 2e-4 on cheetah_run
+])
+def test_ccfdm_code_no_fdm_is_curl_but_for_the_contrastive_frequency(task, differs):
+    ablated, curl = preset_agent("ccfdm_code", "no_fdm", task), preset_agent("curl", None, task)
+    assert set(ablated) - set(curl) == INERT
+    assert (ablated["fdm"], ablated["curiosity"], ablated["curl_weight"]) == (False, False, 0.2)
+    shared = {k for k in curl if k not in ("_target_", "name") and ablated[k] != curl[k]}
+    assert shared == differs
+    assert (ablated["aux_update_every"], curl["aux_update_every"]) == (2, 1)
+
+
+def test_an_ablation_label_alone_changes_no_setting():
+    labelled = compose(["agent=ccfdm_code", "ablation=no_fdm", "run_dir=_"])
+    assert labelled.agent.fdm and labelled.agent.curiosity  # the sweeps add the table's overrides
+    assert ablation_overrides("no_fdm") == ["agent.fdm=false", "agent.curiosity=false"]
+
+
+def test_ccfdm_code_no_fdm_updates_as_curl_with_a_contrastive_step_every_second_update(random_batch):
+    def build(overrides):
+        cfg = compose(["profile=tiny", "task=cartpole_swingup", "run_dir=_", *overrides])
+        torch.manual_seed(0)
+        return instantiate_agent(cfg, (9, 64, 64), (1,), "cpu")
+
+    g = torch.Generator().manual_seed(1)
+    batches = [random_batch(8, (9, 64, 64), generator=g) for _ in range(4)]  # four batches from one stream
+
+    def params_after_updates(agent):
+        torch.manual_seed(5)
+        for i, batch in enumerate(batches):
+            agent.num_updates += 1
+            agent.update_from_context(agent.make_context(batch, 1000 + 8 * i))
+        nets = {f"{m}.{k}": v for m, mod in agent.modules().items() for k, v in mod.state_dict().items()}
+        return nets | {"W": agent.W.detach()}
+
+    ablated = build(["agent=ccfdm_code", *ablation_overrides("no_fdm")])
+    assert ablated.dynamics is None and len(ablated.aux_opts) == 2  # no h, g; W + encoder, and the encoder again
+    w_init = ablated.W.detach().clone()
+    a = params_after_updates(ablated)
+    b = params_after_updates(build(["agent=curl", "agent.aux_update_every=2"]))
+    assert not torch.equal(a["W"], w_init)  # the contrastive steps ran (only they move W)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("agent, offsets, last", [("ccfdm", "curl_code", 15), ("ccfdm_code", "curl_code", 15),
+                                                  ("curl", "curl_code", 15), ("rad", "all", 16)])
+def test_the_crop_offsets_docs_protocol_states(agent, offsets, last):
+    cfg = compose([f"agent={agent}", "run_dir=_"])
+    assert (cfg.agent.render_size, cfg.agent.crop_size, cfg.agent.crop_offsets) == (100, 84, offsets)
+    assert 100 - 84 + CROP_OFFSETS[offsets] - 1 == last  # torch.randint's high is exclusive
+    torch.manual_seed(0)
+    x = torch.arange(100, dtype=torch.float32).view(1, 1, 1, 100).expand(2000, 1, 100, 100)
+    left = random_crop(x, 84, offsets)[:, 0, 0, 0]
+    assert (left.min().item(), left.max().item()) == (0, last)
