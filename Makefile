@@ -157,7 +157,7 @@ gpu-window:
 # ---- sweeps ----
 # make reproduce [TASKS=a,b] [METHODS=ccfdm,curl] [SEEDS=1-5] [BUDGET=500000] [JOBS=2] [LAUNCH_ARGS=...]
 #   runs the cells of sweeps/paper_grid.yaml with no finished run (resuming partial ones), then `make table`.
-# make sweep SWEEP=no_curiosity|no_fdm|similarity|batch_size|ablations|paper_grid [same options]
+# make sweep SWEEP=no_curiosity|no_fdm|similarity|batch_size|all_ablations|paper_grid [same options]
 # make tune [TASK=cartpole_swingup] [TRIALS=20] [SEEDS=1] [BUDGET=100000] [STUDY_DIR=...] [STORAGE=url]
 #   [WORKERS=1] [TUNE_ARGS=...]; TRIALS=2 SMOKE=1 is a smoke study of two 1000-env-step trials (about 25 s on 2 CPU cores).
 .PHONY: reproduce sweep tune

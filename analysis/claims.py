@@ -38,7 +38,7 @@ from scipy import stats as scipy_stats
 
 from analysis import BUDGETS, FOCUS_AGENTS, TASKS
 from analysis import stats
-from analysis.ablations import difference_ci
+from analysis.ablation_table import difference_ci
 from ccfdm.harness.protocol import budget_label
 
 MATCH_MARGIN = 100.0  # return points (a tenth of DMC's 0..1000) by which "matches" / "nearly reaches" may fall short

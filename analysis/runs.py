@@ -18,7 +18,7 @@ import pandas as pd
 
 from omegaconf import OmegaConf
 
-from ccfdm.harness.presets import config_label
+from ccfdm.harness.method_labels import config_label
 from ccfdm.harness.provenance import run_threads, training_commits, training_platforms
 from ccfdm.harness.record_csv import EVAL_FIELDS, EvalFormatError, read_eval
 from ccfdm.harness.run_layout import CONFIG_NAME, EVAL_NAME, META_NAME, find_runs
@@ -78,7 +78,7 @@ def describe_platforms(platforms: str) -> str:
 
 
 def run_label(run_dir: Path, meta: dict) -> tuple[str | None, str | None]:
-    """The label a run is grouped by: the one its config.yaml earns today (ccfdm.harness.presets.config_label),
+    """The label a run is grouped by: the one its config.yaml earns today (ccfdm.harness.method_labels.config_label),
     so a run trained under a preset's earlier default is relabelled or refused, never averaged with the new
     preset's runs. (label, None), or (None, the reason it is refused)."""
     path = Path(run_dir) / CONFIG_NAME

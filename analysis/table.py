@@ -10,7 +10,7 @@ Writes, under --out (default results/):
     generalization.md, .csv          returns under the visual perturbations of ccfdm.generalize, with
     figures/generalization.png       the ratio to clean (analysis/generalization.py)
     ablations.md, .csv               each ablation beside its base method on the same seeds, with the base's
-                                     full spread (analysis/ablations.py)
+                                     full spread (analysis/ablation_table.py)
     claims.md, .csv                  the paper's claims, the runs' evidence and a verdict by one rule
                                      (analysis/claims.py)
 
@@ -29,7 +29,7 @@ import pandas as pd
 
 from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS, add_input_options,
                       check_input_options, is_focus_label)
-from analysis import ablations, claims, generalization, stats
+from analysis import ablation_table, claims, generalization, stats
 from analysis.collect import Column, collect_and_report
 from analysis.external import protocol_of
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
@@ -486,7 +486,7 @@ def main(argv=None) -> int:
     intervals.to_csv(paths["table_intervals.csv"], index=False)
 
     gen_paths = generalization.report(args.runs, args.out, args.out / "figures")
-    gen_paths += ablations.report(ours, runset.runs, args.out)
+    gen_paths += ablation_table.report(ours, runset.runs, args.out)
     gen_paths += claims.report(ours, data["paper"], generalization.load(args.runs)[0], args.out)
     used = ours["origin"].nunique()
     print(f"wrote {', '.join(str(p) for p in [*paths.values(), *gen_paths])}")

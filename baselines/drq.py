@@ -10,7 +10,7 @@ averaging itself lives in the core (`num_target_augs`, `num_q_augs`).
 from dataclasses import dataclass
 from typing import ClassVar
 
-from ccfdm.harness.agent_config import SACConfig
+from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.sac import SACAgent
 
 

@@ -7,7 +7,7 @@ obs and next_obs per sample (CURL without its contrastive loss). Settings in age
 from dataclasses import dataclass
 from typing import ClassVar
 
-from ccfdm.harness.agent_config import SACConfig
+from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.sac import SACAgent
 
 

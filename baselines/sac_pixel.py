@@ -7,7 +7,7 @@ The paper's "SAC-Pixel" column. Relative to the SAC core: nothing but the settin
 from dataclasses import dataclass
 from typing import ClassVar
 
-from ccfdm.harness.agent_config import SACConfig
+from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.sac import SACAgent
 
 

@@ -7,7 +7,7 @@ identity encoder and actor head, so both nets are the 1024x2 MLPs alone.
 from dataclasses import dataclass
 from typing import ClassVar
 
-from ccfdm.harness.agent_config import SACConfig
+from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.sac import SACAgent
 
 

@@ -27,7 +27,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ccfdm.harness.agent_config import SACConfig, at_least, one_of, within
+from ccfdm.harness.agent_schema import SACConfig, at_least, one_of, within
 from ccfdm.harness.losses import info_nce, similarity_logits
 from ccfdm.harness.nets import mlp, weight_init
 from ccfdm.harness.sac import SACAgent, UpdateContext

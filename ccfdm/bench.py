@@ -31,8 +31,8 @@ import numpy as np
 import torch
 
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.configs import compose
-from ccfdm.harness.registry import agent_names
+from ccfdm.harness.hydra_config import compose
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.envs import configure_gl
 from ccfdm.harness.loop import run
 from ccfdm.harness.measure import (FixedBatchReplay, PassCounter, bench_agent, bench_render, make_agent,

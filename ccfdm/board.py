@@ -16,7 +16,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from ccfdm.harness import board
+from ccfdm.harness import tensorboard_sink
 from ccfdm.harness.run_layout import CONFIG_NAME, find_runs
 
 
@@ -26,10 +26,10 @@ def events(roots: list[Path]) -> int:
         for run_dir in find_runs(root):
             path = run_dir / CONFIG_NAME
             config = OmegaConf.to_container(OmegaConf.load(path)) if path.is_file() else {}
-            board.rebuild(run_dir, config).close()
+            tensorboard_sink.rebuild(run_dir, config).close()
             n += 1
-    print(f"wrote TensorBoard events of {n} run(s) under {', '.join(map(str, roots))} (<run_dir>/{board.BOARD_DIR}/); "
-          "`make board` serves them")
+    print(f"wrote TensorBoard events of {n} run(s) under {', '.join(map(str, roots))} "
+          f"(<run_dir>/{tensorboard_sink.BOARD_DIR}/); `make board` serves them")
     return 0
 
 
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     p.add_argument("roots", nargs="*", type=Path, default=[Path("results/runs")])
     p.add_argument("--port", type=int, default=6006)
     args = p.parse_args(argv)
-    if not board.available():
+    if not tensorboard_sink.available():
         print("error: the tensorboard package is not installed (pip install -e .[tensorboard])", file=sys.stderr)
         return 2
     missing = [r for r in args.roots if not r.is_dir()]

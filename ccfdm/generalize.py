@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ccfdm.harness import cfg as config_lib
+from ccfdm.harness import validation
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run, run_like_training
@@ -90,7 +90,7 @@ def _evaluate_settings(cfg, state, run_dir, settings, n, env_step, device) -> li
         # A fresh evaluation env per setting: every setting plays the same episode seeds.
         env = DMCEnv(cfg.task, seed=int(cfg.seed) + EVAL_SEED_OFFSET, **env_kwargs(cfg))
         if agent is None:
-            agent = config_lib.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape,
+            agent = validation.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape,
                                                  resolve_device(device))
             agent.load_state_dict(state["agent"])
             run_like_training(agent, run_dir)  # clean then repeats the run's own evaluation to the digit

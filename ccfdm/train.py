@@ -25,7 +25,7 @@ def check_command_line(args: list[str]) -> str | None:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from ccfdm.harness.configs import compose
+    from ccfdm.harness.hydra_config import compose
 
     if any(a.startswith("-") or a.lstrip("+~").startswith("hydra") for a in args):
         return None
@@ -47,7 +47,7 @@ def train_command() -> None:
     import hydra
     from omegaconf import DictConfig
 
-    from ccfdm.harness.cfg import ConfigError
+    from ccfdm.harness.validation import ConfigError
     from ccfdm.harness.loop import RunFailed, RunInterrupted, RunOutOfSpace, RunStopped, run
 
     problem = check_command_line(sys.argv[1:])

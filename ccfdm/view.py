@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ccfdm.harness import cfg as config_lib
+from ccfdm.harness import validation
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.nets import gaussian_entropy
 from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
@@ -318,7 +318,7 @@ def view(args) -> Path | None:
     device = resolve_device(args.device)
     seed = int(cfg.seed) + VIEW_SEED_OFFSET if args.seed is None else args.seed
     env = DMCEnv(cfg.task, seed=seed, **env_kwargs(cfg))
-    agent = config_lib.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape, device)
+    agent = validation.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape, device)
     agent.load_state_dict(state["agent"])
     run_like_training(agent, args.run_dir)
 

@@ -16,7 +16,7 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
-from ccfdm.harness.configs import compose
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.record_csv import EvalFormatError, eval_returns
 from ccfdm.harness.run_layout import META_NAME, find_runs
 from ccfdm.harness.run_meta import read_meta
@@ -26,7 +26,7 @@ LOCK_NAME = "checkpoints/.sweep.lock"  # inside the run dir; checkpoints/ is git
 
 
 def compose_run(overrides: list[str]) -> DictConfig:
-    """`ccfdm.harness.configs.compose(overrides)`, also from inside a running Hydra app (a sweep job).
+    """`ccfdm.harness.hydra_config.compose(overrides)`, also from inside a running Hydra app (a sweep job).
 
     Hydra's compose API refuses to initialise while an app holds GlobalHydra, so the app's
     instance is set aside for the call and put back afterwards. Hydra's own override errors

@@ -19,9 +19,9 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ccfdm.harness import cfg as config_lib
-from ccfdm.harness.registry import agent_names
-from ccfdm.harness.presets import split_label
+from ccfdm.harness import validation
+from ccfdm.harness.agent_registry import agent_names
+from ccfdm.harness.method_labels import split_label
 from ccfdm.harness.provenance import config_fingerprint
 from ccfdm.harness.run_layout import run_dir_for
 from sweeps.common import (
@@ -115,7 +115,7 @@ def _agent_section(cfg: DictConfig) -> dict:
 
 def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
     """Every (task, method, seed) of the sweep as a Cell; each (task, method) config is composed
-    through Hydra and validated (ccfdm.harness.cfg.validate) -- bad input fails here, before any run."""
+    through Hydra and validated (ccfdm.harness.validation.validate) -- bad input fails here, before any run."""
     s = spec.sweep
     ablations = spec.get("ablations") or {}
     for fld in ("tasks", "methods", "seeds"):
@@ -168,7 +168,7 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
             cfg = compose_once(ablated + [f"seed={seeds[0]}", "run_dir=_"])  # the one compose of these cells
             if validate:
                 try:
-                    config_lib.validate(cfg)
+                    validation.validate(cfg)
                 except ValueError as err:
                     raise ValueError(f"sweep: {task} / {method}: {err}") from None
             fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))

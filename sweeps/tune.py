@@ -36,9 +36,9 @@ import warnings
 import zlib
 from pathlib import Path
 
-from ccfdm.harness import cfg as config_lib
-from ccfdm.harness.configs import compose
-from ccfdm.harness.registry import agent_names
+from ccfdm.harness import validation
+from ccfdm.harness.hydra_config import compose
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.record_csv import eval_returns
 from ccfdm.harness.records import RunRecord
@@ -276,7 +276,7 @@ class Tuner:
         """Compose and validate a run at both corners of the space: bad input stops here."""
         for corner in (0, 1):
             params = {k: self.ranges[k][corner] for k in PARAMS}
-            config_lib.validate(compose_run(self.run_overrides(params, self.seeds[0], Path("_"), 0)))
+            validation.validate(compose_run(self.run_overrides(params, self.seeds[0], Path("_"), 0)))
 
     def study_config(self) -> dict:
         return {"agent": self.args.agent, "task": self.args.task, "budget": self.budget, "seeds": self.seeds,

@@ -2,7 +2,7 @@
 # <agent>+<label> trains with these overrides plus the top-level `ablation=<label>` (so meta.json's method is
 # <agent>+<label>); labels compose with "+" (<agent>+batch_size_128+schedule_merged). The sweeps read this
 # table (sweeps/_common.yaml), and the analysis reads it to tell which preset a committed run's config is
-# (ccfdm.harness.presets). A label whose overrides equal an agent's own defaults is the plain agent's run.
+# (ccfdm.harness.method_labels). A label whose overrides equal an agent's own defaults is the plain agent's run.
 no_curiosity: [agent.curiosity=false]
 # No FDM: no forward model, hence no prediction error and no curiosity; what is left is CURL's contrast
 # (q against the key of o itself) with the agent's other settings (docs/presets.md "The no-FDM ablation").

@@ -52,7 +52,7 @@ logger:                      # views of the CSV records beside TensorBoard (book
   wandb_group: null          # null: the study's name for a tune trial, else <task>/<method>/<budget>; a sweep sets its name
 
 hydra:
-  help:                      # the agents of the registry (ccfdm.harness.registry.agent_names), not the core file they include
+  help:                      # the agents of the registry (ccfdm.harness.agent_registry.agent_names), not the core file they include
     template: |-
       python -m ccfdm.train agent=<agent> task=<task> seed=<n> env_steps=<budget> run_dir=<path> [key=value ...]
 

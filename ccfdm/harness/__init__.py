@@ -1,3 +1,36 @@
-"""The harness every method runs on: the SAC core (`sac`), networks (`nets`), the losses methods share
-(`losses`), augmentations, the replay buffer, environments and the protocol, run records, the config
-(`cfg`) and conv compute, runtime helpers. It imports no method."""
+"""The harness every method runs on; it imports no method. Its rooms, one module each:
+
+The algorithm's parts
+    sac             the SAC core every agent shares (the four named steps of an update, the schedules)
+    nets            the CURL / RAD / CCFDM networks (SAC-AE lineage)
+    losses          losses more than one method uses (contrastive logits, InfoNCE)
+    augment         batched image augmentations on the device
+    replay          the replay buffer: each frame stored once, frame stacks rebuilt by index
+Environments and the protocol
+    envs            dm_control tasks as pixel (or state) environments
+    perturb         the versioned visual perturbations of the generalization test
+    protocol        the benchmark protocol (action repeats, budgets, evaluation)
+Configs, one room per question
+    hydra_config    the Hydra config without torch: resolvers and `compose`
+    validation      every value checked before compute; the agent built from the config
+    agent_schema    the agents' typed fields, their types and ranges
+    agent_registry  the one list of agents (one config file each)
+    ablations       the one table of ablations (label -> agent overrides)
+    method_labels   what a method label stands for, and whether a run's recorded config still is that
+The training loop and a run's records
+    loop            the one training loop
+    checkpoints     atomic checkpoints of the training state; a trained run loaded for its tools
+    run_layout      a run directory's file names and finding runs
+    disk            the one atomic write; what counts as a full disk
+    record_csv      the CSV logs (eval.csv, train.csv)
+    run_meta        meta.json, sealed by a digest, and the digests of the record files
+    provenance      git state, fingerprints, thread counts and CPU platforms of a run
+    records         a run directory's files as one object (the trainer's writer)
+    tensorboard_sink, wandb_sink  the scalars beside the CSVs, in TensorBoard and in W&B
+Compute and the process
+    compute         how the conv trunk runs on the present device (chunks, memory format)
+    measure         measurements the bench and a GPU window share
+    runtime         the device, seeding and the global random generators
+    interrupts      SIGTERM and SIGINT as a request to stop at the next safe point
+    faults          failpoints at I/O boundaries, set only by tests
+"""

@@ -1,7 +1,7 @@
 """The one table of ablations (`ccfdm/config/ablations.yaml`): label -> the agent overrides it stands for.
 
 Labels compose with "+" (`batch_size_128+schedule_merged`). The sweeps expand method labels with it, the config
-offers it to sweep specs (`${ablation_table:}`), and `ccfdm.harness.presets` reads it to tell which preset a
+offers it to sweep specs (`${ablation_table:}`), and `ccfdm.harness.method_labels` reads it to tell which preset a
 recorded config is.
 """
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from ccfdm.harness.registry import agent_names
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness import faults
 from ccfdm.harness.nets import ConvCompute
 from ccfdm.harness.disk import atomic_write

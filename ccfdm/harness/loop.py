@@ -23,14 +23,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from ccfdm.harness import board as board_lib
-from ccfdm.harness import cfg as config_lib
-from ccfdm.harness.configs import method_label
+from ccfdm.harness import tensorboard_sink
+from ccfdm.harness import validation
+from ccfdm.harness.hydra_config import method_label
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness import faults
 from ccfdm.harness import interrupts
 from ccfdm.harness import wandb_sink
-from ccfdm.harness.cfg import ConfigError
+from ccfdm.harness.validation import ConfigError
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
@@ -165,7 +165,7 @@ class Trainer:
             cfg.train.replay_capacity, spec.frame_shape, spec.frame_dtype, spec.action_shape,
             spec.frame_stack, device=replay_device, seed=cfg.seed,
         )
-        self.agent = config_lib.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
+        self.agent = validation.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
         recorded = self.record.meta.get("conv_compute") if self.record.exists() else None
         self.conv_compute, self.conv_compute_source = compute_lib.resolve(
             cfg.compute, self.agent.critic.encoder.trunk, a.batch_size, self.device, recorded)
@@ -182,7 +182,7 @@ class Trainer:
         self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
         self.last_checkpoint_step = -1
         self.segments: list[dict] = []  # meta.json "segments": commit, host and env-step span of each launch
-        self.board = board_lib.Board(self.record.dir, self.resolved, enabled=False)  # train() opens the real one
+        self.board = tensorboard_sink.Board(self.record.dir, self.resolved, enabled=False)  # train() opens the real one
 
     # ---- run directory -------------------------------------------------------------------------
     def _check_run_dir(self) -> None:
@@ -335,7 +335,7 @@ class Trainer:
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
         )
         # TensorBoard events: rebuilt from the CSVs as the checkpoint left them, then written live
-        self.board = board_lib.rebuild(self.record.dir, self.resolved, enabled=bool(tc.get("tensorboard", True)),
+        self.board = tensorboard_sink.rebuild(self.record.dir, self.resolved, enabled=bool(tc.get("tensorboard", True)),
                                        say=lambda note: print(note, file=sys.stderr))
         self.board = wandb_sink.beside(self.board, self.record.dir, self.resolved)  # W&B fed the same rows
         self.t_start = time.time()
@@ -415,10 +415,10 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
     Bad input (a field, the run dir, a checkpoint that does not fit or does not load) raises ConfigError
     before anything trains and leaves the run dir as it was; a fault during training keeps its traceback."""
     try:
-        config_lib.validate(cfg)
+        validation.validate(cfg)
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    for note in config_lib.warnings_for(cfg):
+    for note in validation.warnings_for(cfg):
         print(note, file=sys.stderr)
     try:
         trainer = Trainer(cfg, on_eval=on_eval)

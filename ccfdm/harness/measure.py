@@ -13,8 +13,8 @@ import numpy as np
 import torch
 
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.cfg import instantiate_agent
-from ccfdm.harness.configs import compose
+from ccfdm.harness.validation import instantiate_agent
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.nets import ConvTrunk
 from ccfdm.harness.replay import Batch, FixedBatchReplay

@@ -9,7 +9,7 @@ Standard library only, so that the trainer, the sweeps and the analysis share it
                                    (ccfdm.harness.record_csv)
     <run_dir>/train.csv            losses, temperature, entropy, steps/s, and what an agent adds
     <run_dir>/checkpoints/         latest.pt + replay chunks (git-ignored; large; ccfdm.harness.checkpoints)
-    <run_dir>/tensorboard/         TensorBoard events, a view of the CSVs (git-ignored; ccfdm.harness.board)
+    <run_dir>/tensorboard/         TensorBoard events, a view of the CSVs (git-ignored; ccfdm.harness.tensorboard_sink)
 
 The small records are what gets committed to results/; checkpoints are not.
 """

@@ -36,7 +36,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ccfdm.harness.agent_config import SACConfig
+from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.augment import AUGMENTATIONS, center_crop
 from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, gaussian_entropy, make_encoder,
                                 soft_update, weight_init)
@@ -86,7 +86,7 @@ class SACAgent:
 
     uses_aux = False  # agents with an auxiliary loss set this
 
-    Config = SACConfig  # the typed settings this agent is built from (ccfdm.harness.agent_config)
+    Config = SACConfig  # the typed settings this agent is built from (ccfdm.harness.agent_schema)
 
     # Every setting is in `config`, typed and checked before this runs; its values are the agent's YAML file
     # (ccfdm/config/agent/_sac_core.yaml and the agent's own), so nothing here has a default or re-checks a field.

@@ -1,6 +1,6 @@
-"""Weights & Biases beside a run's CSV records (`logger.wandb=true`; the project's `wandb` extra): the scalars that
-TensorBoard shows (`ccfdm.harness.board`: the same tags, from the same rows, live), the composed config as the W&B
-config, and env steps as every metric's x axis (`env_step`).
+"""Weights & Biases beside a run's CSV records (`logger.wandb=true`; the project's `wandb` extra): the scalars
+that TensorBoard shows (`ccfdm.harness.tensorboard_sink`: the same tags, from the same rows, live), the composed
+config as the W&B config, and env steps as every metric's x axis (`env_step`).
 
 Like the events, the W&B run is a view of the CSVs. `<run_dir>/wandb/` holds wandb's own files (`offline-run-*`)
 and `ccfdm-run.json`: the W&B run id and, per record (train.csv, eval.csv), the last env step logged. A resumed run
@@ -24,8 +24,8 @@ import sys
 import uuid
 from pathlib import Path
 
-from ccfdm.harness.board import eval_scalars, train_scalars
-from ccfdm.harness.configs import method_label
+from ccfdm.harness.tensorboard_sink import eval_scalars, train_scalars
+from ccfdm.harness.hydra_config import method_label
 from ccfdm.harness.disk import atomic_write_text
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.record_csv import read_rows

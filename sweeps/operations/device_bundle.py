@@ -58,7 +58,8 @@ NOT_IN_WINDOW = {
     "psutil": "sweeps.operations.campaign status (make campaign-status)",
     "sqlalchemy": "sweeps.tune (make tune with an RDB storage; Optuna's own dependency)",
     "rerun-sdk": "ccfdm.view (make view, train.rerun_eval)",
-    "tensorboard": "ccfdm.harness.board (optional: a window's runs write no events; make board-events adds them)",
+    "tensorboard": ("ccfdm.harness.tensorboard_sink (optional: a window's runs write no events; "
+                    "make board-events adds them)"),
     "wandb": "ccfdm.harness.wandb_sink (optional, logger.wandb=true: a window's runs log to W&B only when asked)",
     "hydra-joblib-launcher": "make sweep with hydra/launcher=joblib",
     "hydra-submitit-launcher": "make sweep with hydra/launcher=slurm",

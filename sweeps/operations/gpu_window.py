@@ -44,7 +44,7 @@ import torch
 
 from ccfdm.harness.measure import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.configs import compose
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
 from ccfdm.harness.run_layout import META_NAME, PROJECT_ROOT, TRAIN_NAME

@@ -99,7 +99,7 @@ def test_runs_are_grouped_by_the_label_their_config_earns_not_by_a_default_that_
     """Two seeds of `ccfdm+batch_size_128`: one trained when `merged` was ccfdm's default, one under
     Algorithm 1's order. They are never averaged: the first is relabelled by its config, and a config no
     ablation explains is refused, naming the field."""
-    from ccfdm.harness.configs import compose
+    from ccfdm.harness.hydra_config import compose
     from omegaconf import OmegaConf
 
     root = tmp_path / "runs"

@@ -7,8 +7,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from ccfdm.harness.cfg import instantiate_agent
-from ccfdm.harness.configs import compose
+from ccfdm.harness.validation import instantiate_agent
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.replay import FixedBatchReplay
 from tests.run_checks import assert_finished_run
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ccfdm.agent import curiosity_reward, fdm_prediction_error
-from ccfdm.harness.configs import compose
+from ccfdm.harness.hydra_config import compose
 from ccfdm.reference_update import reference_update
 from ccfdm.harness.replay import FixedBatchReplay
 from ccfdm.harness.sac import UpdateContext
@@ -44,7 +44,7 @@ def make(preset, **over):
     cfg = compose([f"agent={preset}", "task=cartpole_swingup", "agent.crop_size=56", "agent.hidden_dim=64",
                    "agent.batch_size=12"] + [f"agent.{k}={v}" for k, v in over.items()])
     torch.manual_seed(0)
-    from ccfdm.harness.cfg import instantiate_agent
+    from ccfdm.harness.validation import instantiate_agent
 
     return instantiate_agent(cfg, OBS, (1,), "cpu")
 
@@ -134,7 +134,7 @@ def test_similarity_and_fdm_switches(batch):
     metrics = agent.update(FixedBatchReplay(batch()), env_step=0)
     assert "aux_loss" in metrics and "intrinsic_reward" not in metrics
     with pytest.raises(ValueError, match="agent.similarity"):
-        from ccfdm.harness.cfg import validate
+        from ccfdm.harness.validation import validate
 
         validate(compose(["agent=ccfdm", "agent.similarity=cosine"]))
 
@@ -270,8 +270,8 @@ def test_schedules_cost_their_stated_conv_passes(batch):
 
 @pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
 def test_curiosity_without_an_fdm_is_refused_and_the_no_fdm_ablation_drops_both(preset):
-    from ccfdm.harness.cfg import validate
-    from ccfdm.harness.presets import ablation_overrides
+    from ccfdm.harness.validation import validate
+    from ccfdm.harness.method_labels import ablation_overrides
 
     with pytest.raises(ValueError, match=r"^agent\.curiosity: needs agent\.fdm=true"):
         validate(compose([f"agent={preset}", "agent.fdm=false"]))
@@ -281,7 +281,7 @@ def test_curiosity_without_an_fdm_is_refused_and_the_no_fdm_ablation_drops_both(
 
 
 def test_paper_preset_runs_algorithm_1s_order_and_merged_is_an_ablation():
-    from ccfdm.harness.presets import ablation_overrides
+    from ccfdm.harness.method_labels import ablation_overrides
 
     assert compose(["agent=ccfdm"]).agent.update_schedule == "aux_first"
     assert compose(["agent=ccfdm", *ablation_overrides("schedule_merged")]).agent.update_schedule == "merged"
@@ -289,7 +289,7 @@ def test_paper_preset_runs_algorithm_1s_order_and_merged_is_an_ablation():
 
 
 def test_double_encoder_step_needs_a_sequential_schedule():
-    from ccfdm.harness.cfg import validate
+    from ccfdm.harness.validation import validate
 
     with pytest.raises(ValueError, match="agent.double_encoder_step"):
         validate(compose(["agent=ccfdm_code", "agent.update_schedule=merged"]))

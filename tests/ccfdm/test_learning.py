@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from ccfdm.harness.cfg import instantiate_agent
-from ccfdm.harness.configs import compose
+from ccfdm.harness.validation import instantiate_agent
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.envs import DMCEnv
 from ccfdm.harness.replay import FixedBatchReplay, FrameReplay
 

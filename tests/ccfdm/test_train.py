@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from ccfdm.harness.cfg import validate
-from ccfdm.harness.configs import compose
+from ccfdm.harness.validation import validate
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, run
 from ccfdm.harness.run_meta import sealed_meta_text
 from tests.run_checks import assert_finished_run
@@ -294,7 +294,7 @@ def test_run_dir_that_is_a_file_is_refused(tmp_path, tiny_cfg):
 
 
 def test_corrupt_meta_or_eval_csv_names_the_file(tmp_path, tiny_cfg):
-    from ccfdm.harness.cfg import ConfigError
+    from ccfdm.harness.validation import ConfigError
 
     bad_meta = tmp_path / "bad_meta"
     bad_meta.mkdir()
@@ -344,7 +344,7 @@ def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_
 
 
 def test_a_fault_during_training_keeps_its_traceback_and_marks_the_run_failed(tmp_path, tiny_cfg, monkeypatch):
-    from ccfdm.harness.cfg import ConfigError
+    from ccfdm.harness.validation import ConfigError
     from ccfdm.harness.sac import SACAgent
 
     def broken(self, replay, env_step):
@@ -377,7 +377,7 @@ def test_an_exit_asked_from_outside_marks_the_run_interrupted_and_a_resume_clear
 
 
 def test_a_budget_without_updates_says_so(tmp_path, tiny_cfg, capsys):
-    from ccfdm.harness.cfg import warnings_for
+    from ccfdm.harness.validation import warnings_for
 
     [note] = warnings_for(tiny_cfg(tmp_path / "r", "train.warmup_agent_steps=125"))
     assert "makes no update" in note

@@ -3,6 +3,7 @@ the harness imports no method, a method imports the harness but no other method,
 only (no torch, no trainer)."""
 
 import ast
+import re
 import sys
 from pathlib import Path
 
@@ -81,13 +82,13 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
-STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.registry", "ccfdm.harness.faults",
+STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.agent_registry", "ccfdm.harness.faults",
                   "ccfdm.harness.interrupts", "ccfdm.harness.run_layout", "ccfdm.harness.disk",
                   "ccfdm.harness.provenance", "ccfdm.harness.record_csv", "ccfdm.harness.run_meta",
                   "ccfdm.harness.records"}
 # The harness modules that read the suite's config (OmegaConf and Hydra, no torch): the analysis composes a
 # run's preset with them to tell which label its recorded config earns.
-CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.configs", "ccfdm.harness.presets"}
+CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.hydra_config", "ccfdm.harness.method_labels"}
 CONFIG_LIBRARIES = {"omegaconf", "hydra"}
 
 
@@ -123,3 +124,16 @@ def test_no_tool_imports_another_tool():
     for module in tools:
         other = {t for t in graph.get(module, ()) if t in tools and t != module}
         assert not other, f"{module} imports the tool(s) {sorted(other)}"
+
+
+def test_the_harness_names_each_of_its_rooms():
+    """Every module of ccfdm/harness has its line in the package's room map (its docstring), and the map names no
+    module that is gone."""
+    import ccfdm.harness
+
+    harness = ROOT / "ccfdm" / "harness"
+    modules = {p.stem for p in harness.glob("*.py") if p.stem != "__init__"}
+    listed = set(re.findall(r"^ {4}(\w+(?:, \w+)*) {2,}", ccfdm.harness.__doc__, re.M))
+    listed = {name for entry in listed for name in entry.split(", ")}
+    assert modules - listed == set(), f"harness modules missing from ccfdm/harness/__init__.py: {modules - listed}"
+    assert listed - modules == set(), f"ccfdm/harness/__init__.py names modules that do not exist: {listed - modules}"

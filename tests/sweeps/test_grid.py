@@ -12,7 +12,7 @@ from sweeps.grid import expand, load_spec, load_sweep_config, make_plan, sweep_n
 FINAL_AGENTS = ["ccfdm", "ccfdm_code", "curl", "drq", "rad", "sac_pixel", "sac_state"]  # the registry's order
 ABLATION_METHODS = ["ccfdm+no_curiosity", "ccfdm+no_fdm", "ccfdm+similarity_bilinear", "ccfdm+similarity_dot",
                     "ccfdm+batch_size_128", "ccfdm+batch_size_256", "ccfdm+batch_size_512"]
-SWEEPS = ["paper_grid", "no_curiosity", "no_fdm", "similarity", "batch_size", "ablations"]
+SWEEPS = ["paper_grid", "no_curiosity", "no_fdm", "similarity", "batch_size", "all_ablations"]
 
 
 def test_sweep_names():
@@ -41,12 +41,12 @@ def test_every_cell_composes_and_validates(method):
 @pytest.mark.parametrize("sweep", SWEEPS)
 def test_sweep_cell_counts(sweep):
     cells = expand(load_spec(sweep), validate=False)
-    n_methods = {"paper_grid": 7, "no_curiosity": 2, "no_fdm": 2, "similarity": 2, "batch_size": 3, "ablations": 7}
+    n_methods = {"paper_grid": 7, "no_curiosity": 2, "no_fdm": 2, "similarity": 2, "batch_size": 3, "all_ablations": 7}
     # a variant equal to ccfdm's default is the plain ccfdm run: one of similarity / batch_size is shared
     methods = {c.method for c in cells}
     assert len(cells) == 6 * 5 * len(methods)
     assert len(methods) in (n_methods[sweep], n_methods[sweep] - 1, n_methods[sweep] + 1)
-    if sweep == "ablations":
+    if sweep == "all_ablations":
         assert "ccfdm" in methods and "ccfdm+similarity_dot" in methods and "ccfdm+no_fdm" in methods
 
 
@@ -86,7 +86,7 @@ def test_one_compose_per_task_and_method_names_every_seeds_fingerprint(tmp_path)
     from ccfdm.harness.provenance import config_fingerprint
     from sweeps.common import compose_run
 
-    spec = load_spec("ablations", tasks=["cartpole_swingup"], seeds=[1, 2], runs_root=str(tmp_path))
+    spec = load_spec("all_ablations", tasks=["cartpole_swingup"], seeds=[1, 2], runs_root=str(tmp_path))
     cells = expand(spec)
     for cell in cells[:4]:
         composed = config_fingerprint(OmegaConf.to_container(compose_run(list(cell.overrides)), resolve=True))

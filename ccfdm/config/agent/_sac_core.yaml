@@ -1,6 +1,6 @@
 # The SAC core's constants (CURL / CCFDM code, docs/protocol.md). Agents include this file and
 # change only what their paper changes.
-# Field types and ranges: ccfdm/harness/agent_config.py (SACConfig), checked once before any compute.
+# Field types and ranges: ccfdm/harness/agent_schema.py (SACConfig), checked once before any compute.
 _target_: ccfdm.harness.sac.SACAgent
 name: sac_core  # agents override it
 obs_type: pixels

@@ -7,9 +7,9 @@ import torch
 
 from ccfdm.harness.ablations import ablation_overrides
 from ccfdm.harness.augment import CROP_OFFSETS, random_crop
-from ccfdm.harness.cfg import instantiate_agent
-from ccfdm.harness.configs import compose
-from ccfdm.harness.presets import preset_agent
+from ccfdm.harness.validation import instantiate_agent
+from ccfdm.harness.hydra_config import compose
+from ccfdm.harness.method_labels import preset_agent
 
 # Fields only CCFDM has: with agent.fdm and agent.curiosity false nothing reads them (curl_weight: 0.2 included).
 INERT = {"fdm", "curiosity", "curl_weight", "similarity", "intrinsic_weight", "intrinsic_decay", "curiosity_error",
@@ -72,3 +72,10 @@ def test_the_crop_offsets_docs_protocol_states(agent, offsets, last):
     x = torch.arange(100, dtype=torch.float32).view(1, 1, 1, 100).expand(2000, 1, 100, 100)
     left = random_crop(x, 84, offsets)[:, 0, 0, 0]
     assert (left.min().item(), left.max().item()) == (0, last)
+
+
+def test_ablation_labels_compose_and_unknown_parts_are_named():
+    assert ablation_overrides("batch_size_128+schedule_merged") == [
+        "agent.batch_size=128", "agent.update_schedule=merged"]
+    with pytest.raises(ValueError, match="unknown ablation 'nothing'"):
+        ablation_overrides("batch_size_128+nothing")

@@ -39,7 +39,7 @@ def test_crop_offsets_curl_code_draws_0_to_15_and_all_draws_0_to_16():
 
 
 def test_presets_draw_the_offsets_of_their_code():
-    from ccfdm.harness.configs import compose
+    from ccfdm.harness.hydra_config import compose
 
     offsets = {name: compose([f"agent={name}"]).agent.crop_offsets for name in ("curl", "ccfdm", "ccfdm_code", "rad")}
     assert offsets == {"curl": "curl_code", "ccfdm": "curl_code", "ccfdm_code": "curl_code", "rad": "all"}

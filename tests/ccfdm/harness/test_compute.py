@@ -73,7 +73,7 @@ def test_bad_compute_settings_name_their_field(field, value):
 
 
 def test_bf16_runs_carry_their_precision_in_the_method_label():
-    from ccfdm.harness.configs import compose, method_label
+    from ccfdm.harness.hydra_config import compose, method_label
 
     assert method_label("ccfdm", None, "bf16") == "ccfdm+bf16"
     assert method_label("ccfdm", "no_fdm", "fp32") == "ccfdm+no_fdm"

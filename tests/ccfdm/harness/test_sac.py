@@ -9,8 +9,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from ccfdm.harness.agent_config import typed_agent_config
-from ccfdm.harness.configs import compose
+from ccfdm.harness.agent_schema import typed_agent_config
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.nets import soft_update
 from ccfdm.harness.replay import FixedBatchReplay
 from ccfdm.harness.sac import SACAgent

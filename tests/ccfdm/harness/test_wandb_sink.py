@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from ccfdm.harness import board, wandb_sink
-from ccfdm.harness.configs import compose
+from ccfdm.harness import tensorboard_sink, wandb_sink
+from ccfdm.harness.hydra_config import compose
 
 ROOT = Path(__file__).resolve().parents[3]
 WANDB_CLI = Path(sys.executable).with_name("wandb")
@@ -130,7 +130,7 @@ def test_a_resumed_sink_continues_the_same_offline_run_and_logs_each_step_once(t
     assert got == json.loads(json.dumps(config)), "the composed config is the W&B config"
     series = logged(tmp_path)
     assert [s for s, _ in series["eval/mean_return"]] == [0, 1000, 2000, 3000]
-    assert [s for s, _ in series[board.train_tag("critic_loss")]] == list(range(0, 3001, 250))
+    assert [s for s, _ in series[tensorboard_sink.train_tag("critic_loss")]] == list(range(0, 3001, 250))
     assert series["curiosity/fdm_error"][-1] == (3000, 3000.5), "TensorBoard's tags"
     assert "train/episode" not in series and "train/update" not in series, "counters are no scalars"
 
@@ -163,7 +163,7 @@ def test_a_killed_and_resumed_run_logs_each_step_once_and_its_scalars_equal_its_
         assert steps == sorted(set(steps)), f"{tag}: a step logged twice or out of order"
     for tag, path, name in (("eval/mean_return", "eval.csv", "mean_return"),
                             ("eval/std_return", "eval.csv", "std_return"),
-                            (board.train_tag("critic_loss"), "train.csv", "critic_loss")):
+                            (tensorboard_sink.train_tag("critic_loss"), "train.csv", "critic_loss")):
         got, want = series[tag], column(run_dir / path, name)
         assert [s for s, _ in got] == [s for s, _ in want], f"{tag}: the steps of {path}"
         assert [v for _, v in got] == pytest.approx([v for _, v in want], rel=1e-6), f"{tag}: the values of {path}"

@@ -1,5 +1,5 @@
 """Config helpers: validation before any compute, agent construction (the resolvers and `compose` are
-`ccfdm.harness.configs`, the list of agents `ccfdm.harness.registry`).
+`ccfdm.harness.hydra_config`, the list of agents `ccfdm.harness.agent_registry`).
 
 Every invalid value raises ValueError naming its field, before an environment or network is built.
 """
@@ -14,9 +14,9 @@ import torch
 from omegaconf import DictConfig
 
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.agent_config import typed_agent_config
+from ccfdm.harness.agent_schema import typed_agent_config
 from ccfdm.harness.envs import configure_gl, split_task
-from ccfdm.harness.registry import agent_names
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.wandb_sink import validate as validate_wandb
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from ccfdm.harness import presets
+from ccfdm.harness import method_labels
 
 REPO = Path(__file__).resolve().parents[3]
 MERGED_RUN = REPO / "results/runs/cartpole_swingup/ccfdm+batch_size_128+schedule_merged/100k/seed1"
@@ -22,14 +22,14 @@ def recorded(run_dir: Path) -> tuple[dict, dict]:
 def test_a_run_of_a_default_that_has_since_changed_is_relabelled_by_its_config():
     meta, config = recorded(MERGED_RUN)
     assert meta["method"] == "ccfdm+batch_size_128" and config["agent"]["update_schedule"] == "merged"
-    assert presets.config_label(meta, config) == ("ccfdm+batch_size_128+schedule_merged", None)
+    assert method_labels.config_label(meta, config) == ("ccfdm+batch_size_128+schedule_merged", None)
 
 
 def test_a_config_that_matches_its_preset_keeps_its_label():
     meta, config = recorded(MERGED_RUN)
     config = copy.deepcopy(config)
     config["agent"]["update_schedule"] = "aux_first"  # what ccfdm+batch_size_128 composes today
-    assert presets.config_label(meta, config) == ("ccfdm+batch_size_128", None)
+    assert method_labels.config_label(meta, config) == ("ccfdm+batch_size_128", None)
 
 
 @pytest.mark.parametrize("field, value", [("hidden_dim", 64), ("batch_size", 256)])
@@ -37,7 +37,7 @@ def test_a_difference_no_ablation_explains_is_refused_naming_the_field(field, va
     meta, config = recorded(MERGED_RUN)
     config = copy.deepcopy(config)
     config["agent"][field] = value
-    label, reason = presets.config_label(meta, config)
+    label, reason = method_labels.config_label(meta, config)
     assert label is None and f"agent.{field} ({value}, preset" in reason and "ccfdm+batch_size_128" in reason
 
 
@@ -45,11 +45,5 @@ def test_fields_added_after_a_run_trained_are_not_held_against_it():
     meta, config = recorded(MERGED_RUN)
     config = copy.deepcopy(config)
     del config["agent"]["fdm_init"]
-    assert presets.config_label(meta, config)[0] == "ccfdm+batch_size_128+schedule_merged"
+    assert method_labels.config_label(meta, config)[0] == "ccfdm+batch_size_128+schedule_merged"
 
-
-def test_ablation_labels_compose_and_unknown_parts_are_named():
-    assert presets.ablation_overrides("batch_size_128+schedule_merged") == [
-        "agent.batch_size=128", "agent.update_schedule=merged"]
-    with pytest.raises(ValueError, match="unknown ablation 'nothing'"):
-        presets.ablation_overrides("batch_size_128+nothing")

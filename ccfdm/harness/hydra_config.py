@@ -1,7 +1,7 @@
 """The suite's Hydra config without torch: its resolvers and `compose` (what `python -m ccfdm.train` would run).
 
 The trainer, the sweeps and the analysis (which composes presets to read run records by) share it; validation
-and agent construction, which need torch, are `ccfdm.harness.cfg`.
+and agent construction, which need torch, are `ccfdm.harness.validation`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from ccfdm.harness.ablations import ablations
 from ccfdm.harness.protocol import PAPER_TASKS, action_repeat_for
 from ccfdm.harness.run_layout import run_dir_for
-from ccfdm.harness.registry import agent_names
+from ccfdm.harness.agent_registry import agent_names
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from ccfdm.harness import board
+from ccfdm.harness import tensorboard_sink
 
 pytest.importorskip("tensorboard")
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
@@ -18,7 +18,7 @@ COMMITTED = REPO / "results/runs/cartpole_swingup/curl/100k/seed1"
 
 
 def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
-    acc = EventAccumulator(str(run_dir / board.BOARD_DIR), size_guidance={"scalars": 0})
+    acc = EventAccumulator(str(run_dir / tensorboard_sink.BOARD_DIR), size_guidance={"scalars": 0})
     acc.Reload()
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
@@ -34,7 +34,7 @@ def assert_events_equal_the_csvs(run_dir: Path, train_metric: str):
         steps = [s for s, _ in points]
         assert steps == sorted(set(steps)), f"{tag}: a step written twice or out of order"
     for tag, path, name in (("eval/mean_return", "eval.csv", "mean_return"),
-                            (board.train_tag(train_metric), "train.csv", train_metric)):
+                            (tensorboard_sink.train_tag(train_metric), "train.csv", train_metric)):
         got, want = events[tag], column(run_dir / path, name)
         assert [s for s, _ in got] == [s for s, _ in want], f"{tag}: the steps of {path}"
         assert [v for _, v in got] == pytest.approx([v for _, v in want], rel=1e-6), f"{tag}: the values of {path}"
@@ -53,24 +53,24 @@ def test_events_of_a_committed_run_are_made_from_its_csvs(tmp_path):
 
 
 def test_hparams_of_two_runs_of_a_sweep_differ_only_where_their_configs_do():
-    from ccfdm.harness.configs import compose
+    from ccfdm.harness.hydra_config import compose
 
     base = ["agent=ccfdm", "task=cartpole_swingup", "run_dir=_"]
     a = OmegaConf.to_container(compose(base + ["seed=1"]), resolve=True)
     b = OmegaConf.to_container(compose(base + ["seed=2", "agent.intrinsic_weight=0.5"]), resolve=True)
-    ha, hb = board.hparams_of(a), board.hparams_of(b)
+    ha, hb = tensorboard_sink.hparams_of(a), tensorboard_sink.hparams_of(b)
     assert ha.keys() == hb.keys() and {k for k in ha if ha[k] != hb[k]} == {"seed", "agent.intrinsic_weight"}
     assert all(isinstance(v, (int, float, str, bool)) for v in ha.values())
 
 
 def test_without_tensorboard_the_run_says_so_once_and_writes_nothing(tmp_path, monkeypatch):
-    monkeypatch.setattr(board, "available", lambda: False)
+    monkeypatch.setattr(tensorboard_sink, "available", lambda: False)
     notes = []
-    b = board.Board(tmp_path, {}, enabled=True, say=notes.append)
+    b = tensorboard_sink.Board(tmp_path, {}, enabled=True, say=notes.append)
     b.train_row({"env_step": 8, "critic_loss": 1.0})
     b.hparams()
     b.close()
-    assert len(notes) == 1 and "tensorboard" in notes[0] and not (tmp_path / board.BOARD_DIR).exists()
+    assert len(notes) == 1 and "tensorboard" in notes[0] and not (tmp_path / tensorboard_sink.BOARD_DIR).exists()
 
 
 @pytest.mark.integration

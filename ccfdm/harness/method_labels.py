@@ -19,8 +19,8 @@ import functools
 from omegaconf import OmegaConf
 
 from ccfdm.harness.ablations import ablation_overrides, ablations, override_values, split_label
-from ccfdm.harness.configs import compose
-from ccfdm.harness.registry import agent_names
+from ccfdm.harness.hydra_config import compose
+from ccfdm.harness.agent_registry import agent_names
 
 
 @functools.lru_cache(maxsize=None)

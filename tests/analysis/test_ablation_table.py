@@ -5,7 +5,7 @@ import json
 import pandas as pd
 import pytest
 
-from analysis.ablations import ablation_rows, render_md, split_ablation
+from analysis.ablation_table import ablation_rows, render_md, split_ablation
 from analysis.runs import load_runs, scores_at_budget
 
 
