@@ -97,6 +97,93 @@ def read_eval_csv(path: Path) -> pd.DataFrame:
     return df
 
 
+class RunRefused(Exception):
+    """A run whose records cannot be trusted; the message is the reason it is skipped."""
+
+
+def evals_without_meta(root: Path) -> list[Skipped]:
+    """Every eval.csv below `root` with no meta.json beside it (a run the harness did not record)."""
+    return [Skipped(display_path(eval_path.parent), "eval.csv without meta.json")
+            for eval_path in sorted(root.rglob(EVAL_NAME)) if not (eval_path.parent / META_NAME).is_file()]
+
+
+def checked_meta(run_dir: Path) -> dict:
+    """The run's meta.json, checked, and a finished run's records checked against its digests (RunRefused)."""
+    try:
+        meta = check_meta(read_meta(run_dir / META_NAME))
+    except ValueError as err:
+        raise RunRefused(str(err)) from None
+    try:
+        check_finished_digests(run_dir, meta)
+    except ValueError as err:
+        raise RunRefused(str(err)) from None
+    return meta
+
+
+def run_evaluations(run_dir: Path, meta: dict) -> pd.DataFrame:
+    """The run's eval.csv; an empty one for a run that has not finished and has none yet (RunRefused)."""
+    eval_path = run_dir / EVAL_NAME
+    if eval_path.is_file():
+        try:
+            return read_eval_csv(eval_path)
+        except EvalFormatError as err:
+            raise RunRefused(str(err)) from None
+    if meta["status"] == "finished":
+        raise RunRefused("status finished but no eval.csv")
+    return pd.DataFrame({"env_step": pd.Series(dtype=np.int64), "mean_return": pd.Series(dtype=float)})
+
+
+def run_row(where: str, meta: dict, method: str, ev: pd.DataFrame) -> dict:
+    """The run's row of `RunSet.runs` (RUN_COLUMNS)."""
+    return {
+        "path": where,
+        "task": meta["task"],
+        "method": method,
+        "seed": meta["seed"],
+        "budget": meta["env_steps"],
+        "status": meta["status"],
+        "config_fingerprint": str(meta.get("config_fingerprint") or "<missing>"),
+        "start_time": str(meta.get("start_time") or ""),
+        "end_time": str(meta.get("end_time") or ""),
+        "n_evals": len(ev),
+        "last_env_step": int(ev["env_step"].iloc[-1]) if len(ev) else None,
+        "commits": training_commits(meta),
+        "threads": run_threads(meta),
+        "platforms": training_platforms(meta),
+        "recorded_method": meta["method"],
+    }
+
+
+def load_run(run_dir: Path, where: str) -> tuple[dict, list[tuple]]:
+    """One run's row of `RunSet.runs` and its rows of `RunSet.evals` (EVAL_TIDY_COLUMNS); RunRefused when
+    its meta.json, its digests, its label or its eval.csv cannot be trusted."""
+    meta = checked_meta(run_dir)
+    method, refused = run_label(run_dir, meta)
+    if refused:
+        raise RunRefused(refused)
+    ev = run_evaluations(run_dir, meta)
+    evals = [(where, meta["task"], method, meta["seed"], meta["env_steps"], meta["status"], int(step), float(score))
+             for step, score in zip(ev["env_step"], ev["mean_return"])]
+    return run_row(where, meta, method, ev), evals
+
+
+def drop_mixed_configs(runs_df: pd.DataFrame, evals_df: pd.DataFrame
+                       ) -> tuple[pd.DataFrame, pd.DataFrame, list[Skipped]]:
+    """Every finished run of a task/method/budget group whose runs have different config fingerprints is dropped
+    (the whole group: no majority vote) and reported."""
+    finished = runs_df[runs_df["status"] == "finished"]
+    skipped, bad_paths = [], set()
+    for (task, method, budget), group in finished.groupby(["task", "method", "budget"]):
+        if group["config_fingerprint"].nunique() > 1:
+            prints = ", ".join(sorted({fp[:10] for fp in group["config_fingerprint"]}))
+            for path in group["path"]:
+                skipped.append(Skipped(path, f"mixed config_fingerprint in group {task}/{method}/"
+                                             f"{budget} ({prints}); whole group skipped"))
+                bad_paths.add(path)
+    return (runs_df[~runs_df["path"].isin(bad_paths)].reset_index(drop=True),
+            evals_df[~evals_df["path"].isin(bad_paths)].reset_index(drop=True), skipped)
+
+
 def load_runs(roots: list[Path]) -> RunSet:
     """Every run below `roots` (found by meta.json, recursively), validated.
 
@@ -107,78 +194,22 @@ def load_runs(roots: list[Path]) -> RunSet:
     `recorded_method` is meta.json's.
     """
     runs, evals, skipped = [], [], []
-    for root in roots:
-        root = Path(root)
+    for root in map(Path, roots):
         if not root.is_dir():
             continue
-        for eval_path in sorted(root.rglob(EVAL_NAME)):
-            if not (eval_path.parent / META_NAME).is_file():
-                skipped.append(Skipped(display_path(eval_path.parent), "eval.csv without meta.json"))
+        skipped += evals_without_meta(root)
         for run_dir in find_runs(root):
             where = display_path(run_dir)
             try:
-                meta = check_meta(read_meta(run_dir / META_NAME))
-            except ValueError as err:
-                skipped.append(Skipped(where, str(err)))
+                row, run_evals = load_run(run_dir, where)
+            except RunRefused as refused:
+                skipped.append(Skipped(where, str(refused)))
                 continue
-            try:
-                check_finished_digests(run_dir, meta)
-            except ValueError as err:
-                skipped.append(Skipped(where, str(err)))
-                continue
-            method, refused = run_label(run_dir, meta)
-            if refused:
-                skipped.append(Skipped(where, refused))
-                continue
-            eval_path = run_dir / EVAL_NAME
-            if eval_path.is_file():
-                try:
-                    ev = read_eval_csv(eval_path)
-                except EvalFormatError as err:
-                    skipped.append(Skipped(where, str(err)))
-                    continue
-            elif meta["status"] == "finished":
-                skipped.append(Skipped(where, "status finished but no eval.csv"))
-                continue
-            else:
-                ev = pd.DataFrame({"env_step": pd.Series(dtype=np.int64), "mean_return": pd.Series(dtype=float)})
-            runs.append({
-                "path": where,
-                "task": meta["task"],
-                "method": method,
-                "seed": meta["seed"],
-                "budget": meta["env_steps"],
-                "status": meta["status"],
-                "config_fingerprint": str(meta.get("config_fingerprint") or "<missing>"),
-                "start_time": str(meta.get("start_time") or ""),
-                "end_time": str(meta.get("end_time") or ""),
-                "n_evals": len(ev),
-                "last_env_step": int(ev["env_step"].iloc[-1]) if len(ev) else None,
-                "commits": training_commits(meta),
-                "threads": run_threads(meta),
-                "platforms": training_platforms(meta),
-                "recorded_method": meta["method"],
-            })
-            for step, score in zip(ev["env_step"], ev["mean_return"]):
-                evals.append((where, meta["task"], method, meta["seed"], meta["env_steps"],
-                              meta["status"], int(step), float(score)))
-
-    runs_df = pd.DataFrame(runs, columns=RUN_COLUMNS)
-    evals_df = pd.DataFrame(evals, columns=EVAL_TIDY_COLUMNS)
-
-    # Mixed configs under one label: drop the whole group (no majority vote), report every run.
-    finished = runs_df[runs_df["status"] == "finished"]
-    bad_paths = set()
-    for (task, method, budget), group in finished.groupby(["task", "method", "budget"]):
-        if group["config_fingerprint"].nunique() > 1:
-            prints = ", ".join(sorted({fp[:10] for fp in group["config_fingerprint"]}))
-            for path in group["path"]:
-                skipped.append(Skipped(path, f"mixed config_fingerprint in group {task}/{method}/"
-                                             f"{budget} ({prints}); whole group skipped"))
-                bad_paths.add(path)
-    runs_df = runs_df[~runs_df["path"].isin(bad_paths)].reset_index(drop=True)
-    evals_df = evals_df[~evals_df["path"].isin(bad_paths)].reset_index(drop=True)
-    return RunSet(runs=runs_df, evals=evals_df, skipped=skipped)
+            runs.append(row)
+            evals += run_evals
+    runs_df, evals_df, mixed = drop_mixed_configs(pd.DataFrame(runs, columns=RUN_COLUMNS),
+                                                  pd.DataFrame(evals, columns=EVAL_TIDY_COLUMNS))
+    return RunSet(runs=runs_df, evals=evals_df, skipped=skipped + mixed)
 
 
 def scores_at_budget(runset: RunSet, budget: int) -> tuple[pd.DataFrame, list[str]]:
