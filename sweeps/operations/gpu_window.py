@@ -418,50 +418,49 @@ def pack(runs: list[dict[str, bytes]], window: dict, out: Path, max_bytes: int =
 
 
 # ---- the window --------------------------------------------------------------------------------------
-def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, work: Path | None = None,
-           log=print, max_archives: int = ARCHIVE_MAX_FILES, archive_bytes: int = ARCHIVE_MAX_BYTES) -> dict:
-    start = time.time()
-    deadline = start + minutes * 60
-    pack_reserve = 10 if tiny else 30
-    stop_at = deadline - pack_reserve
+def window_folders(out: Path, work: Path | None) -> tuple[Path, Path]:
+    """The archives' folder (empty) and the scratch folder (a new temporary one unless given), both resolved;
+    raises WindowError when the scratch folder would land inside the archives'."""
     out = Path(out).resolve()
     if out.exists() and any(out.iterdir()):
         raise WindowError(f"--out: {out} is not empty (a window writes its archives into an empty folder)")
     work = Path(work or tempfile.mkdtemp(prefix="ccfdm-window-")).resolve()
     if work == out or out in work.parents:
         raise WindowError("--work: the scratch folder (checkpoints, replay) must lie outside --out")
-    os.environ["CCFDM_CACHE"] = str(work / "cache")  # the bench's conv-compute choices, shared with the runs
-    pre = preflight(device, tiny)
-    queue = window_queue(work / "runs", tiny)
-    if not queue:
-        raise WindowError("queue: every cell of the window's queue already has a finished run in results/runs")
-    log(f"[window] preflight: {pre['device']} {pre['gpu'] or ''} driver {pre['driver']} | GL {pre['gl_renderer']} | "
-        f"torch {pre['versions']['torch']} ({pre['seconds']} s)")
+    return out, work
 
+
+def bench_batch_sizes(tiny: bool) -> list[int]:
+    """The batch sizes each agent's update is timed at (an agent's estimate reads the nearest)."""
+    return [8] if tiny else [128, 512]
+
+
+def speed_levers(first_cell, first_cfg, dev: torch.device) -> dict:
+    """The card's levers, tried on the queue's first cell over the updates of one of its runs; on a CPU, off."""
+    if dev.type != "cuda":
+        return {name: {"on": False, "tried": False, "why": "CUDA levers: not on a CPU"}
+                for name in ("tf32", "compile", "cuda_graphs")}
+    agent_steps = int(first_cfg.env_steps) // int(first_cfg.action_repeat)
+    updates_per_run = agent_steps - int(first_cfg.train.warmup_agent_steps)
+    return try_levers(first_cell.agent, int(first_cfg.agent.batch_size), dev, updates_per_run, repeats=10)
+
+
+def bench_window(queue, first_cfg, pre: dict, tiny: bool, work: Path, log=print) -> tuple[dict, dict, int]:
+    """Step 2: the queued agents' update times, render speed, the speed levers and the env steps/s of concurrent
+    runs of the queue's first cell. Returns the bench, the levers and how many runs at once train fastest."""
     dev = torch.device(pre["device"])
     cores = pre["cpu_cores"]
     if dev.type == "cpu":
         torch.set_num_threads(1)  # as the runs: one thread each
     agents = list(dict.fromkeys(c.agent for c, _ in queue))
     first_cell = queue[0][0]
-
-    first_cfg = compose_run(list(first_cell.overrides))
     t = time.perf_counter()
-    batch_sizes = [8] if tiny else [128, 512]
-    bench = {"update_s": bench_updates(agents, batch_sizes, dev, repeats=1 if tiny else 5)}
-
+    bench = {"update_s": bench_updates(agents, bench_batch_sizes(tiny), dev, repeats=1 if tiny else 5)}
     bench["render"] = bench_render(10 if tiny else 200)
-    if dev.type == "cuda":
-        agent_steps = int(first_cfg.env_steps) // int(first_cfg.action_repeat)
-        updates_per_run = agent_steps - int(first_cfg.train.warmup_agent_steps)
-        levers = try_levers(first_cell.agent, int(first_cfg.agent.batch_size), dev, updates_per_run, repeats=10)
-    else:
-        levers = {name: {"on": False, "tried": False, "why": "CUDA levers: not on a CPU"}
-                  for name in ("tf32", "compile", "cuda_graphs")}
-    overrides = lever_overrides(levers)
+    levers = speed_levers(first_cell, first_cfg, dev)
     levels = [n for n in CONCURRENCY_LEVELS if n <= len(cores)]
     first_overrides = [o for o in first_cell.overrides if not o.startswith("run_dir=")]
-    bench["concurrency"] = bench_concurrency([*first_overrides, f"device={pre['device']}", *overrides],
+    bench["concurrency"] = bench_concurrency([*first_overrides, f"device={pre['device']}", *lever_overrides(levers)],
                                              levels, cores, work, seconds=3 if tiny else 8,
                                              startup_limit=120 if tiny else 180)
     by_level = bench["concurrency"]["levels"]
@@ -470,34 +469,83 @@ def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, 
     log(f"[window] bench ({bench['seconds']} s): env steps/s by concurrent runs "
         f"{ {n: v['env_steps_per_s'] for n, v in by_level.items()} } -> {slots} at once; levers "
         f"{ {k: v['on'] for k, v in levers.items()} }")
+    return bench, levers, slots
+
+
+def window_estimator(queue, first_cfg, bench: dict, slots: int, tiny: bool) -> Estimator:
+    """The estimator of the queue's runs: the first cell's measured speed at `slots` runs at once, each agent's
+    update time at the benched batch size nearest its own."""
+    batch_sizes = bench_batch_sizes(tiny)
 
     def agent_update_s(agent):
         b = int(compose([f"agent={agent}"]).agent.batch_size)
         nearest = min(batch_sizes, key=lambda x: abs(x - b))
         return bench["update_s"][f"{agent}@{nearest}"]
 
-    estimator = Estimator(
-        seconds_per_agent_step=int(first_cfg.action_repeat) / max(by_level[slots]["per_run"], 1e-6),
+    agents = list(dict.fromkeys(c.agent for c, _ in queue))
+    return Estimator(
+        seconds_per_agent_step=int(first_cfg.action_repeat) / max(bench["concurrency"]["levels"][slots]["per_run"],
+                                                                  1e-6),
         startup_s=bench["concurrency"]["startup_s"],
-        update_s={a: agent_update_s(a) for a in agents}, reference=first_cell.agent)
-    outcome = run_queue(queue, slots, cores, pre["device"], overrides, estimator, stop_at, work, log=log)
+        update_s={a: agent_update_s(a) for a in agents}, reference=queue[0][0].agent)
 
-    provenance = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(start)), "minutes": minutes,
-                  "tiny": tiny, "device": pre["device"], "gpu": pre["gpu"], "driver": pre["driver"],
-                  "cuda": pre["cuda"], "gl_renderer": pre["gl_renderer"], "versions": pre["versions"],
-                  "speed_levers": {k: v["on"] for k, v in levers.items()}, "concurrent_runs": slots}
-    packed = []
-    for r, took in outcome["finished"]:
-        rel = Path(r.cell.run_dir).relative_to(work / "runs")
-        packed.append(record_files(Path(r.cell.run_dir), f"results/runs/{rel}",
-                                   {**provenance, "core": r.core, "extra_overrides": r.extra,
-                                    "run_seconds": round(took, 1)}, work))
-    summary = {**provenance, "preflight": pre, "bench": bench, "levers": levers,
-               "finished": [str(Path(r.cell.run_dir).relative_to(work / "runs")) for r, _ in outcome["finished"]],
-               "failed": [str(Path(r.cell.run_dir).relative_to(work / "runs")) for r, _ in outcome["failed"]],
-               "stopped_at_deadline": [str(Path(p).relative_to(work / "runs")) for p in outcome["stopped"]],
-               "not_started": len(outcome["not_started"]), "work": str(work),
-               "wall_s": round(time.time() - start, 1)}
+
+def window_provenance(start: float, minutes: float, tiny: bool, pre: dict, levers: dict, slots: int) -> dict:
+    """What every record of the window carries in its meta.json, and window.json begins with."""
+    return {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(start)), "minutes": minutes,
+            "tiny": tiny, "device": pre["device"], "gpu": pre["gpu"], "driver": pre["driver"],
+            "cuda": pre["cuda"], "gl_renderer": pre["gl_renderer"], "versions": pre["versions"],
+            "speed_levers": {k: v["on"] for k, v in levers.items()}, "concurrent_runs": slots}
+
+
+def finished_records(outcome: dict, provenance: dict, work: Path) -> list[dict[str, bytes]]:
+    """Step 4's input: each finished run's records (record_files), with its core, extra overrides and time."""
+    return [record_files(Path(r.cell.run_dir), f"results/runs/{Path(r.cell.run_dir).relative_to(work / 'runs')}",
+                         {**provenance, "core": r.core, "extra_overrides": r.extra, "run_seconds": round(took, 1)},
+                         work)
+            for r, took in outcome["finished"]]
+
+
+def window_summary(provenance: dict, pre: dict, bench: dict, levers: dict, outcome: dict, work: Path,
+                   start: float) -> dict:
+    """window.json: the provenance, the preflight and the bench, and what became of each queued run (paths
+    relative to the window's runs)."""
+    def rel(run_dir) -> str:
+        return str(Path(run_dir).relative_to(work / "runs"))
+
+    return {**provenance, "preflight": pre, "bench": bench, "levers": levers,
+            "finished": [rel(r.cell.run_dir) for r, _ in outcome["finished"]],
+            "failed": [rel(r.cell.run_dir) for r, _ in outcome["failed"]],
+            "stopped_at_deadline": [rel(p) for p in outcome["stopped"]],
+            "not_started": len(outcome["not_started"]), "work": str(work),
+            "wall_s": round(time.time() - start, 1)}
+
+
+def window(minutes: float, out: Path, device: str = "auto", tiny: bool = False, work: Path | None = None,
+           log=print, max_archives: int = ARCHIVE_MAX_FILES, archive_bytes: int = ARCHIVE_MAX_BYTES) -> dict:
+    """The four steps of the module's docstring within `minutes`; returns window.json's summary."""
+    start = time.time()
+    deadline = start + minutes * 60
+    pack_reserve = 10 if tiny else 30
+    stop_at = deadline - pack_reserve
+    out, work = window_folders(out, work)
+    os.environ["CCFDM_CACHE"] = str(work / "cache")  # the bench's conv-compute choices, shared with the runs
+    pre = preflight(device, tiny)
+    queue = window_queue(work / "runs", tiny)
+    if not queue:
+        raise WindowError("queue: every cell of the window's queue already has a finished run in results/runs")
+    log(f"[window] preflight: {pre['device']} {pre['gpu'] or ''} driver {pre['driver']} | GL {pre['gl_renderer']} | "
+        f"torch {pre['versions']['torch']} ({pre['seconds']} s)")
+
+    first_cfg = compose_run(list(queue[0][0].overrides))
+    bench, levers, slots = bench_window(queue, first_cfg, pre, tiny, work, log)
+    estimator = window_estimator(queue, first_cfg, bench, slots, tiny)
+    outcome = run_queue(queue, slots, pre["cpu_cores"], pre["device"], lever_overrides(levers), estimator, stop_at,
+                        work, log=log)
+
+    provenance = window_provenance(start, minutes, tiny, pre, levers, slots)
+    packed = finished_records(outcome, provenance, work)
+    summary = window_summary(provenance, pre, bench, levers, outcome, work, start)
     archives = pack(packed, summary, out, max_bytes=archive_bytes, max_files=max_archives)
     summary["archives"] = [p.name for p in archives]
     (out / "window.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
