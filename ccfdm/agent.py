@@ -14,13 +14,15 @@ k' = f_k(o'), and a curiosity reward (Eq. 9) added to the reward of the TD targe
 
 The no-FDM ablation (`fdm=false`) has no h and g at all, hence no prediction error and no curiosity (the
 config refuses curiosity without an FDM): what is left is CURL's contrast of q with the key of o itself,
-with the preset's other settings (docs/presets.md "The no-FDM ablation").
+with the preset's other settings (docs/presets.md "The no-FDM ablation"). The settings only the FDM reads
+(`FDM_SETTINGS`) are then left out of its config, so its recorded config.yaml holds none that has no effect.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 import torch
@@ -35,6 +37,10 @@ from ccfdm.harness.sac import SACAgent, UpdateContext
 SIMILARITIES = ("bilinear", "dot")
 FDM_INITS = ("orthogonal", "torch_default")
 CURIOSITY_ERRORS = ("l2", "cosine")
+# Read only through the forward model (the FDM loss, its CURL share, the curiosity reward, the viewer's FDM
+# error): set with agent.fdm=true, left out with agent.fdm=false (the no-FDM ablation deletes them).
+FDM_SETTINGS = ("intrinsic_weight", "intrinsic_decay", "curiosity_error", "curiosity_query", "curl_weight",
+                "fdm_hidden_dim", "fdm_hidden_layers", "fdm_init")
 
 
 def fdm_prediction_error(predicted: torch.Tensor, key: torch.Tensor, measure: str = "l2") -> torch.Tensor:
@@ -71,14 +77,15 @@ class CCFDMConfig(SACConfig):
     similarity: str = one_of(*SIMILARITIES)
     fdm: bool = field()
     curiosity: bool = field()
-    intrinsic_weight: float = at_least(0)  # C
-    intrinsic_decay: float = at_least(0)  # gamma, per env step
-    curiosity_error: str = one_of(*CURIOSITY_ERRORS)
-    curiosity_query: str = one_of("online", "target")
-    curl_weight: float = within(0, 1, low_open=False)
-    fdm_hidden_dim: int = at_least(1)
-    fdm_hidden_layers: int = at_least(1)
-    fdm_init: str = one_of(*FDM_INITS)
+    # FDM_SETTINGS: None (left out) without the FDM
+    intrinsic_weight: Optional[float] = at_least(0, optional=True)  # C
+    intrinsic_decay: Optional[float] = at_least(0, optional=True)  # gamma, per env step
+    curiosity_error: Optional[str] = one_of(*CURIOSITY_ERRORS, optional=True)
+    curiosity_query: Optional[str] = one_of("online", "target", optional=True)
+    curl_weight: Optional[float] = within(0, 1, low_open=False, optional=True)
+    fdm_hidden_dim: Optional[int] = at_least(1, optional=True)
+    fdm_hidden_layers: Optional[int] = at_least(1, optional=True)
+    fdm_init: Optional[str] = one_of(*FDM_INITS, optional=True)
 
     def check(self) -> None:
         super().check()
@@ -87,6 +94,13 @@ class CCFDMConfig(SACConfig):
         if self.curiosity and not self.fdm:
             raise ValueError("agent.curiosity: needs agent.fdm=true (the intrinsic reward is the FDM's prediction "
                              "error); the no-FDM ablation sets agent.curiosity=false too")
+        for name in FDM_SETTINGS:
+            value = getattr(self, name)
+            if self.fdm and value is None:
+                raise ValueError(f"agent.{name}: needed with agent.fdm=true")
+            if not self.fdm and value is not None:
+                raise ValueError(f"agent.{name}: has no effect without the FDM (agent.fdm=false); leave it out "
+                                 f"(~agent.{name}), as the no-FDM ablation does")
 
 
 class CCFDMAgent(SACAgent):
@@ -119,7 +133,7 @@ class CCFDMAgent(SACAgent):
     # ---- views ---------------------------------------------------------------------------------
     def make_context(self, batch, env_step):
         ctx = super().make_context(batch, env_step)
-        if self.curl_weight > 0 or not self.fdm:
+        if not self.fdm or self.curl_weight > 0:
             ctx.extra["obs_pos"] = self.augment(batch.obs)  # CURL's positive: an independent crop of obs
         return ctx
 
@@ -156,7 +170,7 @@ class CCFDMAgent(SACAgent):
             loss = info_nce(self.dynamics(q, ctx.batch.action), self.next_keys(ctx), self.W)
         else:  # ablation "no FDM": contrast q with the key of the same observation (CURL-like)
             loss = info_nce(q, self._positive_keys(ctx), self.W)
-        if self.curl_weight > 0 and self.fdm:  # official code: 0.8 FDM-InfoNCE + 0.2 CURL-InfoNCE
+        if self.fdm and self.curl_weight > 0:  # official code: 0.8 FDM-InfoNCE + 0.2 CURL-InfoNCE
             curl = info_nce(q, self._positive_keys(ctx), self.W)
             ctx.metrics.update(fdm_infonce=loss.detach(), curl_infonce=curl.detach())
             loss = (1 - self.curl_weight) * loss + self.curl_weight * curl

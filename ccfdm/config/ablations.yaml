@@ -6,7 +6,10 @@
 no_curiosity: [agent.curiosity=false]
 # No FDM: no forward model, hence no prediction error and no curiosity; what is left is CURL's contrast
 # (q against the key of o itself) with the agent's other settings (docs/presets.md "The no-FDM ablation").
-no_fdm: [agent.fdm=false, agent.curiosity=false]
+# The settings only the FDM reads are deleted (~), so the run's config holds none that has no effect.
+no_fdm: [agent.fdm=false, agent.curiosity=false, ~agent.intrinsic_weight, ~agent.intrinsic_decay,
+         ~agent.curiosity_error, ~agent.curiosity_query, ~agent.curl_weight, ~agent.fdm_hidden_dim,
+         ~agent.fdm_hidden_layers, ~agent.fdm_init]
 similarity_bilinear: [agent.similarity=bilinear]
 similarity_dot: [agent.similarity=dot]
 batch_size_128: [agent.batch_size=128]

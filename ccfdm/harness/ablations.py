@@ -43,9 +43,12 @@ def ablation_overrides(ablation: str | None) -> list[str]:
 
 
 def override_values(overrides) -> dict[str, object]:
-    """'agent.batch_size=128' -> {'batch_size': 128} (values parsed by OmegaConf's YAML, as in a config file)."""
+    """'agent.batch_size=128' -> {'batch_size': 128} (values parsed by OmegaConf's YAML, as in a config file).
+    Deletions ('~agent.curl_weight': a setting the ablation makes dead, left out) set no value and are skipped."""
     values = {}
     for o in overrides:
+        if o.startswith("~"):
+            continue
         key, _, value = o.partition("=")
         values[key.removeprefix("agent.")] = OmegaConf.create(f"value: {value}").value
     return values

@@ -27,29 +27,37 @@ from ccfdm.harness.nets import CONV_INITS, TANH_LOG_DETS
 SCHEDULES = ("code", "aux_first", "merged")
 
 
-def one_of(*choices: str) -> dict:
-    """Field metadata: the value must be one of `choices`."""
-    return field(metadata={"choices": tuple(choices)})
+def one_of(*choices: str, optional: bool = False) -> dict:
+    """Field metadata: the value must be one of `choices` (`optional`: or None, its default, meaning left out)."""
+    return _field(optional, choices=tuple(choices))
 
 
-def at_least(low: float) -> dict:
+def at_least(low: float, optional: bool = False) -> dict:
     """Field metadata: the value must be >= `low` (integers: `at_least(1)` is "positive")."""
-    return field(metadata={"low": low})
+    return _field(optional, low=low)
 
 
-def above(low: float) -> dict:
+def above(low: float, optional: bool = False) -> dict:
     """Field metadata: the value must be > `low`."""
-    return field(metadata={"above": low})
+    return _field(optional, above=low)
 
 
-def within(low: float, high: float, low_open: bool = True) -> dict:
+def within(low: float, high: float, low_open: bool = True, optional: bool = False) -> dict:
     """Field metadata: the value must be in (low, high] (or [low, high] with `low_open=False`)."""
-    return field(metadata={"interval": (low, high, low_open)})
+    return _field(optional, interval=(low, high, low_open))
+
+
+def _field(optional: bool, **meta):
+    """A required field, or (`optional`) one a config may leave out: None, its default, which no range applies to
+    (a setting some combination of others makes dead; the agent's `check` says when it must be set)."""
+    return field(default=None, metadata=meta) if optional else field(metadata=meta)
 
 
 def _check_field(name: str, value, meta) -> None:
-    """One field against its metadata; the message names `agent.<field>`."""
+    """One field against its metadata; the message names `agent.<field>`. None is a field left out."""
     key = f"agent.{name}"
+    if value is None:
+        return
     if "choices" in meta and value not in meta["choices"]:
         raise ValueError(f"{key}: {value!r} is not one of {', '.join(meta['choices'])}")
     if "low" in meta and not value >= meta["low"]:

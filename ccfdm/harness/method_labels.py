@@ -33,7 +33,8 @@ def preset_agent(agent: str, ablation: str | None, task: str) -> dict:
 
 def agent_drift(run_agent: dict, preset: dict) -> dict[str, tuple]:
     """Fields whose value in the run's config differs from the preset's: {field: (run, preset)}. Fields the run's
-    config lacks are left out: they were added after it trained, with its behaviour as their default."""
+    config lacks are left out: they were added after it trained, with its behaviour as their default. So are
+    fields the preset lacks: left out since, as settings that had no effect in that combination."""
     def same(a, b):
         return list(a) == list(b) if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)) else a == b
     return {k: (run_agent[k], v) for k, v in preset.items() if k in run_agent and not same(run_agent[k], v)}

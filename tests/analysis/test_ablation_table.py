@@ -35,8 +35,9 @@ def test_each_ablation_is_compared_on_the_seeds_both_sides_have(tmp_path, make_r
     assert pd.isna(two.ci_low), "two seeds a side: below the rule, no interval"
     assert rows.loc["curl+similarity_dot"].note == "no curl run"
     md = render_md(ablation_rows(scores))
-    assert "| `agent.fdm=false`, `agent.curiosity=false` | ccfdm_code | 1 | 500 | 700 | 720 ± 20 (n=3) | -200 | " \
-           "n = 1 < 5 seeds: no interval |" in md
+    assert ("| `agent.fdm=false`, `agent.curiosity=false`; leaves out intrinsic_weight, intrinsic_decay, "
+            "curiosity_error, curiosity_query, curl_weight, fdm_hidden_dim, fdm_hidden_layers, fdm_init | ccfdm_code "
+            "| 1 | 500 | 700 | 720 ± 20 (n=3) | -200 | n = 1 < 5 seeds: no interval |") in md
     assert "no curl run |" in md
 
 

@@ -5,15 +5,16 @@ change a config, and the crop agents' offsets are 0..15 (CURL's code) or 0..16 (
 import pytest
 import torch
 
+from ccfdm.agent import FDM_SETTINGS
 from ccfdm.harness.ablations import ablation_overrides
 from ccfdm.harness.augment import CROP_OFFSETS, random_crop
-from ccfdm.harness.validation import instantiate_agent
+from ccfdm.harness.validation import instantiate_agent, validate
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.method_labels import preset_agent
 
-# Fields only CCFDM has: with agent.fdm and agent.curiosity false nothing reads them (curl_weight: 0.2 included).
-INERT = {"fdm", "curiosity", "curl_weight", "similarity", "intrinsic_weight", "intrinsic_decay", "curiosity_error",
-         "curiosity_query", "fdm_hidden_dim", "fdm_hidden_layers", "fdm_init"}
+# What CCFDM's no-FDM config holds that CURL's lacks: the two switches and the similarity of the contrast (W or
+# a dot product), each with an effect; the settings only the FDM reads are left out (FDM_SETTINGS).
+SWITCHES = {"fdm", "curiosity", "similarity"}
 
 
 @pytest.mark.parametrize("task, differs", [
@@ -22,8 +23,9 @@ INERT = {"fdm", "curiosity", "curl_weight", "similarity", "intrinsic_weight", "i
 ])
 def test_ccfdm_code_no_fdm_is_curl_but_for_the_contrastive_frequency(task, differs):
     ablated, curl = preset_agent("ccfdm_code", "no_fdm", task), preset_agent("curl", None, task)
-    assert set(ablated) - set(curl) == INERT
-    assert (ablated["fdm"], ablated["curiosity"], ablated["curl_weight"]) == (False, False, 0.2)
+    assert set(ablated) - set(curl) == SWITCHES
+    assert (ablated["fdm"], ablated["curiosity"], ablated["similarity"]) == (False, False, "bilinear")
+    assert not set(FDM_SETTINGS) & set(ablated), "no setting without an effect is recorded"
     shared = {k for k in curl if k not in ("_target_", "name") and ablated[k] != curl[k]}
     assert shared == differs
     assert (ablated["aux_update_every"], curl["aux_update_every"]) == (2, 1)
@@ -32,7 +34,7 @@ def test_ccfdm_code_no_fdm_is_curl_but_for_the_contrastive_frequency(task, diffe
 def test_an_ablation_label_alone_changes_no_setting():
     labelled = compose(["agent=ccfdm_code", "ablation=no_fdm", "run_dir=_"])
     assert labelled.agent.fdm and labelled.agent.curiosity  # the sweeps add the table's overrides
-    assert ablation_overrides("no_fdm") == ["agent.fdm=false", "agent.curiosity=false"]
+    assert ablation_overrides("no_fdm")[:2] == ["agent.fdm=false", "agent.curiosity=false"]
 
 
 def test_ccfdm_code_no_fdm_updates_as_curl_with_a_contrastive_step_every_second_update(random_batch):
@@ -79,3 +81,14 @@ def test_ablation_labels_compose_and_unknown_parts_are_named():
         "agent.batch_size=128", "agent.update_schedule=merged"]
     with pytest.raises(ValueError, match="unknown ablation 'nothing'"):
         ablation_overrides("batch_size_128+nothing")
+
+
+@pytest.mark.parametrize("field", FDM_SETTINGS)
+def test_a_setting_the_fdm_alone_reads_is_refused_without_the_fdm_and_needed_with_it(field):
+    base = ["agent=ccfdm_code", "task=cartpole_swingup", "run_dir=_"]
+    without_fdm = compose([*base, "agent.fdm=false", "agent.curiosity=false",
+                           *(f"~agent.{f}" for f in FDM_SETTINGS if f != field)])
+    with pytest.raises(ValueError, match=rf"^agent\.{field}: has no effect without the FDM"):
+        validate(without_fdm)
+    with pytest.raises(ValueError, match=rf"^agent\.{field}: needed with agent\.fdm=true"):
+        validate(compose([*base, f"~agent.{field}"]))

@@ -47,3 +47,12 @@ def test_fields_added_after_a_run_trained_are_not_held_against_it():
     del config["agent"]["fdm_init"]
     assert method_labels.config_label(meta, config)[0] == "ccfdm+batch_size_128+schedule_merged"
 
+
+
+def test_the_no_fdm_run_recorded_before_its_dead_settings_were_left_out_keeps_its_label():
+    run = REPO / "results/runs/cartpole_swingup/ccfdm_code+no_fdm/100k/seed1"
+    meta, config = recorded(run)
+    assert config["agent"]["curl_weight"] == 0.2, "the record predates the deletion"
+    assert method_labels.config_label(meta, config) == ("ccfdm_code+no_fdm", None)
+    config["agent"]["aux_update_every"] = 1  # a setting with an effect still decides
+    assert method_labels.config_label(meta, config)[0] != "ccfdm_code+no_fdm"
