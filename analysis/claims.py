@@ -39,6 +39,7 @@ from scipy import stats as scipy_stats
 from analysis import BUDGETS, FOCUS_AGENTS, TASKS
 from analysis import stats
 from analysis.ablation_table import difference_ci
+from analysis.collect import paper_cell
 from ccfdm.harness.protocol import budget_label
 
 MATCH_MARGIN = 100.0  # return points (a tenth of DMC's 0..1000) by which "matches" / "nearly reaches" may fall short
@@ -165,11 +166,6 @@ def _side(scores: pd.DataFrame, label: str, task: str, budget: int) -> pd.Series
     return sel.set_index("seed")["score"].sort_index()
 
 
-def _paper(paper: pd.DataFrame, method: str | None, task: str, budget: int) -> tuple[float, float]:
-    hit = paper[(paper["method"] == method) & (paper["task"] == task) & (paper["env_steps"] == budget)]
-    return (float(hit["mean"].iloc[0]), float(hit["std"].iloc[0])) if len(hit) else (np.nan, np.nan)
-
-
 def _sd(side: pd.Series, fallback: float) -> float:
     """The seeds' sample sd; `fallback` for fewer than two seeds."""
     return float(side.std(ddof=1)) if len(side) > 1 else fallback
@@ -191,8 +187,8 @@ def evidence_rows(claim: Claim, scores: pd.DataFrame, paper: pd.DataFrame) -> li
                 x, y = _side(scores, x_label, task, budget), _side(scores, y_label, task, budget)
                 if x.empty and y.empty:
                     continue
-                paper_x = _paper(paper, "CCFDM", task, budget) if claim.scores == "return" else (np.nan, np.nan)
-                paper_y = _paper(paper, claim.paper_versus, task, budget)
+                paper_x = paper_cell(paper, "CCFDM", task, budget) if claim.scores == "return" else (np.nan, np.nan)
+                paper_y = paper_cell(paper, claim.paper_versus, task, budget)
                 # all of each side's seeds (before an ablation's like-with-like selection), else the paper's sd
                 sd_x, sd_y = _sd(x, paper_x[1]), _sd(y, paper_y[1])
                 if claim.is_ablation and len(x) and len(y):
@@ -224,7 +220,7 @@ def agreement_rows(scores: pd.DataFrame, paper: pd.DataFrame) -> list[dict]:
         for budget in BUDGETS:
             for task in TASKS:
                 ours = _side(scores, preset, task, budget)
-                paper_mean, paper_sd = _paper(paper, "CCFDM", task, budget)
+                paper_mean, paper_sd = paper_cell(paper, "CCFDM", task, budget)
                 if ours.empty:
                     continue
                 low = high = np.nan

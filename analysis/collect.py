@@ -33,6 +33,12 @@ def load_paper(path: Path) -> pd.DataFrame:
     return df
 
 
+def paper_cell(paper: pd.DataFrame, method: str | None, task: str, budget: int) -> tuple[float, float]:
+    """The paper's (mean, std) of one Table 1 cell; (nan, nan) where the paper has none."""
+    hit = paper[(paper["method"] == method) & (paper["task"] == task) & (paper["env_steps"] == budget)]
+    return (float(hit["mean"].iloc[0]), float(hit["std"].iloc[0])) if len(hit) else (float("nan"), float("nan"))
+
+
 def external_files(args: argparse.Namespace) -> list[Path]:
     files = [] if args.no_external else default_files(reference_dir())
     seen = {f.resolve() for f in files}

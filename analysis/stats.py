@@ -36,10 +36,14 @@ def no_interval_why(*seed_counts: int, what: str = "interval") -> str:
     return f"n = {shown} < {MIN_SEEDS} seeds: no {what}"
 
 
+def scores_text(scores, digits: int = 0) -> str:
+    """Scores in their order, e.g. '427, 733, 736'."""
+    return ", ".join(f"{float(v):.{digits}f}" for v in scores)
+
+
 def seeds_text(scores, digits: int = 0) -> str:
     """The seeds' own scores, in seed order, e.g. 'n = 3: 427, 733, 736'."""
-    values = [f"{float(v):.{digits}f}" for v in scores]
-    return f"n = {len(values)}: {', '.join(values)}"
+    return f"n = {len(scores)}: {scores_text(scores, digits)}"
 
 
 def iqm(scores) -> float:

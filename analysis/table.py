@@ -30,7 +30,7 @@ import pandas as pd
 from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS, add_input_options,
                       check_input_options, is_focus_label)
 from analysis import ablation_table, claims, generalization, stats
-from analysis.collect import Column, collect_and_report
+from analysis.collect import Column, collect_and_report, paper_cell
 from analysis.external import protocol_of
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
 from ccfdm.harness.protocol import budget_label
@@ -71,12 +71,10 @@ def build_cells(columns: list[Column], ours: pd.DataFrame, ext: pd.DataFrame,
                 row = {"task": task, "method": col.method, "env_steps": budget, "column": col.label,
                        "mean": np.nan, "std": np.nan, "n_seeds": 0, "read_at_env_step": ""}
                 if col.kind == "paper":
-                    hit = paper[(paper["method"] == col.method) & (paper["task"] == task)
-                                & (paper["env_steps"] == budget)]
+                    mean, std = paper_cell(paper, col.method, task, budget)
                     row.update(source="paper", n_seeds=pd.NA)
-                    if len(hit):
-                        row.update(mean=float(hit["mean"].iloc[0]), std=float(hit["std"].iloc[0]),
-                                   read_at_env_step=str(budget))
+                    if not np.isnan(mean):
+                        row.update(mean=mean, std=std, read_at_env_step=str(budget))
                 else:
                     data = ours if col.kind == "ours" else ext
                     hit = data[(data["method"] == col.method) & (data["task"] == task)
@@ -119,7 +117,7 @@ def _per_task(scores: pd.DataFrame, label: str, budget: int) -> dict[str, np.nda
 
 def returns_text(per_task: dict[str, np.ndarray]) -> str:
     """Each task's seeds as returns, e.g. 'cartpole_swingup: 427, 733, 736'."""
-    return "; ".join(f"{task}: {', '.join(f'{v * MAX_RETURN:.0f}' for v in s)}" for task, s in per_task.items())
+    return "; ".join(f"{task}: {stats.scores_text(s * MAX_RETURN)}" for task, s in per_task.items())
 
 
 def rule_note(sides: dict[str, dict[str, np.ndarray]], what: str = "interval") -> str:
