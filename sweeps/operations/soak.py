@@ -291,18 +291,34 @@ def damage(path: Path, how: str) -> None:
         path.write_bytes(data[:i] + bytes([data[i] ^ 0x10]) + data[i + 1:])
 
 
-def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
-    result = new_result("damaged")
-    base = work / "damaged-base"
-    base.mkdir()
-    (base / STOP_NAME).touch()  # stopped at its first episode end, right after a checkpoint: every byte vouched for
-    stopped = train_to_end(base, "pixel")
+DAMAGES = ("truncated", "bit-flipped")
+
+
+def tally(result: dict, what: str, problems: list[str]) -> None:
+    """One injection's outcome into `result`: a pass, or a failure naming what was damaged and the problems."""
+    if problems:
+        result["failures"].append(f"{what}: {'; '.join(problems)}")
+    else:
+        result["passes"] += 1
+
+
+def stopped_pixel_run(run_dir: Path) -> Path:
+    """A pixel run stopped at its first episode end, right after a checkpoint: every byte of it vouched for."""
+    run_dir.mkdir()
+    (run_dir / STOP_NAME).touch()
+    stopped = train_to_end(run_dir, "pixel")
     if stopped.returncode != 3:
         raise RuntimeError(f"the run to damage did not stop as asked (exit {stopped.returncode})")
+    return run_dir
+
+
+def check_damaged_interrupted(work: Path, base: Path, result: dict) -> None:
+    """Each of an interrupted run's latest.pt, eval.csv, meta.json and config.yaml damaged in a copy of `base`: the
+    same command refuses in one line naming the file, and changes no file of the run."""
     targets = {"latest.pt": Path(CHECKPOINT_DIR) / CHECKPOINT_NAME, "eval.csv": Path(EVAL_NAME),
                "meta.json": Path(META_NAME), "config.yaml": Path(CONFIG_NAME)}
     for label, rel in targets.items():
-        for how in ("truncated", "bit-flipped"):
+        for how in DAMAGES:
             run_dir = work / f"damaged-{label}-{how}"
             shutil.copytree(base, run_dir)
             damage(run_dir / rel, how)
@@ -310,22 +326,20 @@ def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
             got = train_to_end(run_dir, "pixel", timeout=300)
             result["injections"] += 1
             last = (got.stderr.strip().splitlines() or [""])[-1]
-            problems = [p for p, bad in [
+            tally(result, f"{label} {how}", [p for p, bad in [
                 (f"exit {got.returncode}", got.returncode != 2),
                 (f"the message does not name {label}: {last!r}", label not in last),
-                ("a file of the run changed", digest(run_dir) != before)] if bad]
-            if problems:
-                result["failures"].append(f"{label} {how}: {'; '.join(problems)}")
-            else:
-                result["passes"] += 1
+                ("a file of the run changed", digest(run_dir) != before)] if bad])
             shutil.rmtree(run_dir, ignore_errors=True)
-    # a finished run's records, as `make table` and the campaign's harvest read them
-    from analysis.runs import load_runs
+
+
+def check_undamaged_lands(work: Path, reference: Path, result: dict) -> None:
+    """The control: undamaged, the finished `reference` lands as the records its meta.json vouches for (the table's
+    check passes)."""
     from sweeps.operations.landing import land, portable_records
 
-    # the control: undamaged, the run lands as the records its meta.json vouches for (the table's check passes)
     landed = work / "landed"
-    land(landed, portable_records(references["pixel"], "results/runs/x"))
+    land(landed, portable_records(reference, "results/runs/x"))
     result["injections"] += 1
     try:
         check_finished_digests(landed, read_meta(landed / META_NAME))
@@ -333,11 +347,19 @@ def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
     except ValueError as err:
         result["failures"].append(f"undamaged: the landed records differ from their digests: {err}")
     shutil.rmtree(landed, ignore_errors=True)
+
+
+def check_damaged_finished(work: Path, reference: Path, result: dict) -> None:
+    """A finished run's eval.csv and train.csv damaged in a copy of `reference`, as `make table` and the campaign's
+    harvest read them: the table skips the run naming the file, the harvest refuses it naming the file."""
+    from analysis.runs import load_runs
+    from sweeps.operations.landing import portable_records
+
     for label in (EVAL_NAME, TRAIN_NAME):
-        for how in ("truncated", "bit-flipped"):
+        for how in DAMAGES:
             root = work / f"finished-{label}-{how}"
             run_dir = root / "cartpole_swingup" / "rad" / "4k" / "seed1"
-            shutil.copytree(references["pixel"], run_dir)
+            shutil.copytree(reference, run_dir)
             damage(run_dir / label, how)
             result["injections"] += 1
             skipped = [s.reason for s in load_runs([root]).skipped]
@@ -346,14 +368,18 @@ def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
                 harvest = "harvested"
             except ValueError as err:
                 harvest = str(err)
-            problems = [p for p, bad in [
+            tally(result, f"finished {label} {how}", [p for p, bad in [
                 (f"make table: {skipped}", not any(r.startswith(label) for r in skipped)),
-                (f"the harvest: {harvest}", not harvest.startswith(label))] if bad]
-            if problems:
-                result["failures"].append(f"finished {label} {how}: {'; '.join(problems)}")
-            else:
-                result["passes"] += 1
+                (f"the harvest: {harvest}", not harvest.startswith(label))] if bad])
             shutil.rmtree(root, ignore_errors=True)
+
+
+def scenario_damaged(work: Path, references: dict[str, Path]) -> dict:
+    result = new_result("damaged")
+    base = stopped_pixel_run(work / "damaged-base")
+    check_damaged_interrupted(work, base, result)
+    check_undamaged_lands(work, references["pixel"], result)
+    check_damaged_finished(work, references["pixel"], result)
     return result
 
 
