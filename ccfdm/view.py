@@ -55,7 +55,6 @@ import torch
 
 from ccfdm.harness import validation
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
-from ccfdm.harness.nets import gaussian_entropy
 from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET
 from ccfdm.harness.checkpoints import RunLoadError, load_run, run_like_training
@@ -180,17 +179,14 @@ class RolloutRecorder:
             frame = frame.transpose(1, 2, 0)
         self.stream.log("frames/render", rr.Image(np.ascontiguousarray(frame)))
         if self.crop:
-            x = self.agent._net_input(torch.as_tensor(obs).unsqueeze(0))[0, -3:]
+            x = self.agent.net_input(torch.as_tensor(obs).unsqueeze(0))[0, -3:]
             self.stream.log("frames/crop", rr.Image(np.ascontiguousarray(x.permute(1, 2, 0).cpu().numpy())))
 
     def _act(self, obs):
-        """The deterministic action (as agent.act(obs, eval_mode=True)), Q1/Q2 of it, the entropy."""
-        agent = self.agent
-        with torch.no_grad():
-            conv = agent.critic.encoder.trunk(agent.one_obs(obs))
-            mu, _, _, log_std = agent.actor(conv, sample=False)
-            q1, q2 = agent.critic.q_from_conv(conv, mu)
-        return mu[0].cpu().numpy(), float(q1), float(q2), float(gaussian_entropy(log_std[0]))
+        """The deterministic action (agent.act(obs, eval_mode=True)), Q1/Q2 of it, the entropy (None for a
+        policy without one)."""
+        values = self.agent.inspect(obs)
+        return self.agent.act(obs, eval_mode=True), values["q1"], values["q2"], values.get("entropy")
 
     def _set_time(self, episode: int) -> None:
         self.stream.set_time("env_step", sequence=self.env_step)
@@ -208,7 +204,8 @@ class RolloutRecorder:
             total += reward
             for i, a in enumerate(np.atleast_1d(action)):
                 self._scalar(f"policy/action/{i}", a)
-            self._scalar("policy/entropy", entropy)
+            if entropy is not None:
+                self._scalar("policy/entropy", entropy)
             self._scalar("critic/q1", q1)
             self._scalar("critic/q2", q2)
             self._scalar("reward/extrinsic", reward)

@@ -15,6 +15,7 @@ Configs, one room per question
     validation      every value checked before compute; the agent built from the config
     agent_schema    the agents' typed fields, their types and ranges
     agent_registry  the one list of agents (one config file each)
+    agent_protocol  what the loop, checkpoints and tools ask of an agent (act, update, state), SAC or not
     ablations       the one table of ablations (label -> agent overrides)
     method_labels   what a method label stands for, and whether a run's recorded config still is that
 The training loop and a run's records

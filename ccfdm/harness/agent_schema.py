@@ -7,7 +7,8 @@ the combinations; the agent is built from that object, so no constructor checks 
 `config.yaml` (and its fingerprint) stays the composed YAML: the typed object is what the agent reads.
 
 An agent class names its dataclass in `Config`; a method that adds fields subclasses `SACConfig` next to its agent
-(`ccfdm/agent.py`), a baseline that fixes a field names it in `pinned`.
+(`ccfdm/agent.py`), a baseline that fixes a field names it in `pinned`. A method that is not SAC subclasses
+`AgentConfig`, the fields every agent has, with fields of its own (DrQ-v2: `baselines/drqv2.py`).
 """
 
 from __future__ import annotations
@@ -73,11 +74,28 @@ def _check_field(name: str, value, meta) -> None:
 
 
 @dataclass
-class SACConfig:
-    """The SAC core's settings (values and sources: ccfdm/config/agent/_sac_core.yaml)."""
+class AgentConfig:
+    """What every agent's settings hold: its class and its name; the checks every dataclass runs."""
 
     _target_: str  # the agent class
     name: str
+
+    # What an agent's paper fixes, {field: (value, why)}: a baseline's dataclass sets it (e.g. rad's crop).
+    pinned: ClassVar[dict[str, tuple[object, str]]] = {}
+
+    def check(self) -> None:
+        """Every field's range, then what the agent pins; the first problem raises ValueError naming it."""
+        for f in fields(self):
+            _check_field(f.name, getattr(self, f.name), f.metadata)
+        for name, (value, why) in self.pinned.items():
+            if getattr(self, name) != value:
+                raise ValueError(f"agent.{name}: {why}, got {getattr(self, name)!r}")
+
+
+@dataclass
+class SACConfig(AgentConfig):
+    """The SAC core's settings (values and sources: ccfdm/config/agent/_sac_core.yaml)."""
+
     obs_type: str = one_of("pixels", "state")
     render_size: int = at_least(1)
     crop_size: int = at_least(1)
@@ -110,17 +128,10 @@ class SACConfig:
     update_schedule: str = one_of(*SCHEDULES)
     double_encoder_step: bool = field()
 
-    # What an agent's paper fixes, {field: (value, why)}: a baseline's dataclass sets it (e.g. rad's crop).
-    pinned: ClassVar[dict[str, tuple[object, str]]] = {}
-
     def check(self) -> None:
         """Every field's range, what the agent pins, then the combinations; the first problem raises ValueError
         naming it."""
-        for f in fields(self):
-            _check_field(f.name, getattr(self, f.name), f.metadata)
-        for name, (value, why) in self.pinned.items():
-            if getattr(self, name) != value:
-                raise ValueError(f"agent.{name}: {why}, got {getattr(self, name)!r}")
+        super().check()
         for name in ("actor_betas", "critic_betas", "alpha_betas"):
             betas = getattr(self, name)
             if len(betas) != 2 or not all(0 <= b < 1 for b in betas):
@@ -138,12 +149,12 @@ class SACConfig:
             raise ValueError(f"agent.render_size: {self.render_size} is smaller than agent.crop_size {self.crop_size}")
 
 
-def config_class(agent_node) -> type[SACConfig]:
+def config_class(agent_node) -> type[AgentConfig]:
     """The dataclass of the agent that `agent_node._target_` names (its class attribute `Config`)."""
     return getattr(hydra.utils.get_class(str(agent_node["_target_"])), "Config", SACConfig)
 
 
-def typed_agent_config(agent_node: DictConfig | dict) -> SACConfig:
+def typed_agent_config(agent_node: DictConfig | dict) -> AgentConfig:
     """The agent's settings as its typed, checked dataclass; ValueError naming `agent.<field>` otherwise."""
     cls = config_class(agent_node)
     try:  # resolved first: the node's interpolations (${task}) refer to the whole config

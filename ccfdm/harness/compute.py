@@ -196,7 +196,7 @@ def set_tf32(on: bool) -> None:
 
 def compile_trunks(agent) -> int:
     """torch.compile every conv trunk of the agent in place (state_dict keys unchanged); returns how many."""
-    trunks = [m for net in agent.modules().values() for m in net.modules() if isinstance(m, ConvTrunk)]
+    trunks = agent.conv_trunks()
     for trunk in trunks:
         trunk.convs.compile()
     return len(trunks)
@@ -209,6 +209,6 @@ def apply_levers(setting, agent, device: torch.device) -> dict:
     tf32 = bool(setting.get("tf32", False)) and cuda
     set_tf32(tf32)
     compiled = compile_trunks(agent) if cuda and setting.get("compile", False) else 0
-    trunk = agent.critic.encoder.trunk
-    channels_last = bool(trunk.compute.channels_last) if isinstance(trunk, ConvTrunk) else False
+    trunks = agent.conv_trunks()
+    channels_last = bool(trunks[0].compute.channels_last) if trunks else False
     return {"tf32": tf32, "compile": compiled > 0, "channels_last": channels_last}

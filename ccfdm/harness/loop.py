@@ -168,7 +168,7 @@ class Trainer:
         self.agent = validation.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
         recorded = self.record.meta.get("conv_compute") if self.record.exists() else None
         self.conv_compute, self.conv_compute_source = compute_lib.resolve(
-            cfg.compute, self.agent.critic.encoder.trunk, a.batch_size, self.device, recorded)
+            cfg.compute, next(iter(self.agent.conv_trunks()), None), a.batch_size, self.device, recorded)
         self.agent.set_conv_compute(self.conv_compute)
         self.speed_levers = compute_lib.apply_levers(cfg.compute, self.agent, self.device)
         self.action_rng = np.random.default_rng(cfg.seed)  # warm-up actions
@@ -355,11 +355,13 @@ class Trainer:
             if self.agent_step < tc.warmup_agent_steps:
                 action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
             else:
-                action = self.agent.act(obs, eval_mode=False)
+                action = self.agent.act(obs, eval_mode=False, env_step=self.env_step)
                 if not np.isfinite(action).all():  # NaN weights: fail naming the loss before the physics refuses it
                     self._check_finite(action=action)
+                updates = self.agent.num_updates
                 self.metrics.add(self.agent.update(self.replay, self.env_step))
-                if self.agent.num_updates % tc.log_every_updates == 0:
+                # an agent may skip a call (DrQ-v2 updates every 2nd agent step): a row per update count reached
+                if self.agent.num_updates != updates and self.agent.num_updates % tc.log_every_updates == 0:
                     self._log_train((self.env_step - seg_step) / max(time.time() - seg_t, 1e-9))
             obs, reward, done, discount = self.env.step(action)
             self.replay.add(action, reward, discount, self.env.last_frame)

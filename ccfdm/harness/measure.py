@@ -31,9 +31,8 @@ class PassCounter:
     def __init__(self, agent):
         self.forwards = self.backwards = 0
         self.handles = []
-        for module in (agent.critic.encoder.trunk, agent.critic_target.encoder.trunk):
-            if isinstance(module, ConvTrunk):
-                self.handles.append(module.register_forward_hook(self._hook))
+        for module in agent.conv_trunks():
+            self.handles.append(module.register_forward_hook(self._hook))
 
     def _hook(self, module, inputs, output):
         self.forwards += 1
@@ -66,8 +65,13 @@ def make_agent(name, batch_size, device, action_dim=1, precision="fp32", plain=F
     torch.manual_seed(0)
     agent = instantiate_agent(cfg, obs_shape, (action_dim,), device)
     if not plain:
-        agent.set_conv_compute(compute_lib.resolve(cfg.compute, agent.critic.encoder.trunk, batch_size, device)[0])
+        agent.set_conv_compute(compute_lib.resolve(cfg.compute, online_trunk(agent), batch_size, device)[0])
     return agent, obs_shape
+
+
+def online_trunk(agent) -> ConvTrunk | None:
+    """The conv trunk an agent's conv compute is chosen on (its first); None for state agents."""
+    return next(iter(agent.conv_trunks()), None)
 
 
 def time_updates(step, n, device) -> float:
@@ -118,11 +122,11 @@ def bench_agent(name, batch_size, device, n, precision="fp32"):
     counter.close()
     seconds = time_updates(lambda: agent.update(replay, 0), n, device)
     row = {"agent": name, "batch_size": batch_size, "precision": precision,
-           "conv_compute": asdict(agent.critic.encoder.trunk.compute) if agent.obs_type == "pixels" else None,
+           "conv_compute": asdict(online_trunk(agent).compute) if agent.obs_type == "pixels" else None,
            "update_s": round(seconds, 4),
            "conv_forwards_per_update": passes[0], "conv_backwards_per_update": passes[1]}
     if agent.obs_type == "pixels":
-        pass_seconds = trunk_pass_seconds(agent.critic.encoder.trunk, batch_size, device)
+        pass_seconds = trunk_pass_seconds(online_trunk(agent), batch_size, device)
         bound = conv_bound(passes, pass_seconds)
         row.update(trunk_forward_s=round(pass_seconds[0], 4), trunk_backward_s=round(pass_seconds[1], 4),
                    conv_bound_s=round(bound, 4), update_over_bound=round(seconds / bound, 2))

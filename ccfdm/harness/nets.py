@@ -80,8 +80,9 @@ class JoinMaps(torch.autograd.Function):
 
 
 class ConvTrunk(nn.Module):
-    def __init__(self, obs_shape: tuple[int, ...], num_filters: int = 32, num_layers: int = 4):
+    def __init__(self, obs_shape: tuple[int, ...], num_filters: int = 32, num_layers: int = 4, centred: bool = False):
         super().__init__()
+        self.centred = centred  # obs / 255 - 0.5 (DrQ-v2's Encoder) instead of obs / 255
         # In-place ReLUs: a conv's backward reads its input and weights, never its output, so the ReLU may
         # overwrite it (the same numbers, one activation buffer fewer per layer).
         layers = [nn.Conv2d(obs_shape[0], num_filters, 3, stride=2), nn.ReLU(inplace=True)]
@@ -113,7 +114,8 @@ class ConvTrunk(nn.Module):
         """obs / 255 as float32 in the trunk's memory format: one copy, then an in-place division (the same
         numbers as obs.float() / 255)."""
         x = torch.empty(obs.shape, dtype=torch.float32, device=obs.device, memory_format=self._memory_format)
-        return x.copy_(obs).div_(255.0)
+        x.copy_(obs).div_(255.0)
+        return x.sub_(0.5) if self.centred else x
 
     def _convolve(self, obs: torch.Tensor) -> torch.Tensor:
         x = self.scaled(obs)

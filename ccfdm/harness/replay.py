@@ -11,6 +11,12 @@ occupies a slot of its own and ends no transition. The stacks of transition `a` 
 where k is the step within the episode, so a stack never crosses an episode start (early
 frames repeat the first one, as the environment's own stacking does).
 
+What a batch holds is the agent's to say (`ReplaySample`, its `replay_sample`): one transition (SAC), or n
+transitions folded as DrQ-v2's replay folds them (its `replay_buffer.py`, `ReplayBuffer._sample`): the
+discounted sum of n rewards, the product of n (env discount x gamma) as the bootstrap discount, next_obs the
+stack n steps ahead; a start whose n steps would cross the episode's end is never drawn. Frames stay stored once:
+the n-step stacks are rebuilt by index like the 1-step ones.
+
 The ring can live on the training device (GPU) so sampling needs no host round trip: indices
 are drawn on the host from a seeded numpy generator (cheap, checkpointable) and the gather
 runs on the device. Snapshots are incremental: only slots written since the last one.
@@ -20,6 +26,7 @@ from __future__ import annotations
 
 import os
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
@@ -38,6 +45,23 @@ class Batch(NamedTuple):
     reward: torch.Tensor  # [B, 1] extrinsic, summed over the action repeat
     discount: torch.Tensor  # [B, 1] 1 unless terminal (DMC: always 1)
     next_obs: torch.Tensor
+
+
+@dataclass(frozen=True)
+class ReplaySample:
+    """The batches an agent trains on. `nstep` transitions from one start, folded with `discount` (gamma): reward
+    = sum_i gamma^i prod_{j<i} d_j r_i, discount = prod_i d_i gamma. The default (1, 1.0) is the transition as
+    stored: reward r, discount d (1 unless terminal), the agent applies its own gamma."""
+
+    nstep: int = 1
+    discount: float = 1.0
+
+    @property
+    def one_step(self) -> bool:
+        return self.nstep == 1 and self.discount == 1.0
+
+
+ONE_STEP = ReplaySample()
 
 
 class FrameReplay:
@@ -103,6 +127,28 @@ class FrameReplay:
         oldest_needed = a - np.minimum(self.frame_stack, k)
         return (k >= 1) & (oldest_needed >= max(0, self.total - self.capacity))
 
+    def _valid_window(self, a: np.ndarray, nstep: int) -> np.ndarray:
+        """Starts whose `nstep` transitions are written and lie in one episode (DrQ-v2 draws a start from 1 to
+        len - nstep + 1 of an episode: no window crosses its end)."""
+        end = a + nstep - 1
+        written = end < self.total
+        k_end = self.step_in_episode[np.where(written, end, a) % self.capacity]
+        return self._valid(a) & written & (k_end == self.step_in_episode[a % self.capacity] + nstep - 1)
+
+    def sample_starts(self, batch_size: int, nstep: int) -> np.ndarray:
+        """Absolute slots of `batch_size` n-step starts, uniform over the valid ones."""
+        lo = max(0, self.total - self.capacity)
+        if self.num_transitions < nstep:
+            raise RuntimeError(f"replay: fewer than {nstep} transitions to sample {nstep}-step windows from")
+        a = self.rng.integers(lo, self.total, size=batch_size)
+        bad = ~self._valid_window(a, nstep)
+        for _ in range(10_000):  # rejection keeps the draw uniform; a few slots per episode are invalid
+            if not bad.any():
+                return a
+            a[bad] = self.rng.integers(lo, self.total, size=int(bad.sum()))
+            bad = ~self._valid_window(a, nstep)
+        raise RuntimeError(f"replay: no episode holds {nstep} consecutive transitions yet")
+
     def sample_indices(self, batch_size: int) -> np.ndarray:
         """Absolute slot indices of `batch_size` transitions, uniform over valid transitions."""
         lo = max(0, self.total - self.capacity)
@@ -115,11 +161,13 @@ class FrameReplay:
             bad = ~self._valid(a)
         return a
 
-    def stack_indices(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ring slots of the obs and next_obs stacks, each [B, frame_stack], oldest first."""
+    def stack_indices(self, a: np.ndarray, nstep: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Ring slots of the obs and next_obs stacks, each [B, frame_stack], oldest first; next_obs ends at the
+        frame `nstep` transitions after obs."""
         k = self.step_in_episode[a % self.capacity][:, None]
         back = np.arange(self.frame_stack - 1, -1, -1)[None, :]  # 2, 1, 0
-        next_idx = a[:, None] - np.minimum(back, k)
+        end = a[:, None] + (nstep - 1)
+        next_idx = end - np.minimum(back, k + (nstep - 1))
         obs_idx = (a[:, None] - 1) - np.minimum(back, k - 1)
         return obs_idx % self.capacity, next_idx % self.capacity
 
@@ -127,7 +175,10 @@ class FrameReplay:
         frames = self.frames[idx]  # [B, stack, *frame_shape]
         return frames.flatten(1, 2) if frames.dim() > 3 else frames.flatten(1)
 
-    def sample(self, batch_size: int, device: str | torch.device | None = None) -> Batch:
+    def sample(self, batch_size: int, device: str | torch.device | None = None,
+               kind: ReplaySample = ONE_STEP) -> Batch:
+        if not kind.one_step:
+            return self._finish(self.sample_nstep(batch_size, kind), device)
         a = self.sample_indices(batch_size)
         obs_idx, next_idx = self.stack_indices(a)
         host = torch.from_numpy(np.stack([obs_idx, next_idx]))
@@ -142,6 +193,29 @@ class FrameReplay:
             discount=self.discounts[slot],
             next_obs=self._gather(idx[1]),
         )
+        return self._finish(batch, device)
+
+    def sample_nstep(self, batch_size: int, kind: ReplaySample) -> Batch:
+        """`kind.nstep` transitions from each start, folded as DrQ-v2's `ReplayBuffer._sample` folds them."""
+        n = kind.nstep
+        a = self.sample_starts(batch_size, n)
+        obs_idx, next_idx = self.stack_indices(a, n)
+        window = (a[:, None] + np.arange(n)[None, :]) % self.capacity
+        host = torch.from_numpy(np.concatenate([obs_idx, next_idx, window], axis=1))
+        if self._pin:
+            host = host.pin_memory()
+        idx = host.to(self.device, non_blocking=True)
+        obs_idx, next_idx, window = idx.split([self.frame_stack, self.frame_stack, n], dim=1)
+        rewards, discounts = self.rewards[window], self.discounts[window]  # [B, n, 1]
+        reward = torch.zeros_like(rewards[:, 0])
+        discount = torch.ones_like(discounts[:, 0])
+        for i in range(n):
+            reward += discount * rewards[:, i]
+            discount *= discounts[:, i] * kind.discount
+        return Batch(obs=self._gather(obs_idx), action=self.actions[window[:, 0]], reward=reward,
+                     discount=discount, next_obs=self._gather(next_idx))
+
+    def _finish(self, batch: Batch, device) -> Batch:
         if device is not None and torch.device(device) != self.device:
             batch = Batch(*(t.to(device, non_blocking=True) for t in batch))
         if faults.hit("replay.reward"):  # a test-only setting (ccfdm.harness.faults): a corrupted replay's rewards
@@ -231,7 +305,7 @@ class FixedBatchReplay:
     def __init__(self, batch: Batch):
         self.batch = batch
 
-    def sample(self, batch_size: int, device=None) -> Batch:
+    def sample(self, batch_size: int, device=None, kind: ReplaySample = ONE_STEP) -> Batch:
         return self.batch
 
 

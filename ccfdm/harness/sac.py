@@ -40,7 +40,7 @@ from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.augment import AUGMENTATIONS, center_crop
 from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, gaussian_entropy, make_encoder,
                                 soft_update, weight_init)
-from ccfdm.harness.replay import Batch
+from ccfdm.harness.replay import ONE_STEP, Batch
 
 
 
@@ -85,6 +85,7 @@ class SACAgent:
     """SAC on pixels (or states) with the CURL architecture; the base of every agent."""
 
     uses_aux = False  # agents with an auxiliary loss set this
+    replay_sample = ONE_STEP  # 1-step batches; the TD target applies gamma (ccfdm.harness.agent_protocol)
 
     Config = SACConfig  # the typed settings this agent is built from (ccfdm.harness.agent_schema)
 
@@ -138,11 +139,15 @@ class SACAgent:
         self.aux_lr = c.aux_lr
         self.aux_opts: list[torch.optim.Optimizer] = []
 
+    def conv_trunks(self) -> list[torch.nn.Module]:
+        """The online conv trunk (the critic's, the actor's too: tied), then the target's; none for states."""
+        trunks = [self.critic.encoder.trunk, self.critic_target.encoder.trunk]
+        return [t for t in trunks if isinstance(t, ConvTrunk)]
+
     def set_conv_compute(self, compute: ConvCompute) -> None:
         """How both conv trunks (online and target) run; call before the first update."""
-        for trunk in (self.critic.encoder.trunk, self.critic_target.encoder.trunk):
-            if isinstance(trunk, ConvTrunk):
-                trunk.set_compute(compute)
+        for trunk in self.conv_trunks():
+            trunk.set_compute(compute)
 
     # ---- hooks ---------------------------------------------------------------------------------
     def augment(self, obs: torch.Tensor) -> torch.Tensor:
@@ -178,6 +183,9 @@ class SACAgent:
     def _net_input(self, obs: torch.Tensor) -> torch.Tensor:
         return center_crop(obs, self.crop_size) if self.crops else obs
 
+    def net_input(self, obs: torch.Tensor) -> torch.Tensor:
+        return self._net_input(obs)
+
     def one_obs(self, obs: np.ndarray) -> torch.Tensor:
         """One environment observation as the network's input: a batch of 1, centre-cropped."""
         return self._net_input(torch.as_tensor(obs, device=self.device).unsqueeze(0))
@@ -186,10 +194,18 @@ class SACAgent:
         return torch.as_tensor(action, dtype=torch.float32, device=self.device).unsqueeze(0)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, eval_mode: bool) -> np.ndarray:
+    def act(self, obs: np.ndarray, eval_mode: bool, env_step: int = 0) -> np.ndarray:
         """The mean action (tanh(mu)) in evaluation, a policy sample in training; centre crop."""
         mu, pi, _, _ = self.actor(self.critic.encoder.trunk(self.one_obs(obs)), sample=not eval_mode)
         return (mu if eval_mode else pi)[0].cpu().numpy()
+
+    @torch.no_grad()
+    def inspect(self, obs: np.ndarray) -> dict[str, float]:
+        """Q1 and Q2 of the evaluation action tanh(mu), and the policy's (pre-tanh) entropy, for the viewer."""
+        conv = self.critic.encoder.trunk(self.one_obs(obs))
+        mu, _, _, log_std = self.actor(conv, sample=False)
+        q1, q2 = self.critic.q_from_conv(conv, mu)
+        return {"q1": float(q1), "q2": float(q2), "entropy": float(gaussian_entropy(log_std[0]))}
 
     @property
     def alpha(self) -> torch.Tensor:

@@ -6,7 +6,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from ccfdm.agent import CCFDMConfig
-from ccfdm.harness.agent_schema import SACConfig, typed_agent_config
+from ccfdm.harness.agent_schema import AgentConfig, typed_agent_config
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.agent_registry import agent_names
 
@@ -15,7 +15,7 @@ from ccfdm.harness.agent_registry import agent_names
 def test_every_agent_reads_into_its_own_dataclass_with_every_value_unchanged(name):
     node = compose([f"agent={name}", "task=cheetah_run"]).agent  # cheetah_run: the per-task lr resolves
     config = typed_agent_config(node)
-    assert isinstance(config, SACConfig)
+    assert isinstance(config, AgentConfig)
     assert isinstance(config, CCFDMConfig) == name.startswith("ccfdm")
     # the run's config.yaml (and its fingerprint) is the composed node: typing must not move a value
     composed = OmegaConf.to_container(node, resolve=True)
