@@ -10,7 +10,8 @@ defaults:
 task: cartpole_swingup
 seed: 1
 env_steps: 100000            # training budget in env steps (100k / 500k in the paper's Table 1)
-action_repeat: ${protocol_action_repeat:${task}}   # the protocol's per-task value (docs/protocol.md); override allowed
+action_repeat: ${protocol_action_repeat:${task},${oc.select:agent.action_repeat,null}}   # the protocol's per-task
+                             # value (docs/protocol.md), or the agent's own protocol's (drqv2: 2); override allowed
 ablation: null               # a label suffix for ablation runs: method = <agent.name>+<ablation>
 run_dir: ${run_dir_for:results/runs,${task},${method_label:${agent.name},${ablation},${compute.precision}},${env_steps},${seed}}
 device: auto                 # auto: cuda if available, else cpu
@@ -33,7 +34,7 @@ env:
   gl: auto                   # auto tries EGL then OSMesa; or egl / osmesa. MUJOCO_GL, when set, wins
 
 train:
-  warmup_agent_steps: 1000   # uniform random actions, no updates
+  warmup_agent_steps: ${oc.select:agent.num_expl_steps,1000}   # uniform random actions, no updates (drqv2: its own)
   replay_capacity: 100000    # slots (one frame each; episode-start frames take a slot too)
   replay_device: auto        # auto: the training device, so sampling needs no host round trip
   eval_every_env_steps: 10000

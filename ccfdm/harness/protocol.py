@@ -37,8 +37,11 @@ def budget_label(env_steps: int) -> str:
     return f"{env_steps // 1000}k" if env_steps and env_steps % 1000 == 0 else str(env_steps)
 
 
-def action_repeat_for(task: str) -> int:
-    """The protocol's action repeat for `task`; other tasks must set `action_repeat=` explicitly."""
+def action_repeat_for(task: str, agent_repeat: int | None = None) -> int:
+    """The protocol's action repeat for `task`; other tasks must set `action_repeat=` explicitly. An agent with a
+    protocol of its own (DrQ-v2: 2 on every task, `agent.action_repeat`) gives `agent_repeat`, which wins."""
+    if agent_repeat is not None:
+        return int(agent_repeat)
     try:
         return PAPER_ACTION_REPEAT[task]
     except KeyError:

@@ -72,6 +72,10 @@ def validate(cfg: DictConfig) -> None:
     budget = _positive_int(cfg.env_steps, "env_steps")
     if budget % ar:
         raise ValueError(f"env_steps: {budget} is not a multiple of action_repeat {ar}")
+    own = cfg.agent.get("action_repeat")  # an agent on its own protocol counts its steps at its own repeat
+    if own is not None and own != ar:
+        raise ValueError(f"action_repeat: {ar}, but agent {cfg.agent.name} runs at agent.action_repeat={own} (its "
+                         f"protocol); give both (action_repeat={ar} agent.action_repeat={ar}) for another repeat")
     t, e = cfg.train, cfg.env
     batch = typed_agent_config(cfg.agent).batch_size  # every agent.* field: types, ranges, combinations
     cap = _positive_int(t.replay_capacity, "train.replay_capacity")

@@ -5,14 +5,16 @@ Refactors keep this green. A deliberate change of an agent's math regenerates th
 commit (`.venv/bin/python -m tests.ccfdm.test_determinism [agent ...]`) and says why in the commit message; a
 campaign run resumed across commits is valid only while its agent's values are unchanged.
 
-CPU float sums follow the kernels, so the values are pinned per CPU platform (vendor, ATen's vector ISA, torch
-build: `ccfdm.harness.runtime.cpu_platform`); an agent with no values for this platform is skipped, saying so.
+Every agent of the registry is run; one with no values on any platform fails, saying how to make them. CPU float
+sums follow the kernels, so the values are pinned per CPU platform (vendor, ATen's vector ISA, torch
+build: `ccfdm.harness.runtime.cpu_platform`); an agent with values on other platforms only is skipped, saying so.
 Regenerating an agent whose values changed on this platform drops its values on the other platforms (stale:
 the math changed), and regenerating on a new platform adds its values beside the others.
 
-Each run: cartpole_swingup, seed 7, 1920 env steps (240 agent steps, 200 updates at batch 8 after a
-40-step warm-up), 56x56 crops of 64x64 frames (56x56 frames for the agents without crops), MLPs 128
-wide, one evaluation episode at 0, 960 and 1920 env steps, the plain conv trunk, one CPU thread. Compared: the
+Each run: cartpole_swingup, seed 7, 1920 env steps (240 agent steps at the protocol's action repeat 8, 200
+updates at batch 8 after a 40-step warm-up; drqv2: 960 agent steps at its repeat 2, an update every 2nd), 56x56
+crops of 64x64 frames (56x56 frames for the agents without crops), MLPs 128 wide, one evaluation episode at 0,
+960 and 1920 env steps, the plain conv trunk, one CPU thread. Compared: the
 evaluation returns exactly (a CPU run repeats), and per parameter tensor of the final checkpoint its
 sum, its sum of absolute values and eight fixed entries, within 1e-5.
 """
@@ -25,11 +27,12 @@ from pathlib import Path
 import pytest
 import torch
 
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.runtime import cpu_platform
 from tests.tiny_configs import make_tiny_cfg
 
 VALUES = Path(__file__).with_name("determinism.json")
-AGENTS = ("sac_state", "sac_pixel", "rad", "curl", "drq", "ccfdm", "ccfdm_code")
+AGENTS = tuple(agent_names())
 ATOL = 1e-5
 
 
@@ -67,8 +70,9 @@ def run_pinned(agent: str, tmp: Path) -> dict:
     params = {}
     for module, sd in state["modules"].items():
         params.update({f"{module}.{k}": v for k, v in sd.items()})
-    params["log_alpha"] = state["log_alpha"]
-    if state["extra"].get("W") is not None:
+    if "log_alpha" in state:  # SAC's temperature
+        params["log_alpha"] = state["log_alpha"]
+    if state.get("extra", {}).get("W") is not None:
         params["W"] = state["extra"]["W"]
     return {"eval_returns": [r["episode_returns"] for r in rows], "updates": state["num_updates"],
             "parameters": digest(params)}
@@ -76,12 +80,16 @@ def run_pinned(agent: str, tmp: Path) -> dict:
 
 @pytest.mark.integration
 @pytest.mark.parametrize("agent", AGENTS)
-def test_agent_computes_what_it_computed_when_the_values_were_committed(agent, tmp_path):
-    committed = json.loads(VALUES.read_text()).get(cpu_platform(), {}).get(agent)
+def test_agent_computes_what_it_computed_when_the_values_were_committed(agent, pinned_run):
+    pinned = json.loads(VALUES.read_text())
+    if not any(agent in platform for platform in pinned.values()):
+        pytest.fail(f"{agent} has no pinned values on any platform: run `.venv/bin/python -m "
+                    f"tests.ccfdm.test_determinism {agent}` and commit {VALUES.name}")
+    committed = pinned.get(cpu_platform(), {}).get(agent)
     if committed is None:
         pytest.skip(f"no values of {agent} pinned for {cpu_platform()} (python -m tests.ccfdm.test_determinism "
                     f"{agent}, on the commit whose math they hold)")
-    now = run_pinned(agent, tmp_path)
+    now = pinned_run(agent).values  # run_pinned's, trained once per session (tests/conftest.py)
     assert now["updates"] == committed["updates"]
     assert now["eval_returns"] == committed["eval_returns"], "evaluation returns changed"
     assert now["parameters"].keys() == committed["parameters"].keys()
