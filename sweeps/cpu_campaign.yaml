@@ -20,9 +20,13 @@ queue:                       # the queue of a tool, not a sweep: `make campaign`
   # (docs/campaign.md "Two runs at once"). A run's thread count is recorded and kept on resume.
   workers: 2
   threads: 1
+  # Single runs beside the grid of sweep.methods (<task>/<method>/<seed>): DrQ-v2 on its own protocol, one seed, to
+  # set beside its published curves (not a Table 1 column).
+  extra: [cartpole_swingup/drqv2/1]
   # The queue's head, in this order (<task>/<method>/<seed>); the other cells follow seed by seed in the order of
   # tasks and methods. Runs committed in results/runs already are skipped.
   order: [reacher_easy/ccfdm_code/1, reacher_easy/curl/1,      # the headline claim where the paper claims its
+          cartpole_swingup/drqv2/1,                            # DrQ-v2 beside its published curves
           reacher_easy/ccfdm_code/2, reacher_easy/curl/2,      # largest 100k gain (811 vs 517), seed by seed
           reacher_easy/ccfdm_code/3, reacher_easy/curl/3,
           cartpole_swingup/ccfdm_code/4, cartpole_swingup/curl/4,   # cartpole's headline comparison at 4, 5 seeds

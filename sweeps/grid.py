@@ -109,6 +109,24 @@ class Cell:
 
 
 
+def single_cells(spec: DictConfig, entries, field: str) -> list[Cell]:
+    """Runs beside the grid, one per "<task>/<method>/<seed>" entry (a campaign's `queue.extra`: a method that the
+    grid of sweep.methods does not hold): each is the one cell of the spec with that task, method and seed (its
+    budget, overrides and runs root), composed and validated as `expand` does. ValueError naming `field`."""
+    cells = []
+    for entry in entries:
+        parts = str(entry).split("/")
+        if len(parts) != 3 or not all(parts) or not parts[2].isdigit():
+            raise ValueError(f"{field}: {str(entry)!r} is not <task>/<method>/<seed>")
+        task, method, seed = parts
+        one = OmegaConf.merge(spec, {"sweep": {"tasks": [task], "methods": [method], "seeds": [int(seed)]}})
+        try:
+            cells += expand(one)
+        except ValueError as err:
+            raise ValueError(f"{field}: {str(entry)!r}: {err}") from None
+    return cells
+
+
 def _agent_section(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg.agent, resolve=True)
 

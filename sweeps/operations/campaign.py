@@ -49,7 +49,7 @@ from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATIO
 from ccfdm.harness.run_meta import read_meta
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
-from sweeps.grid import Cell, expand, load_spec, load_sweep_config
+from sweeps.grid import Cell, expand, load_spec, load_sweep_config, single_cells
 from sweeps.operations.landing import RESULTS_RUNS, land, portable_records, same_run
 
 RESULTS = RESULTS_RUNS
@@ -65,28 +65,40 @@ def default_store() -> Path:
 def queue(store: Path, sweep: str, selection: dict):
     """The campaign's cells in training order: first the spec's `queue.order` ("<task>/<method>/<seed>" entries,
     the runs that answer the most), then the others seed by seed in the order of its tasks and methods.
-    `selection`: overrides (extra ccfdm.train overrides), tasks, methods, seeds, budget (None: the spec's)."""
+    `queue.extra` adds single runs outside the grid (entries of a method not in sweep.methods), those a selection
+    keeps. `selection`: overrides (extra ccfdm.train overrides), tasks, methods, seeds, budget (None: the spec's)."""
     spec = load_spec(sweep, runs_root=str(store / "runs"), extra_overrides=selection.get("overrides"),
                      tasks=selection.get("tasks"), methods=selection.get("methods"), seeds=selection.get("seeds"),
                      budget=selection.get("budget"))
     tasks = [str(t) for t in spec.sweep.tasks]
     methods = [str(m) for m in spec.sweep.methods]
     cells = expand(spec)
-    head = [str(entry) for entry in (spec.get("queue") or {}).get("order") or []]
+    section = spec.get("queue") or {}
+    extra = [str(entry) for entry in section.get("extra") or []]
+    picked = {k: None if selection.get(k) is None else [str(v) for v in selection[k]] for k in ("tasks", "methods",
+                                                                                              "seeds")}
+    in_grid = {entry_of(c) for c in cells}  # a selection of the extra's method has it in the grid already
+    cells += [c for c in single_cells(spec, extra, "queue.extra") if entry_of(c) not in in_grid
+              and all(picked[k] is None or str(v) in picked[k] for k, v in
+                     (("tasks", c.task), ("methods", c.method), ("seeds", c.seed)))]
+    head = [str(entry) for entry in section.get("order") or []]
     grid = load_sweep_config(sweep).sweep  # before a --tasks or --methods selection
     for entry in head:
         parts = entry.split("/")
         task, method, seed = parts if len(parts) == 3 else ("", "", "")
+        if entry in extra:
+            continue
         if task not in [str(t) for t in grid.tasks] or method not in [str(m) for m in grid.methods] \
                 or not seed.isdigit():
             raise ValueError(f"queue.order: {entry!r} is not <task>/<method>/<seed> of a task in sweep.tasks and "
-                             f"a method in sweep.methods")
+                             f"a method in sweep.methods, nor one of queue.extra")
 
     def rank(c: Cell):
         entry = entry_of(c)
         if entry in head:
             return (0, head.index(entry), 0, 0)
-        return (1, c.seed, tasks.index(c.task), methods.index(c.method) if c.method in methods else len(methods))
+        return (1, c.seed, tasks.index(c.task) if c.task in tasks else len(tasks),
+                methods.index(c.method) if c.method in methods else len(methods))
     return sorted(cells, key=rank)
 
 

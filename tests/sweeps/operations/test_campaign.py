@@ -27,12 +27,15 @@ def test_queue_runs_the_specs_order_first_then_seed_by_seed_in_its_task_and_meth
     spec = campaign.load_sweep_config("cpu_campaign")
     head = list(spec.queue.order)
     assert order[:len(head)] == head
-    assert head[:2] == ["reacher_easy/ccfdm_code/1", "reacher_easy/curl/1"]
+    assert head[:3] == ["reacher_easy/ccfdm_code/1", "reacher_easy/curl/1", "cartpole_swingup/drqv2/1"]
     tasks, methods = list(spec.sweep.tasks), list(spec.sweep.methods)
     rest = [(c.seed, c.task, c.method) for c in cells[len(head):]]
     assert rest == sorted(rest, key=lambda stm: (stm[0], tasks.index(stm[1]), methods.index(stm[2]))), \
         "then seed by seed, in tasks' and methods' order"
-    assert len(order) == len(set(order)) == len(tasks) * len(methods) * len(spec.sweep.seeds)
+    extra = list(spec.queue.extra)
+    assert extra == ["cartpole_swingup/drqv2/1"] and "drqv2" not in methods
+    assert [o for o in order if "/drqv2/" in o] == extra, "queue.extra adds that one run, no other drqv2 cell"
+    assert len(order) == len(set(order)) == len(tasks) * len(methods) * len(spec.sweep.seeds) + len(extra)
     ablated = next(c for c in cells if c.method == "ccfdm_code+no_fdm")
     assert "agent.fdm=false" in ablated.overrides and "agent.curiosity=false" in ablated.overrides
     assert all("env_steps=100000" in c.overrides and f"task={c.task}" in c.overrides for c in cells)
@@ -61,6 +64,20 @@ def test_bad_queue_settings_are_refused_naming_the_field(monkeypatch, queue, mes
     monkeypatch.setattr(campaign, "load_sweep_config", lambda name: OmegaConf.create({"queue": queue}))
     with pytest.raises(ValueError, match=message):
         campaign.settings("cpu_campaign")
+
+
+def test_queue_extra_runs_are_validated_and_kept_only_where_a_selection_keeps_them(monkeypatch, tmp_path):
+    keep = campaign.queue(tmp_path, "cpu_campaign", {"tasks": [CARTPOLE], "methods": ["drqv2"], "seeds": [1]})
+    assert [c.run_dir for c in keep] == [str(tmp_path / "runs/cartpole_swingup/drqv2/100k/seed1")]
+    assert "agent=drqv2" in keep[0].overrides and "env_steps=100000" in keep[0].overrides
+    drop = campaign.queue(tmp_path, "cpu_campaign", {"tasks": [CARTPOLE], "methods": ["curl"], "seeds": [1]})
+    assert [c.method for c in drop] == ["curl"]
+    spec = campaign.load_sweep_config("cpu_campaign")
+    spec.queue.extra = ["cartpole_swingup/drqv9/1"]
+    monkeypatch.setattr(campaign, "load_spec", lambda *a, **kw: OmegaConf.merge(spec, {"sweep": {
+        "tasks": [CARTPOLE], "methods": ["curl"], "seeds": [1], "runs_root": str(tmp_path)}}))
+    with pytest.raises(ValueError, match=r"queue\.extra: 'cartpole_swingup/drqv9/1': sweep\.methods: .*unknown agent"):
+        campaign.queue(tmp_path, "cpu_campaign", {})
 
 
 def test_a_start_says_what_it_finds_of_the_runs_that_did_not_finish(tmp_path):
