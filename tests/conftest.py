@@ -1,7 +1,11 @@
 import atexit
+import fcntl
+import json
 import os
 import shutil
 import tempfile
+from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 
@@ -70,3 +74,42 @@ def _random_batch(batch_size, obs_shape, action_dim=1, seed=0, pixels=True, *, g
 def random_batch():
     """random_batch(batch_size, obs_shape, action_dim=1, seed=0, pixels=True, ...) -> a random replay Batch."""
     return _random_batch
+
+
+class PinnedRun(NamedTuple):
+    dir: Path  # the finished run (its config: tests/ccfdm/test_determinism.py `pinned_cfg`)
+    values: dict  # what the determinism test compares with the committed values (`run_pinned`)
+
+
+def _shared_session_dir(tmp_path_factory) -> Path:
+    """A folder of this test session that its xdist workers share (each worker's base temp is a child of it)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+@pytest.fixture(scope="session")
+def pinned_run(tmp_path_factory):
+    """pinned_run(agent) -> PinnedRun: the agent's short pinned run of tests/ccfdm/test_determinism.py, trained once
+    per test session whichever worker asks first (the others wait for it, then read it), so that the end-to-end
+    checks of tests/baselines read the run the determinism check compares instead of training their own."""
+    from tests.ccfdm.test_determinism import run_pinned
+
+    root = _shared_session_dir(tmp_path_factory) / "pinned-runs"
+    root.mkdir(exist_ok=True)
+    known: dict[str, PinnedRun] = {}
+
+    def get(agent: str) -> PinnedRun:
+        if agent not in known:
+            values_path = root / f"{agent}.json"
+            with open(root / f"{agent}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if not values_path.exists():
+                    shutil.rmtree(root / agent, ignore_errors=True)  # a run left half-trained by a failed try
+                    values = run_pinned(agent, root)
+                    tmp = values_path.with_suffix(".tmp")
+                    tmp.write_text(json.dumps(values))
+                    tmp.replace(values_path)
+            known[agent] = PinnedRun(root / agent, json.loads(values_path.read_text()))
+        return known[agent]
+
+    return get

@@ -72,16 +72,14 @@ def test_cheetah_learning_rate_exception():
 
 @pytest.mark.integration
 @pytest.mark.parametrize("agent", ["rad", "curl", "drq", "ccfdm", "ccfdm_code"])
-def test_each_agent_trains_end_to_end_on_real_dm_control(tmp_path, tiny_cfg, agent):
-    from ccfdm.harness.loop import run
-
-    run(tiny_cfg(tmp_path / agent, "train.eval_at_start=false", "train.warmup_agent_steps=100",
-                 agent=agent, env_steps=1000))
-    meta = json.loads((tmp_path / agent / "meta.json").read_text())
+def test_each_agent_trains_end_to_end_on_real_dm_control(pinned_run, agent):
+    # the run the determinism check compares (tests/ccfdm/test_determinism.py), trained once for both tests
+    run_dir = pinned_run(agent).dir
+    meta = json.loads((run_dir / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["agent"] == agent
-    header = (tmp_path / agent / "train.csv").read_text().splitlines()[0]
+    header = (run_dir / "train.csv").read_text().splitlines()[0]
     own_loss = {"curl": "curl_infonce", "ccfdm": "intrinsic_reward", "ccfdm_code": "curl_infonce"}
     extra = own_loss.get(agent, "critic_loss")
     assert extra in header
-    # evaluated once, at the end (no evaluation at the start); its own loss logged and finite as the SAC losses
-    assert_finished_run(tmp_path / agent, 1000, [1000], losses=("critic_loss", "actor_loss", extra))
+    # evaluated at the start and every 960 env steps; its own loss logged and finite as the SAC losses
+    assert_finished_run(run_dir, 1920, [0, 960, 1920], losses=("critic_loss", "actor_loss", extra))
