@@ -131,11 +131,8 @@ def _agent_section(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg.agent, resolve=True)
 
 
-def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
-    """Every (task, method, seed) of the sweep as a Cell; each (task, method) config is composed
-    through Hydra and validated (ccfdm.harness.validation.validate) -- bad input fails here, before any run."""
-    s = spec.sweep
-    ablations = spec.get("ablations") or {}
+def sweep_settings(s: DictConfig) -> tuple[int, list[int], list[str]]:
+    """The sweep's budget, seeds and extra overrides, checked (ValueError naming the field)."""
     for fld in ("tasks", "methods", "seeds"):
         if not s[fld]:
             raise ValueError(f"sweep.{fld}: empty")
@@ -145,51 +142,79 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
     seeds = [int(x) for x in s.seeds]
     if any(x < 0 for x in seeds):
         raise ValueError(f"sweep.seeds: must be >= 0, got {list(seeds)}")
-    agents = agent_names()
     extra = [str(o) for o in s.overrides]
     for o in extra:
         key = o.lstrip("+~").split("=", 1)[0]
         if key in ("agent", "task", "seed", "env_steps", "run_dir", "ablation"):
             raise ValueError(f"sweep.overrides: {o!r} sets {key}, which the sweep sets per run "
                              f"(use --tasks/--methods/--seeds/--budget)")
+    return budget, seeds, extra
+
+
+def method_parts(method: str, agents: list[str], ablations) -> tuple[str, str | None, list[str]]:
+    """A method's agent, its ablation label and the agent overrides that label stands for (labels compose:
+    batch_size_128+schedule_merged); ValueError naming an unknown agent or ablation."""
+    agent, ablation = split_method(method)
+    if agent not in agents:
+        raise ValueError(f"sweep.methods: {method!r}: unknown agent {agent!r}; valid agents: {', '.join(agents)}")
+    parts = split_label(ablation)
+    for part in parts:
+        if part not in ablations:
+            raise ValueError(f"sweep.methods: {method!r}: unknown ablation {part!r}; "
+                             f"valid ablations: {', '.join(sorted(ablations))}")
+    return agent, ablation, [str(o) for part in parts for o in ablations[part]]
+
+
+def compose_once(composed: dict, overrides: list[str]) -> DictConfig:
+    """compose_run, once per list of overrides in `composed` (an agent's plain config serves each of its
+    ablations)."""
+    key = tuple(overrides)
+    if key not in composed:
+        composed[key] = compose_run(list(overrides))
+    return composed[key]
+
+
+def labelled_overrides(method: str, agent: str, ablation: str | None, abl_overrides: list[str], base: list[str],
+                       seed: int, composed: dict) -> tuple[str, str, list[str]]:
+    """The label, note and overrides of a method's runs on one task: an ablation that leaves the agent's config as
+    it is is the agent's default, so its runs are the agent's own (labelled so, with a note saying why)."""
+    if not ablation:
+        return method, "", base
+    plain_cfg = compose_once(composed, base + [f"seed={seed}", "run_dir=_"])
+    abl_cfg = compose_once(composed, base + abl_overrides + [f"seed={seed}", "run_dir=_"])
+    if _agent_section(plain_cfg) == _agent_section(abl_cfg):
+        return agent, f"{ablation} is {agent}'s default: shared with the {agent} runs", base
+    return method, "", base + abl_overrides + [f"ablation={ablation}"]
+
+
+def checked_fingerprint(cfg: DictConfig, task: str, method: str, validate: bool) -> str:
+    """The config fingerprint of a task's and method's runs, their config validated first when `validate`."""
+    if validate:
+        try:
+            validation.validate(cfg)
+        except ValueError as err:
+            raise ValueError(f"sweep: {task} / {method}: {err}") from None
+    return config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
+
+
+def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
+    """Every (task, method, seed) of the sweep as a Cell; each (task, method) config is composed
+    through Hydra and validated (ccfdm.harness.validation.validate) -- bad input fails here, before any run."""
+    s = spec.sweep
+    ablations = spec.get("ablations") or {}
+    budget, seeds, extra = sweep_settings(s)
+    agents = agent_names()
     cells: list[Cell] = []
     seen: dict[tuple, Cell] = {}
     composed: dict[tuple, DictConfig] = {}
-
-    def compose_once(overrides: list[str]) -> DictConfig:
-        """compose_run, once per list of overrides (an agent's plain config serves each of its ablations)."""
-        key = tuple(overrides)
-        if key not in composed:
-            composed[key] = compose_run(list(overrides))
-        return composed[key]
-
     for method in dict.fromkeys(str(m) for m in s.methods):
-        agent, ablation = split_method(method)
-        if agent not in agents:
-            raise ValueError(f"sweep.methods: {method!r}: unknown agent {agent!r}; valid agents: {', '.join(agents)}")
-        parts = split_label(ablation)  # labels compose: batch_size_128+schedule_merged
-        for part in parts:
-            if part not in ablations:
-                raise ValueError(f"sweep.methods: {method!r}: unknown ablation {part!r}; "
-                                 f"valid ablations: {', '.join(sorted(ablations))}")
-        abl_overrides = [str(o) for part in parts for o in ablations[part]]
+        agent, ablation, abl_overrides = method_parts(method, agents, ablations)
         for task in dict.fromkeys(str(t) for t in s.tasks):
             base = [f"agent={agent}", f"task={task}", f"env_steps={budget}", *extra]
-            label, note, ablated = method, "", base
-            if ablation:
-                plain_cfg = compose_once(base + [f"seed={seeds[0]}", "run_dir=_"])
-                abl_cfg = compose_once(base + abl_overrides + [f"seed={seeds[0]}", "run_dir=_"])
-                if _agent_section(plain_cfg) == _agent_section(abl_cfg):
-                    label, note = agent, f"{ablation} is {agent}'s default: shared with the {agent} runs"
-                else:
-                    ablated = base + abl_overrides + [f"ablation={ablation}"]
-            cfg = compose_once(ablated + [f"seed={seeds[0]}", "run_dir=_"])  # the one compose of these cells
-            if validate:
-                try:
-                    validation.validate(cfg)
-                except ValueError as err:
-                    raise ValueError(f"sweep: {task} / {method}: {err}") from None
-            fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
+            label, note, ablated = labelled_overrides(method, agent, ablation, abl_overrides, base, seeds[0],
+                                                      composed)
+            cfg = compose_once(composed, ablated + [f"seed={seeds[0]}", "run_dir=_"])  # the one compose of these cells
+            fingerprint = checked_fingerprint(cfg, task, method, validate)
             for seed in seeds:
                 run_dir = run_dir_for(str(s.runs_root), task, label, budget, seed)
                 cell = Cell(task, label, agent, ablation if label != agent else None, seed, budget, run_dir,
