@@ -17,7 +17,7 @@ Modules:
 from pathlib import Path
 
 from ccfdm.harness.protocol import PAPER_TASKS, TABLE_BUDGETS
-from ccfdm.harness.agent_registry import agent_names, focus_agents
+from ccfdm.harness.agent_registry import agent_names, focus_agents, own_protocol_agents
 
 # The paper's six tasks in its row order, and the table's budgets: the protocol's facts.
 TASKS = PAPER_TASKS
@@ -25,7 +25,9 @@ BUDGETS = TABLE_BUDGETS
 
 # Method labels of our harness that always get a column (a column with no run says "no run",
 # which is the point: it shows what is left to reproduce). Labels found in runs are added after.
-DEFAULT_METHODS = tuple(agent_names())  # the registry
+# Agents on a protocol of their own (drqv2) are no Table 1 column: their runs sit beside the published curves.
+OWN_PROTOCOL_AGENTS = tuple(own_protocol_agents())
+DEFAULT_METHODS = tuple(a for a in agent_names() if a not in OWN_PROTOCOL_AGENTS)  # the registry
 # The presets of the method under study (ccfdm, ccfdm_code): the probability of improvement is reported of
 # every label built on one of them (ablations included) over every other method.
 FOCUS_AGENTS = tuple(focus_agents())

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis import BUDGETS, DEFAULT_METHODS, PAPER_METHODS, reference_dir
-from analysis.external import default_files, external_scores_at_budget, load_external
+from analysis import BUDGETS, DEFAULT_METHODS, OWN_PROTOCOL_AGENTS, PAPER_METHODS, reference_dir
+from analysis.external import OURS_SUFFIX, default_files, external_scores_at_budget, load_external
 from analysis.runs import RunSet, load_runs, scores_at_budget
 
 
@@ -68,7 +68,12 @@ def collect(args) -> dict:
         if unknown:
             raise ValueError(f"--methods: unknown method label(s) {', '.join(unknown)}; known: {', '.join(known)}")
         ours = ours[ours["method"].isin(args.methods)].reset_index(drop=True)
-    our_labels = list(args.methods) if args.methods else \
+    # Our runs of an agent on a protocol of its own (drqv2: DrQ-v2's) join the published curves, as another
+    # protocol: no column of this suite's protocol holds them.
+    own = ours["method"].astype(str).str.split("+").str[0].isin(OWN_PROTOCOL_AGENTS)
+    ext = pd.concat([ext, ours[own].assign(method=ours.loc[own, "method"] + OURS_SUFFIX)], ignore_index=True)
+    ours = ours[~own].reset_index(drop=True)
+    our_labels = [m for m in args.methods if m.partition("+")[0] not in OWN_PROTOCOL_AGENTS] if args.methods else \
         list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
     columns = [Column(m, "ours", m) for m in our_labels]
     for m in sorted(set(ext["method"]) | set(curves["method"])):

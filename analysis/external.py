@@ -22,6 +22,10 @@ PROTOCOLS = {
     "DrQ-v2": "another protocol: action repeat 2 on every task, DDPG with 3-step returns, an update every 2 agent "
               "steps after 2000 seed steps (24k updates per 100k env steps)",
 }
+# Our runs of an agent on DrQ-v2's protocol (agent=drqv2) sit beside these curves, labelled `<method> (ours)`.
+OURS_SUFFIX = " (ours)"
+PROTOCOLS["drqv2" + OURS_SUFFIX] = "this suite's drqv2 runs, on DrQ-v2's protocol: " + PROTOCOLS["DrQ-v2"].partition(
+    ": ")[2]
 
 
 def protocol_of(agent: str) -> str:

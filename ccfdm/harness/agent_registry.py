@@ -27,6 +27,15 @@ def agent_class(name: str) -> str:
     raise ValueError(f"{path}: names no _target_ (the agent's class)")
 
 
+def own_protocol_agents() -> list[str]:
+    """Agents that run a protocol of their own (their config fixes `action_repeat`, e.g. drqv2: DrQ-v2's), not the
+    suite's per-task one: the tables set their runs beside the published curves of that protocol, not in Table 1's
+    columns."""
+    return [name for name in agent_names()
+            if any(line.startswith("action_repeat:") for line in (AGENT_CONFIG_DIR / f"{name}.yaml").read_text()
+                   .splitlines())]
+
+
 def focus_agents() -> list[str]:
     """The presets of the method under study: the agents whose config names the focus agent's class (the
     paper's `ccfdm` and the official code's `ccfdm_code`), in the registry's order."""

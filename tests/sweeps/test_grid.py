@@ -6,10 +6,11 @@ added the failures name exactly the missing agent configs (e.g. `[ccfdm]`, `[cur
 
 import pytest
 
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.protocol import PAPER_TASKS
 from sweeps.grid import expand, load_spec, load_sweep_config, make_plan, sweep_names
 
-FINAL_AGENTS = ["ccfdm", "ccfdm_code", "curl", "drq", "rad", "sac_pixel", "sac_state"]  # the registry's order
+FINAL_AGENTS = agent_names()  # the registry, in its order
 ABLATION_METHODS = ["ccfdm+no_curiosity", "ccfdm+no_fdm", "ccfdm+similarity_bilinear", "ccfdm+similarity_dot",
                     "ccfdm+batch_size_128", "ccfdm+batch_size_256", "ccfdm+batch_size_512"]
 SWEEPS = ["paper_grid", "no_curiosity", "no_fdm", "similarity", "batch_size", "all_ablations"]
