@@ -180,7 +180,7 @@ def bench_end_to_end(agent: str, agent_steps: int, batch_size: int, device) -> d
             "env_steps_per_s_incl_eval_and_setup": round(8 * agent_steps / total, 2)}
 
 
-def main(argv=None):
+def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
     p.add_argument("--repeats", type=int, default=3, help="timed updates per measurement (median)")
@@ -199,35 +199,39 @@ def main(argv=None):
                    help="agent override for --profile, e.g. agent.update_schedule=merged (repeatable)")
     p.add_argument("--malloc", choices=("retain", "default"), default="retain",
                    help="retain: glibc keeps freed memory, as training does; default: glibc as it is (for an A/B)")
-    args = p.parse_args(argv)
-    configure_gl()
-    device = resolve_device(args.device)
-    torch.set_flush_denormal(True)  # as the training loop does
-    retained = retain_freed_memory() if args.malloc == "retain" else False
-    batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
-    result = {"started": now_iso(), **base_meta(device), "args": vars(args), "malloc_retains_freed": retained}
-    if args.profile:
-        result["profile"] = profile_updates(args.profile, batch_sizes[0], device, args.overrides)
-        for op in result["profile"]["operators"]:
-            print(op)
-        print({k: v for k, v in result["profile"].items() if k != "operators"})
-        return write_result(result, args.out, device)
-    if not args.updates_only:
-        replay_facts = bench_replay()
-        result.update(replay_facts)
-        print(json.dumps(replay_facts, indent=1))
-        result.update(bench_render(args.render_frames))
-        print({k: v for k, v in result.items() if k.startswith("render") or k == "gl_renderer"})
-        result["conv"] = bench_conv(batch_sizes, device)
-        for row in result["conv"]["trunk"]:
-            print(row, flush=True)
-        print({"matmul_fp32_gflops": result["conv"]["matmul_fp32_gflops"]}, flush=True)
-    agents = args.agents.split(",") if args.agents else pixel_agents()
+    return p.parse_args(argv)
+
+
+def profile_into(result: dict, agent: str, batch_size: int, device, overrides) -> None:
+    """`--profile`: where the agent's update time goes, printed operator by operator."""
+    result["profile"] = profile_updates(agent, batch_size, device, overrides)
+    for op in result["profile"]["operators"]:
+        print(op)
+    print({k: v for k, v in result["profile"].items() if k != "operators"})
+
+
+def bench_machine_into(result: dict, batch_sizes: list[int], device, render_frames: int) -> None:
+    """What bounds every agent alike: replay bytes, render frames/s, the conv trunk against the matrix-product rate."""
+    replay_facts = bench_replay()
+    result.update(replay_facts)
+    print(json.dumps(replay_facts, indent=1))
+    result.update(bench_render(render_frames))
+    print({k: v for k, v in result.items() if k.startswith("render") or k == "gl_renderer"})
+    result["conv"] = bench_conv(batch_sizes, device)
+    for row in result["conv"]["trunk"]:
+        print(row, flush=True)
+    print({"matmul_fp32_gflops": result["conv"]["matmul_fp32_gflops"]}, flush=True)
+
+
+def bench_updates_into(result: dict, agents: list[str], batch_sizes: list[int], device, repeats: int,
+                       retained: bool) -> None:
+    """Each agent's update time at each batch size, the page faults and CPU seconds of those updates, and the
+    update's growth from the smallest batch size to the largest."""
     result["updates"] = []
     usage_before = resource.getrusage(resource.RUSAGE_SELF)
     for b in batch_sizes:
         for name in agents:
-            row = bench_agent(name, b, device, args.repeats)
+            row = bench_agent(name, b, device, repeats)
             print(row, flush=True)
             result["updates"].append(row)
     usage = resource.getrusage(resource.RUSAGE_SELF)
@@ -241,17 +245,40 @@ def main(argv=None):
         result["update_ratio_batch_%d_over_%d" % (hi, lo)] = {
             name: round(by[(name, hi)] / by[(name, lo)], 2) for name in agents}
         print(result["update_ratio_batch_%d_over_%d" % (hi, lo)], flush=True)
+
+
+def bench_beyond_updates_into(result: dict, args: argparse.Namespace, batch_sizes: list[int], device) -> None:
+    """The bf16 updates, the optimised CCFDM update against the official-order reference, and end-to-end
+    env steps/s."""
+    if args.bf16:
+        result["updates_bf16"] = [bench_agent(name, b, device, args.repeats, precision="bf16")
+                                  for b in batch_sizes for name in args.bf16.split(",")]
+        for row in result["updates_bf16"]:
+            print(row, flush=True)
+    result["reference"] = bench_reference(128, device, args.repeats)
+    print(result["reference"], flush=True)
+    if args.e2e_agent_steps:
+        result["end_to_end"] = bench_end_to_end("sac_pixel", args.e2e_agent_steps, 128, str(device))
+        print(result["end_to_end"])
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    configure_gl()
+    device = resolve_device(args.device)
+    torch.set_flush_denormal(True)  # as the training loop does
+    retained = retain_freed_memory() if args.malloc == "retain" else False
+    batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
+    result = {"started": now_iso(), **base_meta(device), "args": vars(args), "malloc_retains_freed": retained}
+    if args.profile:
+        profile_into(result, args.profile, batch_sizes[0], device, args.overrides)
+        return write_result(result, args.out, device)
     if not args.updates_only:
-        if args.bf16:
-            result["updates_bf16"] = [bench_agent(name, b, device, args.repeats, precision="bf16")
-                                      for b in batch_sizes for name in args.bf16.split(",")]
-            for row in result["updates_bf16"]:
-                print(row, flush=True)
-        result["reference"] = bench_reference(128, device, args.repeats)
-        print(result["reference"], flush=True)
-        if args.e2e_agent_steps:
-            result["end_to_end"] = bench_end_to_end("sac_pixel", args.e2e_agent_steps, 128, str(device))
-            print(result["end_to_end"])
+        bench_machine_into(result, batch_sizes, device, args.render_frames)
+    agents = args.agents.split(",") if args.agents else pixel_agents()
+    bench_updates_into(result, agents, batch_sizes, device, args.repeats, retained)
+    if not args.updates_only:
+        bench_beyond_updates_into(result, args, batch_sizes, device)
     return write_result(result, args.out, device)
 
 
