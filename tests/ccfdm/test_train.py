@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.validation import validate
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, run
@@ -60,29 +61,29 @@ def test_state_agent_runs(tmp_path, tiny_cfg):
 
 
 RESUME_ARGS = [
-    "agent=sac_pixel", "task=cartpole_swingup", "seed=5", "env_steps=3000", "agent.batch_size=8",
-    "agent.render_size=56", "agent.crop_size=56", "env.shadow_size=1024", "train.warmup_agent_steps=40",
-    "train.eval_every_env_steps=1000", "train.eval_episodes=1", "train.checkpoint_every_env_steps=1000",
-    "train.log_every_updates=25", "train.replay_capacity=2000", "train.progress=false",
+    "profile=tiny", "task=cartpole_swingup", "seed=5", "env_steps=3000", "train.log_every_updates=25",
+    "agent.hidden_dim=1024", "train.progress=false",  # 1024 wide: the run is still training when it is killed
     # Fixed conv compute: the reference and the killed run must sum in the same order (measured choices are
     # equal per machine, but this test is about resume, not about the measurement).
     "compute.conv_chunk=0", "compute.channels_last=false",
 ]
 
 
-def launch(run_dir):
+def launch(run_dir, agent):
     # One thread each: the reference and the killed run train side by side on 2 cores (oversubscribed
     # OpenMP threads slow both many times over); the thread count is the same for every launch.
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.Popen([sys.executable, "-m", "ccfdm.train", *RESUME_ARGS, f"run_dir={run_dir}"],
+    return subprocess.Popen([sys.executable, "-m", "ccfdm.train", *RESUME_ARGS, f"agent={agent}",
+                             f"run_dir={run_dir}"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
 
 
 @pytest.mark.integration
-def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
+@pytest.mark.parametrize("agent", agent_names())
+def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path, agent):
     reference, killed = tmp_path / "reference", tmp_path / "killed"
-    ref = launch(reference)
-    proc = launch(killed)
+    ref = launch(reference, agent)
+    proc = launch(killed, agent)
     # SIGKILL once the run is past its first checkpoint after training started (mid-training).
     deadline = time.time() + 300
     while time.time() < deadline:
@@ -93,7 +94,7 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert json.loads((killed / "meta.json").read_text())["status"] == "running"
-    resumed = launch(killed)
+    resumed = launch(killed, agent)
     for proc in (resumed, ref):
         _, err = proc.communicate(timeout=600)  # drains the pipes while waiting
         assert proc.returncode == 0, err.decode()[-2000:]
