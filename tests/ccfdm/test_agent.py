@@ -40,9 +40,9 @@ def batch(random_batch):
     return functools.partial(random_batch, batch_size=12, obs_shape=OBS, reward_high=3.0)
 
 
-def make(preset, **over):
+def make(preset, *overrides, **over):
     cfg = compose([f"agent={preset}", "task=cartpole_swingup", "agent.crop_size=56", "agent.hidden_dim=64",
-                   "agent.batch_size=12"] + [f"agent.{k}={v}" for k, v in over.items()])
+                   "agent.batch_size=12", *overrides] + [f"agent.{k}={v}" for k, v in over.items()])
     torch.manual_seed(0)
     from ccfdm.harness.validation import instantiate_agent
 
@@ -129,7 +129,9 @@ def test_actor_never_changes_the_conv(preset, batch):
 
 def test_similarity_and_fdm_switches(batch):
     assert make("ccfdm", similarity="dot").W is None
-    agent = make("ccfdm", fdm=False, curiosity=False)
+    from ccfdm.harness.method_labels import ablation_overrides
+
+    agent = make("ccfdm", *ablation_overrides("no_fdm"))
     assert agent.dynamics is None and "dynamics" not in agent.modules(), "no FDM: no h and g at all"
     metrics = agent.update(FixedBatchReplay(batch()), env_step=0)
     assert "aux_loss" in metrics and "intrinsic_reward" not in metrics
