@@ -10,7 +10,8 @@ The five modules of the paper (Section IV, Fig. 2, Algorithm 1):
 Relative to the SAC core: an auxiliary InfoNCE loss (Eq. 6) between q' = g(q, h(a)) and the keys
 k' = f_k(o'), and a curiosity reward (Eq. 9) added to the reward of the TD target only
 (evaluation and logged returns stay extrinsic). Two presets (docs/presets.md):
-`ccfdm` follows the paper, `ccfdm_code` the official code (thanhkaist/CCFDM1).
+`ccfdm` follows the paper, `ccfdm_code` the official code (thanhkaist/CCFDM1). `CCFDMAgent.update`
+writes out the update in each order of `update_schedule`, its lines commented with Algorithm 1's.
 
 The no-FDM ablation (`fdm=false`) has no h and g at all, hence no prediction error and no curiosity (the
 config refuses curiosity without an FDM): what is left is CURL's contrast of q with the key of o itself,
@@ -32,7 +33,7 @@ import torch.nn.functional as F
 from ccfdm.harness.agent_schema import SACConfig, at_least, one_of, within
 from ccfdm.harness.losses import info_nce, similarity_logits
 from ccfdm.harness.nets import mlp, weight_init
-from ccfdm.harness.sac import SACAgent, UpdateContext
+from ccfdm.harness.sac import SACAgent
 
 SIMILARITIES = ("bilinear", "dot")
 FDM_INITS = ("orthogonal", "torch_default")
@@ -104,7 +105,6 @@ class CCFDMConfig(SACConfig):
 
 
 class CCFDMAgent(SACAgent):
-    uses_aux = True
     Config = CCFDMConfig
 
     def __init__(self, obs_shape, action_shape, device, config: CCFDMConfig):
@@ -130,56 +130,138 @@ class CCFDMAgent(SACAgent):
         self.max_error = torch.tensor(1e-6, device=self.device)
         self.max_extrinsic = torch.tensor(1.0, device=self.device)
 
-    # ---- views ---------------------------------------------------------------------------------
-    def make_context(self, batch, env_step):
-        ctx = super().make_context(batch, env_step)
-        if not self.fdm or self.curl_weight > 0:
-            ctx.extra["obs_pos"] = self.augment(batch.obs)  # CURL's positive: an independent crop of obs
-        return ctx
+    # ---- the update ----------------------------------------------------------------------------
+    def update(self, replay, env_step: int) -> dict[str, torch.Tensor]:
+        """One CCFDM update in the order of `update_schedule` (docs/presets.md "The update schedule"):
 
-    def next_keys(self, ctx: UpdateContext) -> torch.Tensor:
-        """k' = f_k(o'): shared with the TD target unless the EMA step has moved f_k since."""
-        if ctx.target_updated:
-            with torch.no_grad():
-                return self.critic_target.encoder(ctx.next_obs[0])
-        return ctx.target_z_next[0]
+            aux_first  Algorithm 1, lines 3-11: r_i and the contrastive step from the features before any
+                       step, then the RL step at the new weights (`ccfdm`)
+            code       the official code's order (`CurlSacAgentE2E_RI.update`, ccfdm/reference_update.py):
+                       r_i, critic, actor and temperature, target EMA, contrastive step (`ccfdm_code`)
+            merged     the critic and contrastive losses in one backward through one conv pass (an ablation)
+        """
+        self.num_updates += 1
+        batch = replay.sample(self.batch_size, self.device)  # line 3: sample B from D
+        # line 4: augment B (one view of o and of o': DrQ's M and K are 1 in every preset); CURL's positive, an
+        # independent crop of o, where a CURL InfoNCE term is
+        obs = [self.augment(batch.obs) for _ in range(self.num_q_augs)]
+        next_obs = [self.augment(batch.next_obs) for _ in range(self.num_target_augs)]
+        obs_pos = self.augment(batch.obs) if self.contrasts_positive else None
+        metrics = {}
+
+        # line 5: q = f_q(o) from the conv of o (the critic's input too) and k' = f_k(o') (the TD target's too)
+        conv = [self.critic.encoder.trunk(o) for o in obs]
+        with torch.no_grad():
+            key_next = [self.critic_target.encoder(o) for o in next_obs]
+            # line 6: the intrinsic reward r_i (Eq. 9), from the features before any step
+            reward = batch.reward
+            if self.curiosity:
+                r_i, error = self.intrinsic_reward(conv[0], obs[0], batch.action, key_next[0], batch.reward,
+                                                   env_step)
+                metrics.update(fdm_error=error.mean(), intrinsic_reward=r_i.mean())
+                reward = batch.reward + r_i
+        aux_due, actor_due = self._due(self.aux_update_every), self._due(self.actor_update_every)
+        target_due = self._due(self.target_update_every)
+
+        if self.update_schedule == "aux_first":
+            if aux_due:  # line 7: f_q, h and g (and W) by the contrastive loss (Eq. 6)
+                aux_loss, aux_metrics = self.contrastive_loss(conv[0], batch.action, key_next[0], obs_pos)
+                metrics.update(aux_metrics)
+                self._step(aux_loss, self.aux_opts)
+                conv = [self.critic.encoder.trunk(o) for o in obs]  # f_q moved: the critic reads a new pass
+            # line 8: f_q and the critic by SAC with the intrinsic reward (the actor and temperature with it)
+            target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
+            critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
+            metrics.update(critic_metrics)
+            self._step(critic_loss, [self.critic_opt])
+            if actor_due:
+                metrics.update(self.update_actor_and_alpha(self.conv_pass(obs[0], grad=False)))
+            if target_due:  # lines 9-11: the momentum (key) encoder, theta_k <- tau theta_q + (1 - tau) theta_k
+                self.update_target()
+
+        elif self.update_schedule == "code":
+            # update_critic with the intrinsic reward
+            target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
+            critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
+            metrics.update(critic_metrics)
+            self._step(critic_loss, [self.critic_opt])
+            # one conv pass of o at the critic's new weights: the actor's input (detached), the query (with grad)
+            if actor_due or aux_due:
+                conv_after = self.conv_pass(obs[0], grad=aux_due)
+            if actor_due:  # update_actor_and_alpha
+                metrics.update(self.update_actor_and_alpha(conv_after))
+            if target_due:  # soft_update_params of the Q heads and the encoder (= the key encoder)
+                self.update_target()
+            if aux_due:  # update_cpc_v1; the EMA step moved f_k, so k' anew
+                if target_due and self.fdm:
+                    with torch.no_grad():
+                        key_next = [self.critic_target.encoder(next_obs[0])]
+                aux_loss, aux_metrics = self.contrastive_loss(conv_after, batch.action, key_next[0], obs_pos)
+                metrics.update(aux_metrics)
+                self._step(aux_loss, self.aux_opts)
+
+        else:  # merged: lines 7 and 8 in one backward through the conv of line 5, the actor on it, detached
+            if aux_due:
+                aux_loss, aux_metrics = self.contrastive_loss(conv[0], batch.action, key_next[0], obs_pos)
+                metrics.update(aux_metrics)
+            target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
+            critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
+            metrics.update(critic_metrics)
+            if aux_due:
+                self._step(critic_loss + aux_loss, [self.critic_opt, *self.aux_opts])
+            else:
+                self._step(critic_loss, [self.critic_opt])
+            if actor_due:
+                metrics.update(self.update_actor_and_alpha(conv[0]))
+            if target_due:  # lines 9-11
+                self.update_target()
+
+        metrics["batch_reward"] = batch.reward.mean()
+        return metrics
+
+    @property
+    def contrasts_positive(self) -> bool:
+        """Whether the contrastive loss has a CURL term (no FDM, or `curl_weight` > 0), hence a positive crop."""
+        return not self.fdm or self.curl_weight > 0
 
     # ---- Eq. 9: curiosity in the TD target -----------------------------------------------------
-    def intrinsic_reward(self, ctx: UpdateContext) -> torch.Tensor:
+    def intrinsic_reward(self, conv, obs, action, key_next, extrinsic, env_step: int):
+        """Eq. 9's r_i and the FDM error it scales, ||g(q, h(a)) - k'||, per sample; raises the running maxima.
+        q is f_q(o) from the critic's `conv` of obs (the paper's Fig. 2), or f_k(obs) (`curiosity_query: target`,
+        the official code); k' = f_k(o') is `key_next`."""
         if self.curiosity_query == "target":  # official code: g(f_k(o), h(a)) vs f_k(o')
-            q = self.critic_target.encoder(ctx.obs[0])
+            q = self.critic_target.encoder(obs)
         else:  # paper: the query q = f_q(o) the critic uses (its conv pass, shared)
-            q = self.critic.encoder.head(ctx.obs_conv.detach())
-        error = fdm_prediction_error(self.dynamics(q, ctx.batch.action), ctx.target_z_next[0], self.curiosity_error)
+            q = self.critic.encoder.head(conv.detach())
+        error = fdm_prediction_error(self.dynamics(q, action), key_next, self.curiosity_error)
         self.max_error = torch.maximum(self.max_error, error.max())
-        self.max_extrinsic = torch.maximum(self.max_extrinsic, ctx.batch.reward.max())
-        r_i = curiosity_reward(error, self.max_error, self.max_extrinsic, ctx.env_step,
+        self.max_extrinsic = torch.maximum(self.max_extrinsic, extrinsic.max())
+        r_i = curiosity_reward(error, self.max_error, self.max_extrinsic, env_step,
                                self.intrinsic_weight, self.intrinsic_decay)
-        ctx.metrics.update(fdm_error=error.mean(), intrinsic_reward=r_i.mean())
-        return r_i
-
-    def td_reward(self, ctx: UpdateContext) -> torch.Tensor:
-        if not self.curiosity:
-            return ctx.batch.reward
-        return ctx.batch.reward + self.intrinsic_reward(ctx)
+        return r_i, error
 
     # ---- Eq. 6: the contrastive forward-dynamics loss ------------------------------------------
-    def auxiliary_loss(self, ctx: UpdateContext, conv: torch.Tensor) -> torch.Tensor:
+    def contrastive_loss(self, conv, action, key_next, obs_pos) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Eq. 6: InfoNCE of q' = g(q, h(a)) against the keys k' = f_k(o') of the batch (`key_next`), q = f_q(o)
+        from `conv` with grad into the encoder; `curl_weight` mixes in CURL's InfoNCE of q against f_k(o_pos)
+        (the official code: 0.8 / 0.2). Without an FDM: CURL's InfoNCE alone. With its metrics."""
         q = self.critic.encoder.head(conv)  # query feature of obs, with grad into the encoder
+        metrics = {}
         if self.fdm:
-            loss = info_nce(self.dynamics(q, ctx.batch.action), self.next_keys(ctx), self.W)
+            loss = info_nce(self.dynamics(q, action), key_next, self.W)
         else:  # ablation "no FDM": contrast q with the key of the same observation (CURL-like)
-            loss = info_nce(q, self._positive_keys(ctx), self.W)
+            loss = info_nce(q, self.positive_keys(obs_pos), self.W)
         if self.fdm and self.curl_weight > 0:  # official code: 0.8 FDM-InfoNCE + 0.2 CURL-InfoNCE
-            curl = info_nce(q, self._positive_keys(ctx), self.W)
-            ctx.metrics.update(fdm_infonce=loss.detach(), curl_infonce=curl.detach())
+            curl = info_nce(q, self.positive_keys(obs_pos), self.W)
+            metrics.update(fdm_infonce=loss.detach(), curl_infonce=curl.detach())
             loss = (1 - self.curl_weight) * loss + self.curl_weight * curl
-        ctx.metrics["aux_loss"] = loss.detach()
-        return loss
+        metrics["aux_loss"] = loss.detach()
+        return loss, metrics
 
-    def _positive_keys(self, ctx: UpdateContext) -> torch.Tensor:
+    def positive_keys(self, obs_pos: torch.Tensor) -> torch.Tensor:
+        """k+ = f_k(o_pos), the key encoder on CURL's positive crop."""
         with torch.no_grad():
-            return self.critic_target.encoder(ctx.extra["obs_pos"])
+            return self.critic_target.encoder(obs_pos)
 
     # ---- diagnostics for one transition (Rerun viewer) -----------------------------------------
     @torch.no_grad()

@@ -128,8 +128,7 @@ def bench_reference(batch_size, device, n):
     reference.set_conv_compute(ConvCompute())
 
     def ref_step():
-        ctx = reference.make_context(replay.batch, 0)
-        reference_update(reference, ctx)
+        reference_update(reference, replay.batch, 0)
 
     counter = PassCounter(reference)
     ref_step()

@@ -1,11 +1,12 @@
 """The official CCFDM code's update, written out pass by pass (thanhkaist/CCFDM1,
 `CurlSacAgentE2E_RI.update`): no shared encoder passes, sequential optimizer steps, in its order
 
-    intrinsic reward (target encoder on o and o') -> critic -> actor & alpha -> target EMA
+    crops (sample_cpc: obs, next_obs, the positive) -> intrinsic reward (target encoder on o and o')
+    -> critic -> actor & alpha -> target EMA
     -> contrastive step (0.8 FDM-InfoNCE + 0.2 CURL-InfoNCE; encoder in two Adam optimizers).
 
 It is the yardstick of `CCFDMAgent` under the `ccfdm_code` preset: a test asserts that both give
-the same parameters from the same state and batch, and `make bench` times both.
+the same parameters from the same state, batch and random seed, and `make bench` times both.
 """
 
 from __future__ import annotations
@@ -17,12 +18,15 @@ import torch.nn.functional as F
 
 from ccfdm.agent import CCFDMAgent
 from ccfdm.harness.losses import info_nce
+from ccfdm.harness.replay import Batch
 
 
-def reference_update(agent: CCFDMAgent, ctx) -> None:
-    a, b = agent, ctx.batch
+def reference_update(agent: CCFDMAgent, batch: Batch, env_step: int) -> None:
+    """One update of `agent` (a `ccfdm_code` agent) on `batch`, sampled at env step `env_step`."""
+    a, b = agent, batch
     a.num_updates += 1
-    obs, next_obs, obs_pos = ctx.obs[0], ctx.next_obs[0], ctx.extra["obs_pos"]
+    # sample_cpc: random crops of obs, next_obs and an independent one of obs (the positive), in that order
+    obs, next_obs, obs_pos = a.augment(b.obs), a.augment(b.next_obs), a.augment(b.obs)
 
     # conpute_intrinsic_reward: target encoder on obs and next_obs, current FDM
     with torch.no_grad():
@@ -32,7 +36,7 @@ def reference_update(agent: CCFDMAgent, ctx) -> None:
         a.max_error = torch.maximum(a.max_error, error.max())
         a.max_extrinsic = torch.maximum(a.max_extrinsic, b.reward.max())
         r_i = (error / a.max_error * a.max_extrinsic).reshape(-1, 1)
-        reward = b.reward + a.intrinsic_weight * math.exp(-a.intrinsic_decay * ctx.env_step) * r_i
+        reward = b.reward + a.intrinsic_weight * math.exp(-a.intrinsic_decay * env_step) * r_i
 
     # update_critic
     with torch.no_grad():

@@ -24,7 +24,8 @@ from omegaconf.errors import OmegaConfBaseException
 from ccfdm.harness.augment import AUGMENTATIONS, CROP_OFFSETS
 from ccfdm.harness.nets import CONV_INITS, TANH_LOG_DETS
 
-# The order of the steps of one update (ccfdm.harness.sac); the conv passes each costs are in docs/presets.md.
+# The order of the steps of one update: CCFDMAgent.update (ccfdm/agent.py) writes out each, CURL pins `code`, and
+# SACAgent.update reads `merged` as the actor on the critic's conv pass; the conv passes each costs: docs/presets.md.
 SCHEDULES = ("code", "aux_first", "merged")
 
 

@@ -1,36 +1,27 @@
-"""The SAC core shared by every agent of the suite (Haarnoja et al. 2018; CURL's pixel variant).
+"""The SAC core shared by the SAC-family agents of the suite (Haarnoja et al. 2018; CURL's pixel variant).
 
-One update is four named steps, in the order of its schedule (`update_schedule`):
+`SACAgent.update` is the SAC update, top to bottom:
 
-    critic_step  Eq. 3-4, the Bellman error of both Q heads; the critic loss trains the encoder
-    actor_step   Eq. 5 and the temperature, every `actor_update_every`, the conv detached
-    aux_step     a representation loss on the encoder (CURL, CCFDM), every `aux_update_every`
-    target_step  the EMA of the target critic, every `target_update_every` (Q heads tau 0.01,
-                 encoder tau 0.05 in CURL's code)
+    sample a batch, augment obs (M views) and next_obs (K views)    M = K = 1 but for DrQ
+    the critic step on the Bellman error of both Q heads            `td_target` (Eq. 3-4), `critic_loss`
+    every `actor_update_every`: the actor and temperature step,     `update_actor_and_alpha` (Eq. 5)
+        on the conv of obs at the critic's new weights, detached
+    every `target_update_every`: the EMA of the target critic       `update_target` (Q heads tau 0.01,
+                                                                    encoder tau 0.05 in CURL's code)
 
-    code       critic -> actor -> target -> aux      the CURL / CCFDM code's order
-    aux_first  aux -> critic -> actor -> target      CCFDM's Algorithm 1
-    merged     critic + aux in one backward -> actor on that conv pass -> target
+Each equation is one method taking tensors. The agents with a representation loss, CURL (baselines/curl.py)
+and CCFDM (ccfdm/agent.py), write their own update from these methods, top to bottom in their papers' order;
+the others differ from the core in settings only (the augmentation, the observations, DrQ's K and M).
 
-Agents without an auxiliary loss run the same three steps under every schedule. Agents are small
-deltas on this class and override only hooks:
-
-- `augment(obs)`: the training augmentation (random crop, shift, none);
-- `td_reward(ctx)`: the reward of the TD target (CCFDM adds its intrinsic reward here);
-- `auxiliary_loss(ctx, conv)`: a representation loss on the critic encoder (CURL, CCFDM);
-- `num_target_augs` / `num_q_augs`: DrQ's K and M.
-
-Passes are shared where the weights have not changed in between: the target encoder on
-next_obs is computed once per update (TD target and any hook), and the conv of obs after the
-critic step is computed once for the actor, the actor's Q and the auxiliary query.
-No tensor is read back to the host during an update: metrics are returned as device tensors.
+Passes are shared where the weights have not changed in between: the target encoder on next_obs is computed
+once per update (for the TD target and, in CCFDM, the keys), and the conv of obs after the critic step once
+for the actor and its Q (and, in CURL and CCFDM, the contrastive query). No tensor is read back to the host
+during an update: metrics are returned as device tensors.
 """
 
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -40,32 +31,7 @@ from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.augment import AUGMENTATIONS, center_crop
 from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, gaussian_entropy, make_encoder,
                                 soft_update, weight_init)
-from ccfdm.harness.replay import ONE_STEP, Batch
-
-
-
-class Due(NamedTuple):
-    """Which of the cadenced steps this update runs."""
-
-    aux: bool
-    actor: bool
-    target: bool
-
-
-@dataclass
-class UpdateContext:
-    """What one update computed, for the hooks to reuse instead of recomputing."""
-
-    batch: Batch
-    obs: list[torch.Tensor]  # M augmented views of obs (M = num_q_augs)
-    next_obs: list[torch.Tensor]  # K augmented views of next_obs (K = num_target_augs)
-    env_step: int
-    update: int  # 1-based count of updates
-    obs_conv: torch.Tensor | None = None  # critic trunk on obs[0] before the critic step (with grad)
-    target_z_next: list[torch.Tensor] = field(default_factory=list)  # target encoder on next_obs views
-    target_updated: bool = False  # True once this update's EMA step ran (target_z_next is then stale)
-    extra: dict[str, torch.Tensor] = field(default_factory=dict)  # agent-specific views (e.g. CURL's positive)
-    metrics: dict[str, torch.Tensor] = field(default_factory=dict)
+from ccfdm.harness.replay import ONE_STEP
 
 
 @contextlib.contextmanager
@@ -84,7 +50,6 @@ def frozen(module: torch.nn.Module):
 class SACAgent:
     """SAC on pixels (or states) with the CURL architecture; the base of every agent."""
 
-    uses_aux = False  # agents with an auxiliary loss set this
     replay_sample = ONE_STEP  # 1-step batches; the TD target applies gamma (ccfdm.harness.agent_protocol)
 
     Config = SACConfig  # the typed settings this agent is built from (ccfdm.harness.agent_schema)
@@ -149,22 +114,15 @@ class SACAgent:
         for trunk in self.conv_trunks():
             trunk.set_compute(compute)
 
-    # ---- hooks ---------------------------------------------------------------------------------
+    # ---- what the agents set ---------------------------------------------------------------------
     def augment(self, obs: torch.Tensor) -> torch.Tensor:
+        """The training augmentation of the agent's config (random crop, shift, none)."""
         return AUGMENTATIONS[self.augmentation](obs, self.crop_size, self.crop_offsets)
 
-    def td_reward(self, ctx: UpdateContext) -> torch.Tensor:
-        """The reward inside the TD target; extrinsic here (CCFDM adds curiosity)."""
-        return ctx.batch.reward
-
-    def auxiliary_loss(self, ctx: UpdateContext, conv: torch.Tensor) -> torch.Tensor:
-        """A representation loss on the critic encoder; `conv` is trunk(ctx.obs[0]) with grad."""
-        raise NotImplementedError
-
     def build_aux_optimizer(self, aux_params) -> None:
-        """Optimizers of the auxiliary loss. Sequential schedules step the encoder with them (as CURL's
-        code); `double_encoder_step` adds CURL's second Adam on the encoder (faithful mode). Under
-        `merged` the critic's optimizer steps the encoder once for both losses."""
+        """Optimizers of a representation loss (CURL, CCFDM). Sequential schedules step the encoder with them (as
+        CURL's code); `double_encoder_step` adds CURL's second Adam on the encoder (faithful mode). Under `merged`
+        the critic's optimizer steps the encoder once for both losses."""
         encoder_params = list(self.critic.encoder.parameters())
         merged = self.update_schedule == "merged"
         params = list(aux_params) + ([] if merged else encoder_params)
@@ -212,49 +170,92 @@ class SACAgent:
         return self.log_alpha.exp()
 
     # ---- the update ----------------------------------------------------------------------------
+    def update(self, replay, env_step: int) -> dict[str, torch.Tensor]:
+        """One SAC update (CURL's `CurlSacAgent.update` without its contrastive step): the critic, every
+        `actor_update_every` the actor and temperature, every `target_update_every` the target EMA."""
+        self.num_updates += 1
+        batch = replay.sample(self.batch_size, self.device)
+        obs = [self.augment(batch.obs) for _ in range(self.num_q_augs)]  # DrQ's M views of o (1 elsewhere)
+        next_obs = [self.augment(batch.next_obs) for _ in range(self.num_target_augs)]  # DrQ's K views of o'
+        metrics = {}
+
+        # critic (Eq. 3-4): the TD target from the target critic on o', the Bellman error on the conv of o
+        conv = [self.critic.encoder.trunk(o) for o in obs]
+        with torch.no_grad():
+            target_z_next = [self.critic_target.encoder(o) for o in next_obs]
+        target_q = self.td_target_mean(batch.reward, batch.discount, next_obs, target_z_next)
+        critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
+        metrics.update(critic_metrics)
+        self._step(critic_loss, [self.critic_opt])
+
+        # actor and temperature (Eq. 5) on the conv of o at the critic's new weights; `merged` (one conv pass
+        # an update) reads the critic's own pass
+        if self._due(self.actor_update_every):
+            actor_conv = conv[0] if self.update_schedule == "merged" else self.conv_pass(obs[0], grad=False)
+            metrics.update(self.update_actor_and_alpha(actor_conv))
+
+        if self._due(self.target_update_every):
+            self.update_target()
+        metrics["batch_reward"] = batch.reward.mean()
+        return metrics
+
+    # ---- its equations and steps, on tensors -----------------------------------------------------
     def _due(self, every: int) -> bool:
+        """Whether this update (the `num_updates`-th) runs a step taken every `every` updates: the 1st, 1 + every..."""
         return (self.num_updates - 1) % every == 0
 
+    def conv_pass(self, obs: torch.Tensor, grad: bool) -> torch.Tensor:
+        """The online conv trunk (the critic's, tied to the actor) on obs at the current weights."""
+        with torch.set_grad_enabled(grad):
+            return self.critic.encoder.trunk(obs)
+
     def td_target(self, reward, discount, next_obs, target_z_next) -> torch.Tensor:
-        """Eq. 3-4: r + gamma * d * (min_i Q*_i(o', a') - alpha log pi(a'|o')), a' ~ pi(.|o')."""
+        """Eq. 3-4: r + gamma * d * (min_i Q*_i(o', a') - alpha log pi(a'|o')), a' ~ pi(.|o'); `target_z_next` is
+        the target encoder on next_obs."""
         _, next_action, log_pi, _ = self.actor(self.critic.encoder.trunk(next_obs))
         target_q1 = self.critic_target.Q1(target_z_next, next_action)
         target_q2 = self.critic_target.Q2(target_z_next, next_action)
         target_v = torch.min(target_q1, target_q2) - self.alpha.detach() * log_pi
         return reward + discount * self.discount * target_v
 
-    def td_target_mean(self, ctx: UpdateContext, reward: torch.Tensor) -> torch.Tensor:
-        """The TD target, averaged over the K augmented views of next_obs (DrQ; K = 1 elsewhere)."""
+    def td_target_mean(self, reward, discount, next_obs: list[torch.Tensor],
+                       target_z_next: list[torch.Tensor]) -> torch.Tensor:
+        """The TD target (Eq. 3-4), averaged over the K augmented views of next_obs (DrQ; K = 1 elsewhere)."""
         with torch.no_grad():
-            return torch.stack([
-                self.td_target(reward, ctx.batch.discount, v, z) for v, z in zip(ctx.next_obs, ctx.target_z_next)
-            ]).mean(0)
+            return torch.stack([self.td_target(reward, discount, o, z) for o, z in zip(next_obs, target_z_next)
+                                ]).mean(0)
 
-    def critic_loss(self, ctx: UpdateContext, convs: list[torch.Tensor], target_q: torch.Tensor) -> torch.Tensor:
-        """Bellman error of both Q heads, summed over the M augmented views of obs (DrQ)."""
+    def critic_loss(self, convs: list[torch.Tensor], action: torch.Tensor,
+                    target_q: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Eq. 3-4's Bellman error of both Q heads, summed over the convs of the M augmented views of obs (DrQ;
+        M = 1 elsewhere); with its metrics."""
         loss = 0.0
         for conv in convs:
-            q1, q2 = self.critic.q_from_conv(conv, ctx.batch.action)
+            q1, q2 = self.critic.q_from_conv(conv, action)
             loss = loss + F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        ctx.metrics.update(critic_loss=loss.detach(), q1=q1.detach().mean())
-        return loss
+        return loss, {"critic_loss": loss.detach(), "q1": q1.detach().mean()}
 
-    def actor_and_alpha_loss(self, ctx: UpdateContext, conv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Eq. 5: E[alpha log pi(a|o) - min_i Q_i(o, a)], conv detached (the actor never trains it);
-        temperature: E[alpha (-log pi - target_entropy)]."""
+    def actor_and_alpha_loss(self, conv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """Eq. 5: E[alpha log pi(a|o) - min_i Q_i(o, a)], conv detached (the actor never trains it); the
+        temperature's: E[alpha (-log pi - target_entropy)]; with their metrics."""
         _, pi, log_pi, log_std = self.actor(conv.detach())
         with frozen(self.critic):
             q1, q2 = self.critic.q_from_conv(conv.detach(), pi)
         actor_loss = (self.alpha.detach() * log_pi - torch.min(q1, q2)).mean()
         alpha_loss = (self.alpha * (-log_pi - self.target_entropy).detach()).mean()
         entropy = gaussian_entropy(log_std)
-        ctx.metrics.update(
-            actor_loss=actor_loss.detach(), alpha_loss=alpha_loss.detach(),
-            alpha=self.alpha.detach(), entropy=entropy.mean().detach(),
-        )
-        return actor_loss, alpha_loss
+        return actor_loss, alpha_loss, {"actor_loss": actor_loss.detach(), "alpha_loss": alpha_loss.detach(),
+                                        "alpha": self.alpha.detach(), "entropy": entropy.mean().detach()}
+
+    def update_actor_and_alpha(self, conv: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Eq. 5's step of the actor, then the temperature's, from conv features the actor cannot train."""
+        actor_loss, alpha_loss, metrics = self.actor_and_alpha_loss(conv.detach())
+        self._step(actor_loss, [self.actor_opt])
+        self._step(alpha_loss, [self.alpha_opt])
+        return metrics
 
     def _step(self, loss: torch.Tensor, optimizers) -> None:
+        """One backward of `loss`, then a step of each of `optimizers` (their gradients zeroed first)."""
         for opt in optimizers:
             opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -262,105 +263,11 @@ class SACAgent:
             opt.step()
 
     def update_target(self) -> None:
+        """The EMA of the target critic: its Q heads at `critic_tau`, its encoder (CURL's and CCFDM's key encoder)
+        at `encoder_tau`."""
         soft_update(self.critic.Q1, self.critic_target.Q1, self.critic_tau)
         soft_update(self.critic.Q2, self.critic_target.Q2, self.critic_tau)
         soft_update(self.critic.encoder, self.critic_target.encoder, self.encoder_tau)
-
-    def make_context(self, batch: Batch, env_step: int) -> UpdateContext:
-        return UpdateContext(
-            batch=batch,
-            obs=[self.augment(batch.obs) for _ in range(self.num_q_augs)],
-            next_obs=[self.augment(batch.next_obs) for _ in range(self.num_target_augs)],
-            env_step=env_step,
-            update=self.num_updates,
-        )
-
-    def update(self, replay, env_step: int) -> dict[str, torch.Tensor]:
-        self.num_updates += 1
-        ctx = self.make_context(replay.sample(self.batch_size, self.device), env_step)
-        return self.update_from_context(ctx)
-
-    # ---- the four steps --------------------------------------------------------------------------
-    def obs_convs(self, ctx: UpdateContext, grad: bool = True) -> list[torch.Tensor]:
-        """The online conv trunk on the M augmented views of obs, at the current weights."""
-        with torch.set_grad_enabled(grad):
-            return [self.critic.encoder.trunk(v) for v in ctx.obs]
-
-    def critic_step(self, ctx: UpdateContext, convs: list[torch.Tensor], target_q: torch.Tensor,
-                    aux_loss: torch.Tensor | None = None) -> None:
-        """Eq. 3-4 on the critic (and its encoder); `aux_loss` joins the same backward (merged)."""
-        loss = self.critic_loss(ctx, convs, target_q)
-        if aux_loss is None:
-            self._step(loss, [self.critic_opt])
-        else:
-            self._step(loss + aux_loss, [self.critic_opt, *self.aux_opts])
-
-    def actor_step(self, ctx: UpdateContext, conv: torch.Tensor) -> None:
-        """Eq. 5 on the actor, then the temperature, from conv features the actor cannot train."""
-        actor_loss, alpha_loss = self.actor_and_alpha_loss(ctx, conv.detach())
-        self._step(actor_loss, [self.actor_opt])
-        self._step(alpha_loss, [self.alpha_opt])
-
-    def aux_step(self, ctx: UpdateContext, conv: torch.Tensor) -> None:
-        """The auxiliary loss on its own optimizers (the encoder among them: sequential schedules)."""
-        self._step(self.auxiliary_loss(ctx, conv), self.aux_opts)
-
-    def target_step(self, ctx: UpdateContext) -> None:
-        """The EMA of the target critic (and so of the contrastive key encoder)."""
-        self.update_target()
-        ctx.target_updated = True
-
-    # ---- the schedules -----------------------------------------------------------------------------
-    def update_from_context(self, ctx: UpdateContext) -> dict[str, torch.Tensor]:
-        """One update: the shared first passes, then the steps in the order of the schedule."""
-        # The conv of obs before any step, with grad: the critic's input and, detached, what the
-        # TD-target hooks (curiosity) read. The target encoder on next_obs serves every step until
-        # target_step moves it.
-        convs = self.obs_convs(ctx)
-        ctx.obs_conv = convs[0]
-        with torch.no_grad():
-            ctx.target_z_next = [self.critic_target.encoder(v) for v in ctx.next_obs]
-            reward = self.td_reward(ctx)
-        due = Due(aux=self.uses_aux and self._due(self.aux_update_every),
-                  actor=self._due(self.actor_update_every), target=self._due(self.target_update_every))
-        {"code": self.schedule_code, "aux_first": self.schedule_aux_first, "merged": self.schedule_merged}[
-            self.update_schedule](ctx, convs, reward, due)
-        ctx.metrics["batch_reward"] = ctx.batch.reward.mean()
-        return ctx.metrics
-
-    def schedule_code(self, ctx, convs, reward, due: Due) -> None:
-        """critic -> actor -> target -> aux, the CURL / CCFDM code's order. One conv pass of obs after
-        the critic step serves the actor (detached) and the auxiliary query (with grad)."""
-        self.critic_step(ctx, convs, self.td_target_mean(ctx, reward))
-        conv = self.obs_convs(ctx, grad=due.aux)[0] if due.actor or due.aux else None
-        if due.actor:
-            self.actor_step(ctx, conv)
-        if due.target:
-            self.target_step(ctx)
-        if due.aux:
-            self.aux_step(ctx, conv)
-
-    def schedule_aux_first(self, ctx, convs, reward, due: Due) -> None:
-        """aux -> critic -> actor -> target, CCFDM's Algorithm 1 (lines 5-11): the intrinsic reward
-        from the features before any step, the contrastive step, then the RL step at the new weights."""
-        if due.aux:
-            self.aux_step(ctx, convs[0])
-            convs = self.obs_convs(ctx)  # the encoder moved: the critic reads a new pass
-        self.critic_step(ctx, convs, self.td_target_mean(ctx, reward))
-        if due.actor:
-            self.actor_step(ctx, self.obs_convs(ctx, grad=False)[0])
-        if due.target:
-            self.target_step(ctx)
-
-    def schedule_merged(self, ctx, convs, reward, due: Due) -> None:
-        """critic + aux in one backward through one conv pass ("updates the query encoder, action
-        embedding and FDM simultaneously"); the actor reads that same pass, detached."""
-        aux_loss = self.auxiliary_loss(ctx, convs[0]) if due.aux else None
-        self.critic_step(ctx, convs, self.td_target_mean(ctx, reward), aux_loss=aux_loss)
-        if due.actor:
-            self.actor_step(ctx, convs[0])
-        if due.target:
-            self.target_step(ctx)
 
     # ---- checkpoints ---------------------------------------------------------------------------
     def modules(self) -> dict[str, torch.nn.Module]:

@@ -31,21 +31,20 @@ def batch(random_batch):
 def test_drq_target_is_the_mean_over_K_and_the_loss_the_sum_over_M(batch):
     agent = make("drq")
     assert agent.num_target_augs == 2 and agent.num_q_augs == 2
-    torch.manual_seed(1)
-    ctx = agent.make_context(batch(), env_step=0)
-    assert not torch.equal(ctx.obs[0], ctx.obs[1]), "two different shifts"
-    torch.manual_seed(2)
+    b = batch()
+    torch.manual_seed(1)  # the update's random draws, in its order: M shifts of obs, K of next_obs, the policy's noise
+    obs = [agent.augment(b.obs) for _ in range(2)]
+    next_obs = [agent.augment(b.next_obs) for _ in range(2)]
+    assert not torch.equal(obs[0], obs[1]), "two different shifts"
     with torch.no_grad():
-        targets = [agent.td_target(ctx.batch.reward, ctx.batch.discount, v, agent.critic_target.encoder(v))
-                   for v in ctx.next_obs]
+        targets = [agent.td_target(b.reward, b.discount, v, agent.critic_target.encoder(v)) for v in next_obs]
         target = (targets[0] + targets[1]) / 2
         expected = 0.0
-        for view in ctx.obs:
-            q1, q2 = agent.critic(view, ctx.batch.action)
+        for view in obs:
+            q1, q2 = agent.critic(view, b.action)
             expected += F.mse_loss(q1, target) + F.mse_loss(q2, target)
-    torch.manual_seed(2)
-    agent.num_updates += 1
-    metrics = agent.update_from_context(ctx)
+    torch.manual_seed(1)
+    metrics = agent.update(FixedBatchReplay(b), env_step=0)
     assert float(metrics["critic_loss"]) == pytest.approx(float(expected), rel=1e-5)
 
 

@@ -12,7 +12,6 @@ from ccfdm.agent import curiosity_reward, fdm_prediction_error
 from ccfdm.harness.hydra_config import compose
 from ccfdm.reference_update import reference_update
 from ccfdm.harness.replay import FixedBatchReplay
-from ccfdm.harness.sac import UpdateContext
 
 OBS = (9, 64, 64)
 
@@ -141,22 +140,6 @@ def test_similarity_and_fdm_switches(batch):
         validate(compose(["agent=ccfdm", "agent.similarity=cosine"]))
 
 
-def contexts(agent, batch, n, seed=0):
-    """n update contexts with fixed augmented views (same for both agents)."""
-    torch.manual_seed(seed)
-    out = []
-    for i in range(n):
-        b = batch(seed=10 + i)
-        ctx = agent.make_context(b, env_step=5000 * i)
-        out.append(ctx)
-    return out
-
-
-def fresh(ctx):
-    return UpdateContext(batch=ctx.batch, obs=list(ctx.obs), next_obs=list(ctx.next_obs), env_step=ctx.env_step,
-                         update=ctx.update, extra=dict(ctx.extra))
-
-
 def with_sgd(agent, lr=1e-2):
     """Every optimizer of `agent` as plain SGD over the same parameters.
 
@@ -184,12 +167,13 @@ def assert_same_parameters(agent, ref, atol=1e-5):
 def test_optimised_ccfdm_code_update_equals_the_official_order_reference(seed, batch):
     agent = with_sgd(make("ccfdm_code"))
     ref = copy.deepcopy(agent)
-    for i, ctx in enumerate(contexts(agent, batch, 4, seed=seed)):
-        torch.manual_seed(100 + i)
-        agent.num_updates += 1
-        agent.update_from_context(fresh(ctx))
-        torch.manual_seed(100 + i)
-        reference_update(ref, fresh(ctx))
+    for i in range(4):
+        b, env_step = batch(seed=10 + i), 5000 * i
+        # one seed for both: equal crops and policy noise only if both draw them in the official code's order
+        torch.manual_seed(100 * seed + i)
+        agent.update(FixedBatchReplay(b), env_step)
+        torch.manual_seed(100 * seed + i)
+        reference_update(ref, b, env_step)
     assert_same_parameters(agent, ref)
     assert float(agent.max_error) == pytest.approx(float(ref.max_error), rel=1e-6)
     # and the comparison is not vacuous: the parameters did move
@@ -223,16 +207,22 @@ def test_paper_preset_takes_curls_cheetah_learning_rate_and_the_code_preset_its_
 
 
 def step_order(agent, batch, n=2):
-    """The names of the steps each of n updates ran, in order."""
+    """Each of n updates as its backward-and-step calls (`_step`) and target EMAs, in order: a step is named by the
+    optimizers it steps ("critic+aux": one backward of both losses)."""
+    names = {id(agent.critic_opt): "critic", id(agent.actor_opt): "actor", id(agent.alpha_opt): "alpha",
+             **{id(opt): "aux" for opt in agent.aux_opts}}
     calls = []
-    for name in ("critic_step", "actor_step", "aux_step", "target_step"):
-        real = getattr(agent, name)
+    real_step, real_target = agent._step, agent.update_target
 
-        def spy(*args, _real=real, _name=name, **kw):
-            calls.append(_name.removesuffix("_step") + ("+aux" if kw.get("aux_loss") is not None else ""))
-            return _real(*args, **kw)
+    def step(loss, optimizers):
+        calls.append("+".join(dict.fromkeys(names[id(opt)] for opt in optimizers)))
+        return real_step(loss, optimizers)
 
-        setattr(agent, name, spy)
+    def target():
+        calls.append("target")
+        return real_target()
+
+    agent._step, agent.update_target = step, target
     orders = []
     for _ in range(n):
         calls.clear()
@@ -242,9 +232,9 @@ def step_order(agent, batch, n=2):
 
 
 @pytest.mark.parametrize("schedule, first, second", [
-    ("code", ["critic", "actor", "target", "aux"], ["critic", "aux"]),
-    ("aux_first", ["aux", "critic", "actor", "target"], ["aux", "critic"]),
-    ("merged", ["critic+aux", "actor", "target"], ["critic+aux"]),
+    ("code", ["critic", "actor", "alpha", "target", "aux"], ["critic", "aux"]),
+    ("aux_first", ["aux", "critic", "actor", "alpha", "target"], ["aux", "critic"]),
+    ("merged", ["critic+aux", "actor", "alpha", "target"], ["critic+aux"]),
 ])
 def test_each_schedule_runs_its_plain_sequence(schedule, first, second, batch):
     over = {"update_schedule": schedule, "aux_update_every": 1}

@@ -11,6 +11,7 @@ from ccfdm.harness.augment import CROP_OFFSETS, random_crop
 from ccfdm.harness.validation import instantiate_agent, validate
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.method_labels import preset_agent
+from ccfdm.harness.replay import FixedBatchReplay
 
 # What CCFDM's no-FDM config holds that CURL's lacks: the two switches and the similarity of the contrast (W or
 # a dot product), each with an effect; the settings only the FDM reads are left out (FDM_SETTINGS).
@@ -49,8 +50,7 @@ def test_ccfdm_code_no_fdm_updates_as_curl_with_a_contrastive_step_every_second_
     def params_after_updates(agent):
         torch.manual_seed(5)
         for i, batch in enumerate(batches):
-            agent.num_updates += 1
-            agent.update_from_context(agent.make_context(batch, 1000 + 8 * i))
+            agent.update(FixedBatchReplay(batch), 1000 + 8 * i)
         nets = {f"{m}.{k}": v for m, mod in agent.modules().items() for k, v in mod.state_dict().items()}
         return nets | {"W": agent.W.detach()}
 

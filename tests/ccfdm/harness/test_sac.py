@@ -35,11 +35,10 @@ def make_agent(**kw):
 
 
 def critic_loss_on(agent, batch):
-    ctx = agent.make_context(batch, env_step=0)
-    with torch.no_grad():
-        z = agent.critic_target.encoder(ctx.next_obs[0])
-        target = agent.td_target(batch.reward, batch.discount, ctx.next_obs[0], z)
-        loss = agent.critic_loss(ctx, [agent.critic.encoder.trunk(v) for v in ctx.obs], target)
+    with torch.no_grad():  # no augmentation: the views are the batch's frames
+        z = agent.critic_target.encoder(batch.next_obs)
+        target = agent.td_target(batch.reward, batch.discount, batch.next_obs, z)
+        loss, _ = agent.critic_loss([agent.critic.encoder.trunk(batch.obs)], batch.action, target)
     return float(loss)
 
 
