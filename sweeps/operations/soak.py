@@ -33,6 +33,10 @@ Scenarios (each against real `ccfdm.train` processes, compared with an uninterru
 
     python -m sweeps.operations.soak [--kills 20] [--signals 6] [--seed 0] [--out results/soak] [--work DIR]
                                      [--postgres postgresql://... [--postgres-restart COMMAND]]
+                                     [--only kill9,signals,...] [--references DIR]
+
+Each scenario draws its moments from its own generator (the seed and its name), so `--only` runs a scenario as the
+whole soak would; `--references DIR` trains the uninterrupted runs there once and reuses them in later soaks.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.loop import RunOutOfSpace
@@ -633,42 +638,71 @@ def pid_alive(pid: int) -> bool:
 
 
 # ---- the soak --------------------------------------------------------------------------------------------
+# name: (the reference runs it compares with, how it runs); `needs` says which uninterrupted runs are trained first
+SCENARIOS = {
+    "kill9": (("pixel", "state"), lambda o: scenario_kill9(o.work, o.references, o.kills, o.rng)),
+    "signals": (("pixel",), lambda o: scenario_signals(o.work, o.references, o.signals, o.rng)),
+    "disk_full": (("pixel",), lambda o: scenario_disk_full(o.work, o.references)),
+    "damaged": (("pixel",), lambda o: scenario_damaged(o.work, o.references)),
+    "nonfinite": ((), lambda o: scenario_nonfinite(o.work)),
+    "study_journal": ((), lambda o: scenario_study(o.work, o.rng)),
+    "study_postgresql": ((), lambda o: scenario_study(o.work, o.rng, o.postgres)),
+    "postgres_restart": ((), lambda o: scenario_postgres_restart(o.work, o.postgres, o.postgres_restart)),
+    "campaign": ((), lambda o: scenario_campaign(o.work, o.rng)),
+    "campaign_disk_full": (("pixel",), lambda o: scenario_campaign_disk_full(o.work, o.references)),
+}
+
+
+def chosen_scenarios(only: list[str] | None, postgres: str | None, postgres_restart: str | None) -> list[str]:
+    """The scenarios a soak runs, in their order: `only` (all by default); the PostgreSQL ones only with a server."""
+    names = [n for n in SCENARIOS if only is None or n in only]
+    return [n for n in names if (n != "study_postgresql" or postgres) and
+            (n != "postgres_restart" or (postgres and postgres_restart))]
+
+
+def reference_run(references: Path, kind: str) -> tuple[Path, float]:
+    """The uninterrupted run of `kind` in `references` and the seconds it took: trained there first unless a
+    finished one is there already (with the seconds it took, reference-<kind>.json)."""
+    ref, took = references / f"reference-{kind}", references / f"reference-{kind}.json"
+    if took.exists() and meta_of(ref).get("status") == "finished":
+        return ref, float(json.loads(took.read_text())["seconds"])
+    shutil.rmtree(ref, ignore_errors=True)  # a run left half-trained
+    t = time.time()
+    done = train_to_end(ref, kind)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["?"])[-1]
+        raise RuntimeError(f"the uninterrupted {kind} run failed: {last}")
+    seconds = time.time() - t
+    atomic_write_text(took, json.dumps({"seconds": seconds}) + "\n")
+    return ref, seconds
+
+
 def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None = None,
-         postgres_restart: str | None = None) -> dict:
-    rng = random.Random(seed)
+         postgres_restart: str | None = None, only: list[str] | None = None, references: Path | None = None) -> dict:
+    """The chosen scenarios (`only`, else all) in their order; each draws its moments from a generator of its own
+    (the seed and its name), so that a scenario injects at the same moments whichever others run with it. The
+    uninterrupted runs they compare with are trained in `references` (default `work`), or read from it."""
     provenance = {"date": now_iso(), **git_state(), "host": platform.node(), "cpu_platform": cpu_platform()}
-    references: dict = {}
-    for kind in RUNS:
-        t = time.time()
-        ref = work / f"reference-{kind}"
-        done = train_to_end(ref, kind)
-        if done.returncode != 0:
-            last = (done.stderr.strip().splitlines() or ["?"])[-1]
-            raise RuntimeError(f"the uninterrupted {kind} run failed: {last}")
-        references[kind], references[kind + "_seconds"] = ref, time.time() - t
+    names = chosen_scenarios(only, postgres, postgres_restart)
+    kinds = [k for k in RUNS if any(k in SCENARIOS[n][0] for n in names)]
+    refs: dict = {}
+    for kind in kinds:
+        refs[kind], refs[kind + "_seconds"] = reference_run(references or work, kind)
     scenarios = []
-    for name, run in [("kill9", lambda: scenario_kill9(work, references, kills, rng)),
-                      ("signals", lambda: scenario_signals(work, references, signals, rng)),
-                      ("disk_full", lambda: scenario_disk_full(work, references)),
-                      ("damaged", lambda: scenario_damaged(work, references)),
-                      ("nonfinite", lambda: scenario_nonfinite(work)),
-                      ("study_journal", lambda: scenario_study(work, rng)),
-                      *([("study_postgresql", lambda: scenario_study(work, rng, postgres))] if postgres else []),
-                      *([("postgres_restart", lambda: scenario_postgres_restart(work, postgres, postgres_restart))]
-                        if postgres and postgres_restart else []),
-                      ("campaign", lambda: scenario_campaign(work, rng)),
-                      ("campaign_disk_full", lambda: scenario_campaign_disk_full(work, references))]:
+    for name in names:
+        state = SimpleNamespace(work=work, references=refs, kills=kills, signals=signals, postgres=postgres,
+                     postgres_restart=postgres_restart, rng=random.Random(f"{seed}:{name}"))
         t = time.time()
         try:
-            result = run()
+            result = SCENARIOS[name][1](state)
         except Exception as exc:  # a scenario that breaks is a failure of the soak, recorded, not a crash
             result = new_result(name)
             result["failures"].append(f"the scenario itself raised {type(exc).__name__}: {exc}")
         result["seconds"] = round(time.time() - t, 1)
         scenarios.append(result)
         print(summary_line(result), flush=True)
-    return {**provenance, "seed": seed, "runs": {k: " ".join(COMMON + v) for k, v in RUNS.items()},
-            "reference_seconds": {k: round(references[k + "_seconds"], 1) for k in RUNS},
+    return {**provenance, "seed": seed, "runs": {k: " ".join(COMMON + RUNS[k]) for k in kinds},
+            "reference_seconds": {k: round(refs[k + "_seconds"], 1) for k in kinds},
             "versions": library_versions(), "scenarios": scenarios,
             "passed": all(not s["failures"] for s in scenarios)}
 
@@ -689,6 +723,11 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="the seed of the injection moments")
     p.add_argument("--out", type=Path, default=SOAK_DIR, help="where soak-<date>.json goes (default results/soak)")
     p.add_argument("--work", type=Path, default=None, help="scratch for the runs (default: a temp dir, deleted)")
+    p.add_argument("--only", default=None, metavar="NAME,...",
+                   help=f"only these scenarios, in the soak's order (of: {', '.join(SCENARIOS)})")
+    p.add_argument("--references", type=Path, default=None, metavar="DIR",
+                   help="where the uninterrupted runs are trained, or read from if they finished there already "
+                        "(default: in the scratch folder)")
     p.add_argument("--postgres", default=None, metavar="URL",
                    help="also kill a study's worker on this PostgreSQL database (postgresql://...; left out without)")
     p.add_argument("--postgres-restart", default=None, metavar="COMMAND",
@@ -698,12 +737,26 @@ def main(argv=None) -> int:
         if value < 1:
             print(f"error: {field}: must be >= 1, got {value}", file=sys.stderr)
             return 2
+    only = None if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
+    unknown = [n for n in only or [] if n not in SCENARIOS]
+    if only is not None and (unknown or not only):
+        print(f"error: --only: {'unknown scenario ' + ', '.join(unknown) if unknown else 'no scenario named'} "
+              f"(of: {', '.join(SCENARIOS)})", file=sys.stderr)
+        return 2
+    unserved = [n for n in only or [] if n not in chosen_scenarios([n], args.postgres, args.postgres_restart)]
+    if unserved:
+        print(f"error: --only: {', '.join(unserved)} needs --postgres (and postgres_restart --postgres-restart)",
+              file=sys.stderr)
+        return 2
     work = Path(args.work or tempfile.mkdtemp(prefix="ccfdm-soak-")).resolve()
     if any(work.iterdir()) if work.exists() else False:
         print(f"error: --work: {work} is not empty", file=sys.stderr)
         return 2
     work.mkdir(parents=True, exist_ok=True)
-    report = soak(args.kills, args.signals, args.seed, work, args.postgres, args.postgres_restart)
+    if args.references is not None:
+        args.references.mkdir(parents=True, exist_ok=True)
+    report = soak(args.kills, args.signals, args.seed, work, args.postgres, args.postgres_restart, only,
+                  args.references and args.references.resolve())
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"soak-{time.strftime('%Y%m%d-%H%M%S')}.json"
     atomic_write_text(path, json.dumps(report, indent=1) + "\n")
