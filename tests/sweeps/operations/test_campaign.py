@@ -345,9 +345,10 @@ def test_the_worker_runs_at_the_lowest_priority_in_its_own_session():
         proc.wait()
 
 
-# Two processes that spin for seconds want both cores to themselves: the system tier runs in one pytest process, the
-# fast tier's workers would take the cores they measure.
+# Two processes that spin for seconds want both cores to themselves: the system tier runs it alone, before the rest of
+# the tier (`alone`), whose workers would take the cores they measure, as the fast tier's would.
 @pytest.mark.system
+@pytest.mark.alone
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="two spinning processes need two cores")
 def test_cores_in_use_tells_the_campaigns_processes_from_the_others():
     # A sleeping "worker" whose child spins (as the worker and its run), and a spinning process outside it.

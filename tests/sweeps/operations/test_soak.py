@@ -1,10 +1,25 @@
-"""make soak: a short soak of real tiny runs passes every scenario and writes its report; bad counts are refused."""
+"""make soak: a short soak of real tiny runs passes every scenario and writes its report; bad counts and names are
+refused.
 
+The short soak runs one scenario per test (`--only`), so that the system tier's workers share its scenarios; the
+uninterrupted runs they compare with are trained once per session (`soak_references`) and read by all of them, as
+one soak's scenarios read its own."""
+
+import fcntl
 import json
 
 import pytest
 
 from sweeps.operations import soak
+from tests.conftest import _shared_session_dir
+
+SHORT = ["--kills", "4", "--signals", "2", "--seed", "1"]  # the short soak's counts and seed
+# every scenario that needs no PostgreSQL server, longest first
+SHORT_SCENARIOS = ["kill9", "signals", "damaged", "disk_full", "campaign_disk_full", "study_journal", "campaign",
+                   "nonfinite"]
+# the campaign's worker trains at nice 19, on what the other processes leave of the cores: those scenarios run with
+# the tier's `alone` tests, before its workers take both cores
+NICE_19 = {"campaign", "campaign_disk_full"}
 
 
 @pytest.mark.parametrize("flag", ["--kills", "--signals"])
@@ -14,15 +29,52 @@ def test_a_count_below_one_is_refused_before_anything_runs(tmp_path, flag, capsy
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("only, message", [
+    ("kill9,bogus", "error: --only: unknown scenario bogus (of: kill9, signals,"),
+    (",", "error: --only: no scenario named"),
+    ("study_postgresql", "error: --only: study_postgresql needs --postgres")])
+def test_a_bad_scenario_name_is_refused_before_anything_runs(tmp_path, only, message, capsys):
+    assert soak.main(["--only", only, "--out", str(tmp_path / "out"), "--references", str(tmp_path / "refs")]) == 2
+    assert capsys.readouterr().err.strip().startswith(message)
+    assert not (tmp_path / "out").exists() and not (tmp_path / "refs").exists()
+
+
+def test_the_short_soak_covers_every_scenario_without_a_server():
+    needs_server = {"study_postgresql", "postgres_restart"}
+    assert sorted(SHORT_SCENARIOS) == sorted(set(soak.SCENARIOS) - needs_server)
+
+
+@pytest.fixture(scope="session")
+def soak_references(tmp_path_factory):
+    """The soak's uninterrupted runs, trained once per session whichever worker asks first (each kind under a lock
+    of its own, so that two workers train two kinds at once), and read by every scenario's soak."""
+    root = _shared_session_dir(tmp_path_factory) / "soak-references"
+    root.mkdir(exist_ok=True)
+
+    def get(kinds) -> str:
+        for kind in kinds:
+            with open(root / f"{kind}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                soak.reference_run(root, kind)
+        return str(root)
+
+    return get
+
+
 @pytest.mark.system
-def test_a_short_soak_survives_every_fault_it_injects(tmp_path):
-    assert soak.main(["--kills", "4", "--signals", "2", "--seed", "1", "--out", str(tmp_path)]) == 0
-    (path,) = tmp_path.glob("soak-*.json")
+@pytest.mark.parametrize("scenario", [pytest.param(n, marks=[pytest.mark.alone] if n in NICE_19 else [])
+                                      for n in SHORT_SCENARIOS])
+def test_a_short_soak_survives_every_fault_it_injects(tmp_path, scenario, soak_references):
+    # kill9 wants the state run first: a worker that starts with another scenario trains the pixel run meanwhile
+    references = soak_references(sorted(soak.SCENARIOS[scenario][0], reverse=True))
+    out = tmp_path / "out"
+    assert soak.main([*SHORT, "--only", scenario, "--out", str(out), "--references", references]) == 0
+    (path,) = out.glob("soak-*.json")
     report = json.loads(path.read_text())
     assert report["passed"]
     ran = {s["scenario"]: s for s in report["scenarios"]}
-    assert {"kill9", "signals", "disk_full", "damaged", "nonfinite", "study_journal", "campaign",
-            "campaign_disk_full"} <= set(ran)
+    assert set(ran) == {scenario}
     for s in ran.values():
         assert s["failures"] == [] and (s.get("skipped") or s["passes"] == s["injections"] > 0), s
-    assert ran["kill9"]["injections"] == 4 and max(ran["kill9"]["env_steps_lost"]) <= 1000 + 8 * 20
+    if scenario == "kill9":
+        assert ran["kill9"]["injections"] == 4 and max(ran["kill9"]["env_steps_lost"]) <= 1000 + 8 * 20
