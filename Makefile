@@ -41,10 +41,13 @@ system-deps:
 # determinism, viewer, campaign, tune and GPU window, `make test-system` the offline bundle, LaTeX, Slurm and
 # PostgreSQL; `make test-all` all three. PYTEST_ARGS (e.g. --durations=25) goes to every pytest call. The fast and
 # integration tiers run on TEST_WORKERS pytest-xdist workers (one per core; each keeps to one torch thread,
-# tests/conftest.py); the system tier runs in one process (its services and fault timings want the machine).
+# tests/conftest.py). The system tier: first its `alone` tests in one process (they measure the cores, or train at
+# nice 19 on what the others leave idle), then the rest on TEST_WORKERS workers taking each other's queued tests
+# (--dist worksteal: they last from seconds to minutes) beside `make test-cluster` (a pytest process of its own:
+# one cluster per session); each of the two prints its report whole when it ends.
 PYTEST_ARGS ?=
 TEST_WORKERS ?= auto
-.PHONY: test-integration test-system test-all
+.PHONY: test-integration test-system test-system-workers test-all
 test: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not integration and not system" $(PYTEST_ARGS)
 
@@ -52,8 +55,11 @@ test-integration: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) -m integration $(PYTEST_ARGS)
 
 test-system: $(STAMP)
-	$(PY) -m pytest -q -m system $(PYTEST_ARGS)
-	@$(MAKE) --no-print-directory test-cluster
+	$(PY) -m pytest -q -m "system and alone" $(PYTEST_ARGS)
+	@$(MAKE) --no-print-directory -j2 --output-sync=target test-system-workers test-cluster
+
+test-system-workers: $(STAMP)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "system and not alone" $(PYTEST_ARGS)
 
 test-all: test test-integration test-system
 
@@ -85,11 +91,12 @@ cluster-deps:
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurm-wlm munge postgresql >/dev/null; \
 	else echo "cannot install the cluster services (missing:$$missing; needs root and apt-get)"; exit 3; fi
 
+# The shell gives way to pytest (exec), so that a SIGTERM or SIGHUP to make reaches the session that stops the services.
 test-cluster: $(STAMP)
 	@$(MAKE) --no-print-directory cluster-deps; rc=$$?; \
 	if [ $$rc = 3 ]; then echo "SKIPPED: make test-cluster (Slurm/PostgreSQL not installable here)"; exit 0; fi; \
 	[ $$rc = 0 ] || exit $$rc; \
-	CCFDM_CLUSTER_TESTS=1 $(PY) -m pytest -q tests/sweeps/cluster $(PYTEST_ARGS)
+	export CCFDM_CLUSTER_TESTS=1; exec $(PY) -m pytest -q tests/sweeps/cluster $(PYTEST_ARGS)
 
 # A real short run of a pixel agent: sac_pixel on cartpole_swingup under the tiny profile (batch 8, 56-pixel
 # frames), 12k env steps. It lands outside results/runs/ so that it never enters the table or the curves.
