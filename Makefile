@@ -51,8 +51,10 @@ TEST_WORKERS ?= auto
 test: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not integration and not system" $(PYTEST_ARGS)
 
+# --dist worksteal: each worker starts on its own half of the tests in their order (a module's tests, and the run its
+# module fixture trains, on one worker: round-robin would train it on both) and takes the other's last queued ones
 test-integration: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) -m integration $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m integration $(PYTEST_ARGS)
 
 test-system: $(STAMP)
 	$(PY) -m pytest -q -m "system and alone" $(PYTEST_ARGS)
