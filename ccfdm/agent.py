@@ -192,11 +192,12 @@ class CCFDMAgent(SACAgent):
                 metrics.update(self.update_actor_and_alpha(conv_after))
             if target_due:  # soft_update_params of the Q heads and the encoder (= the key encoder)
                 self.update_target()
-            if aux_due:  # update_cpc_v1; the EMA step moved f_k, so k' anew
+            if aux_due:  # update_cpc_v1, its keys k' = f_k(o') anew where the EMA step has moved f_k
+                key = key_next[0]
                 if target_due and self.fdm:
                     with torch.no_grad():
-                        key_next = [self.critic_target.encoder(next_obs[0])]
-                aux_loss, aux_metrics = self.contrastive_loss(conv_after, batch.action, key_next[0], obs_pos)
+                        key = self.critic_target.encoder(next_obs[0])
+                aux_loss, aux_metrics = self.contrastive_loss(conv_after, batch.action, key, obs_pos)
                 metrics.update(aux_metrics)
                 self._step(aux_loss, self.aux_opts)
 
