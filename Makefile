@@ -60,8 +60,9 @@ test-system: $(STAMP)
 	$(PY) -m pytest -q -m "system and alone" $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory -j2 --output-sync=target test-system-workers test-cluster
 
+# MAKEFLAGS emptied: the page tests' own `make board` and `make tune-board` are not jobs of this parallel make
 test-system-workers: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "system and not alone" $(PYTEST_ARGS)
+	MAKEFLAGS= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "system and not alone" $(PYTEST_ARGS)
 
 test-all: test test-integration test-system
 
