@@ -95,11 +95,12 @@ cluster-deps:
 	else echo "cannot install the cluster services (missing:$$missing; needs root and apt-get)"; exit 3; fi
 
 # The shell gives way to pytest (exec), so that a SIGTERM or SIGHUP to make reaches the session that stops the services.
+# -m system: the teardown tests beside them (test_cluster_teardown.py, fake daemons) run in the fast tier already.
 test-cluster: $(STAMP)
 	@$(MAKE) --no-print-directory cluster-deps; rc=$$?; \
 	if [ $$rc = 3 ]; then echo "SKIPPED: make test-cluster (Slurm/PostgreSQL not installable here)"; exit 0; fi; \
 	[ $$rc = 0 ] || exit $$rc; \
-	export CCFDM_CLUSTER_TESTS=1; exec $(PY) -m pytest -q tests/sweeps/cluster $(PYTEST_ARGS)
+	export CCFDM_CLUSTER_TESTS=1; exec $(PY) -m pytest -q -m system tests/sweeps/cluster $(PYTEST_ARGS)
 
 # A real short run of a pixel agent: sac_pixel on cartpole_swingup under the tiny profile (batch 8, 56-pixel
 # frames), 12k env steps. It lands outside results/runs/ so that it never enters the table or the curves.
