@@ -56,13 +56,16 @@ test: $(STAMP)
 test-integration: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m integration $(PYTEST_ARGS)
 
+# A part of the tier that selects no test (PYTEST_ARGS=-k ...) passes (CCFDM_NONE_SELECTED_OK, tests/conftest.py);
+# each pytest is the recipe's one command, so that a signal to make reaches it.
 test-system: $(STAMP)
-	$(PY) -m pytest -q -m "system and alone" $(PYTEST_ARGS)
+	CCFDM_NONE_SELECTED_OK=1 $(PY) -m pytest -q -m "system and alone" $(PYTEST_ARGS)
 	@$(MAKE) --no-print-directory -j2 --output-sync=target test-system-workers test-cluster
 
 # MAKEFLAGS emptied: the page tests' own `make board` and `make tune-board` are not jobs of this parallel make
 test-system-workers: $(STAMP)
-	MAKEFLAGS= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "system and not alone" $(PYTEST_ARGS)
+	MAKEFLAGS= CCFDM_NONE_SELECTED_OK=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal \
+		-m "system and not alone" $(PYTEST_ARGS)
 
 test-all: test test-integration test-system
 

@@ -23,6 +23,13 @@ if not os.environ.get("CCFDM_CACHE"):
     atexit.register(shutil.rmtree, _test_cache, True)
 
 
+def pytest_sessionfinish(session, exitstatus):
+    """With CCFDM_NONE_SELECTED_OK=1 (the parts of `make test-system`), a session that selects no test passes: a
+    PYTEST_ARGS=-k ... that selects tests of one part only does not fail the others."""
+    if exitstatus == pytest.ExitCode.NO_TESTS_COLLECTED and os.environ.get("CCFDM_NONE_SELECTED_OK") == "1":
+        session.exitstatus = pytest.ExitCode.OK
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _headless_gl():
     """Pick the GL backend once (EGL, else OSMesa) so each test's env needs no probe."""
