@@ -91,6 +91,7 @@ class Cell:
     overrides: tuple[str, ...]  # the full ccfdm.train command line (run_dir included)
     note: str = ""         # e.g. "similarity_bilinear is ccfdm's default: shared with ccfdm"
     config_fingerprint: str = ""  # meta.json's fingerprint of the run this cell trains, from expand's one compose
+    action_repeat: int = 0  # the run's action repeat (its config's: the task's, or an agent's own protocol's)
 
     @property
     def key(self) -> tuple:
@@ -218,7 +219,8 @@ def expand(spec: DictConfig, validate: bool = True) -> list[Cell]:
             for seed in seeds:
                 run_dir = run_dir_for(str(s.runs_root), task, label, budget, seed)
                 cell = Cell(task, label, agent, ablation if label != agent else None, seed, budget, run_dir,
-                            tuple(ablated + [f"seed={seed}", f"run_dir={run_dir}"]), note, fingerprint)
+                            tuple(ablated + [f"seed={seed}", f"run_dir={run_dir}"]), note, fingerprint,
+                            int(cfg.action_repeat))
                 if cell.key in seen:  # e.g. ccfdm and ccfdm+similarity_bilinear: one run
                     continue
                 seen[cell.key] = cell

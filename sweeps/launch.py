@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from ccfdm.harness.protocol import action_repeat_for
 from ccfdm.harness.loop import Trainer
 from sweeps.common import compose_run, ignore_dir, parse_budget, parse_list, parse_seeds
 from sweeps.grid import Cell, Plan, expand, load_spec, make_plan, queue_tool, spec_names, sweep_names
@@ -133,7 +132,7 @@ def estimate(plan: Plan, mode: str, probe_seconds: float) -> tuple[float | None,
         if rec is not None:
             rate, how = rec
             for cs in group:
-                ar = _action_repeat(cs.cell)
+                ar = cs.cell.action_repeat
                 secs += (cs.cell.budget - cs.done_env_steps) / ar / rate
             lines.append(f"  {method}: {rate:.1f} agent steps/s -> {_fmt(secs)} ({how})")
         elif mode in ("auto", "probe"):
@@ -147,7 +146,7 @@ def estimate(plan: Plan, mode: str, probe_seconds: float) -> tuple[float | None,
             cfg = compose_run(list(cell.overrides))
             every, episodes = int(cfg.train.eval_every_env_steps), int(cfg.train.eval_episodes)
             for cs in group:
-                ar = _action_repeat(cs.cell)
+                ar = cs.cell.action_repeat
                 left = cs.cell.budget - cs.done_env_steps
                 n_evals = left // every + (1 if cs.done_env_steps == 0 and cfg.train.eval_at_start else 0)
                 secs += left / ar / train_rate + n_evals * episodes * (1000 / ar) / eval_rate
@@ -159,14 +158,6 @@ def estimate(plan: Plan, mode: str, probe_seconds: float) -> tuple[float | None,
             continue
         total += secs
     return (None if missing and total == 0 else total), lines
-
-
-def _action_repeat(cell: Cell) -> int:
-    for o in cell.overrides:
-        if o.startswith("action_repeat="):
-            return int(o.split("=", 1)[1])
-
-    return action_repeat_for(cell.task)
 
 
 def _fmt(seconds: float) -> str:

@@ -4,13 +4,15 @@ interrupted runs resume, locked runs are left alone, bad input fails before any 
 import json
 import os
 import signal
+import socket
 from pathlib import Path
 
 import pytest
 
-from sweeps.common import run_lock
+from ccfdm.harness.agent_registry import agent_names
+from sweeps.common import compose_run, run_lock
 from sweeps.grid import expand, load_spec, make_plan
-from sweeps.launch import main
+from sweeps.launch import estimate, main
 from tests.run_checks import assert_finished_run
 
 TINY = ["--set", "profile=tiny", "--set", "train.progress=false"]
@@ -195,3 +197,43 @@ def test_a_tools_queue_is_not_offered_as_a_sweep(queue, tool, capsys):
     assert main([queue, "--dry-run"]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"error: sweep: {queue} is the queue of {tool}, not a sweep") and err.count("\n") == 1
+
+
+def test_a_dry_run_lists_the_cells_of_every_agent_of_the_registry(tmp_path, capsys):
+    assert main(["paper_grid", "--tasks", "cartpole_swingup", "--seeds", "1", "--budget", "10000", "--runs-root",
+                 str(tmp_path), "--dry-run", "--list", "--estimate", "none"]) == 0
+    out = capsys.readouterr().out
+    assert f"1 tasks x {len(agent_names())} methods x 1 seeds" in out
+    for agent in agent_names():
+        assert f"cartpole_swingup/{agent}/10k/seed1" in out, agent
+    assert not any(tmp_path.iterdir()), "a dry run writes nothing"
+
+
+@pytest.mark.parametrize("agent", agent_names())
+def test_the_estimate_counts_agent_steps_at_the_action_repeat_of_each_run(tmp_path, agent):
+    """A finished run of the method on this host gives the pace in agent steps/s; a pending cell's agent steps are its
+    budget over the action repeat its run trains at (the task's, or that of an agent's own protocol: drqv2's 2)."""
+    root = tmp_path / "runs"
+    cells = expand(load_spec("paper_grid", methods=[agent], tasks=["cartpole_swingup"], seeds=[1, 2], budget=10_000,
+                             runs_root=str(root)))
+    repeat = int(compose_run(list(cells[0].overrides)).action_repeat)
+    finished = Path(cells[0].run_dir)
+    finished.mkdir(parents=True)
+    (finished / "meta.json").write_text(json.dumps({
+        "task": "cartpole_swingup", "method": cells[0].method, "seed": 1, "env_steps": 10_000, "status": "finished",
+        "action_repeat": repeat, "wall_time_s": 10_000 / repeat / 25.0, "host": socket.gethostname()}))
+    plan = make_plan(cells, root)
+    assert [s.state for s in plan.states] == ["done", "new"]
+    seconds, lines = estimate(plan, "records", probe_seconds=0)
+    assert seconds == pytest.approx(10_000 / repeat / 25.0) and "25.0 agent steps/s" in lines[0]
+
+
+@pytest.mark.integration
+def test_every_agent_of_the_registry_is_probed_for_the_estimate(tmp_path, capsys):
+    """With no finished run to read, each method's pace is measured on this machine: a real agent, env and replay."""
+    assert main(["paper_grid", "--tasks", "cartpole_swingup", "--seeds", "1", "--budget", "1000", "--runs-root",
+                 str(tmp_path), "--dry-run", "--estimate", "probe", "--probe-seconds", "0.5", *TINY]) == 0
+    out = capsys.readouterr().out
+    for agent in agent_names():
+        assert f"  {agent}: " in out and "train / " in out.split(f"  {agent}: ")[1].splitlines()[0], out
+    assert "probe failed" not in out
