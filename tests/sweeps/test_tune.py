@@ -9,6 +9,7 @@ import optuna
 import pytest
 
 import sweeps.tune as tune
+from ccfdm.harness.agent_registry import agent_names, focus_agents
 from tests.run_checks import assert_finished_run
 
 SAC_STATE_PARAMS = {"C": ("agent.init_temperature", 0.01, 1.0), "gamma": ("agent.alpha_lr", 1e-6, 1e-4)}
@@ -151,6 +152,21 @@ def test_tune_ccfdm_smoke(tmp_path, capsys):
     assert (sd / "best.json").is_file() and (sd / "trials.csv").is_file()
     cfg = (sd / "trials" / "0000" / "seed1" / "config.yaml").read_text()
     assert "intrinsic_weight: " in cfg and "name: ccfdm" in cfg
+
+
+@pytest.mark.parametrize("agent", agent_names())
+def test_every_agent_of_the_registry_is_tunable_or_refused_before_anything_exists(agent, tmp_path, capsys):
+    """C and gamma are settings of the CCFDM presets (the agents of the focus agent's class): their study is created;
+    a request to tune any other agent (drqv2, not SAC, among them) is one line naming --agent, exit 2, before a
+    study or a trial exists."""
+    sd = tmp_path / "study"
+    rc = tune.main(["--agent", agent, "--smoke", "--study-dir", str(sd), "--create-only"])
+    err = capsys.readouterr().err
+    if agent in focus_agents():
+        assert rc == 0 and (sd / "journal.log").is_file(), err
+    else:
+        assert rc == 2 and err.startswith(f"error: --agent: {agent!r} has no curiosity weight C or decay gamma")
+        assert len(err.strip().splitlines()) == 1 and not sd.exists()
 
 
 def test_agent_without_c_and_gamma_and_negative_ranges_are_one_line(tmp_path, capsys):
