@@ -22,9 +22,10 @@ sim(q', k'+). The episode's last frame is logged alone at its final env_step.
 
 Entity paths:
     frames/render           the newest rendered frame, render_size x render_size (HWC RGB)
-    frames/crop             the newest frame of the centre-cropped stack the networks see (pixels only)
+    frames/crop             the newest frame of the centre-cropped stack the networks see (agents that crop)
     policy/action/<i>       each action dimension
-    policy/entropy          0.5 |A| (1 + log 2 pi) + sum log_std (the pre-tanh Gaussian: nets.gaussian_entropy)
+    policy/entropy          0.5 |A| (1 + log 2 pi) + sum log_std (the pre-tanh Gaussian: nets.gaussian_entropy;
+                            a policy with one: drqv2's exploration stddev follows a schedule)
     critic/q1, critic/q2    Q of the chosen action
     reward/extrinsic        the env reward summed over the action repeat
     reward/return           the extrinsic return so far in the episode

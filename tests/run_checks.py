@@ -36,3 +36,15 @@ def assert_finished_run(run_dir, env_steps: int, eval_steps, losses=("critic_los
         values = [float(r[name]) for r in train if r.get(name)]
         assert values and all(math.isfinite(v) for v in values), f"train.csv {name}: {values}"
     return rows
+
+
+def copy_for_evaluation(run_dir, dest) -> Path:
+    """What the evaluation tools (ccfdm.view, ccfdm.generalize) read of a finished run, copied to `dest`: its config,
+    meta.json and last checkpoint, so that they write their files beside a copy, not into a run other tests read."""
+    import shutil
+
+    run_dir, dest = Path(run_dir), Path(dest)
+    (dest / "checkpoints").mkdir(parents=True)
+    for name in ("config.yaml", "meta.json", "checkpoints/latest.pt"):
+        shutil.copy(run_dir / name, dest / name)
+    return dest

@@ -7,6 +7,8 @@ import json
 import pytest
 
 from ccfdm.generalize import main
+from ccfdm.harness.agent_registry import agent_names
+from tests.run_checks import copy_for_evaluation
 
 
 @pytest.fixture(scope="module")
@@ -56,3 +58,24 @@ def test_bad_input_is_one_line(finished_run, tmp_path, capsys):
     assert main([str(other), "--checkpoint", str(finished_run / "checkpoints" / "latest.pt")]) == 2
     err = capsys.readouterr().err
     assert "another config" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("agent", agent_names())
+def test_every_agent_of_the_registry_is_evaluated_or_refused_in_one_line(agent, pinned_run, tmp_path, capsys):
+    """Each agent's pinned run (tests/conftest.py), copied: a pixel agent's checkpoint plays clean and color_hard;
+    an agent that sees states has nothing to perturb: one line, exit 2, nothing written."""
+    from ccfdm.harness.hydra_config import compose
+
+    run_dir = copy_for_evaluation(pinned_run(agent).dir, tmp_path / agent)
+    rc = main([str(run_dir), "--settings", "color_hard", "--episodes", "1", "--device", "cpu"])
+    err = capsys.readouterr().err
+    if compose([f"agent={agent}"]).agent.obs_type == "pixels":
+        assert rc == 0, err
+        rows = list(csv.DictReader(open(run_dir / "generalization.csv")))
+        assert [(r["setting"], r["episodes"], r["checkpoint_env_step"]) for r in rows] == [
+            ("clean", "1", "1920"), ("color_hard", "1", "1920")]
+        assert all(float(r["mean_return"]) >= 0 for r in rows)
+    else:
+        assert rc == 2 and "sees states, not pixels" in err and len(err.strip().splitlines()) == 1
+        assert not (run_dir / "generalization.csv").exists()

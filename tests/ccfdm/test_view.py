@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
+from ccfdm.harness.agent_registry import agent_names
+from tests.run_checks import copy_for_evaluation
 from tests.tiny_configs import make_tiny_cfg
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -80,6 +82,24 @@ def test_recording_is_written_reopens_and_has_the_entities(ccfdm_run, monkeypatc
     # A perturbed episode (ccfdm.generalize's settings) is recorded under its own name.
     assert view_main(ccfdm_run, "--max-steps", 2, "--device", "cpu", "--setting", "color_hard") == 0
     verify(ccfdm_run / "rerun" / "eval-1000-color_hard.rrd")
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("agent", agent_names())
+def test_every_agent_of_the_registry_is_recorded(agent, pinned_run, tmp_path, monkeypatch, capsys):
+    """Each agent's pinned run (tests/conftest.py), copied: a recording of its checkpoint that reopens, with the
+    frames, each action dimension, Q1/Q2 of the action, the rewards and the run's facts naming the agent."""
+    run_dir = copy_for_evaluation(pinned_run(agent).dir, tmp_path / agent)
+    monkeypatch.delenv("RERUN", raising=False)
+    assert view_main(run_dir, "--max-steps", 3, "--device", "cpu") == 0
+    rrd = run_dir / "rerun" / "eval-1920.rrd"
+    assert capsys.readouterr().out.strip() == str(rrd)
+    verify(rrd)
+    paths = {p.split(" ")[0] for p in entity_paths(rrd)}
+    assert {"/frames/render", "/policy/action/0", "/critic/q1", "/critic/q2", "/reward/extrinsic", "/reward/return",
+            "/episodes", "/run"} <= paths, sorted(paths)
+    data = text_data(rrd)
+    assert f"# {agent} on cartpole_swingup" in data and "stopped after 3 agent steps" in data
 
 
 def test_unknown_setting_is_refused(ccfdm_run, capsys):
