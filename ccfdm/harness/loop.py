@@ -293,35 +293,44 @@ class Trainer:
             raise RunFailed(f"non-finite {name}={v} at env_step {self.env_step} (update {self.agent.num_updates}); "
                             f"last good checkpoint (env step {self.last_checkpoint_step}) kept")
 
-    # ---- the loop ------------------------------------------------------------------------------
-    def _log_train(self, steps_per_s: float) -> None:
-        means = self.metrics.means()
-        self._check_finite(means)
-        row = {"env_step": self.env_step, "agent_step": self.agent_step, "update": self.agent.num_updates,
-               "episode": self.episode, "episode_return": self.last_train_return, "steps_per_s": round(steps_per_s, 2)}
-        row.update(means)  # the means over the updates since the previous row
-        self.record.train.write(row)
-        self.board.train_row(row)
-
+    # ---- training ------------------------------------------------------------------------------
     def train(self, resumed: bool | None = None) -> RunRecord:
         """Train to the budget; `resumed`: whether restore() already loaded the checkpoint (None: do it now)."""
-        cfg, tc = self.cfg, self.cfg.train
         if resumed is None:
             resumed = self.restore()
         interrupts.check()  # a signal while the process started: nothing written yet
         if not resumed:
-            self.record.dir.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
-            self.record.write_meta(
-                task=cfg.task, agent=cfg.agent.name,
-                method=method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
-                ablation=cfg.ablation, seed=cfg.seed, env_steps=cfg.env_steps, action_repeat=cfg.action_repeat,
-                batch_size=cfg.agent.batch_size, config_fingerprint=self.fingerprint,
-                status="running", start_time=now_iso(), end_time=None, failure=None,
-            )
+            self._start_records()
+        self._start_segment(resumed)
+        self._open_board()
+        self.t_start = time.time()
+        if not resumed:
+            if self.cfg.train.eval_at_start:
+                self._record_eval()
+            self.checkpoint()  # a run always has a checkpoint to resume from
+        self._step_loop()
+        self._finish()
+        return self.record
+
+    # ---- starting a run, and each launch of it -------------------------------------------------
+    def _start_records(self) -> None:
+        """A new run's directory, its resolved config and its first meta.json: what the run is, status "running"."""
+        cfg = self.cfg
+        self.record.dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
+        self.record.write_meta(
+            task=cfg.task, agent=cfg.agent.name,
+            method=method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
+            ablation=cfg.ablation, seed=cfg.seed, env_steps=cfg.env_steps, action_repeat=cfg.action_repeat,
+            batch_size=cfg.agent.batch_size, config_fingerprint=self.fingerprint,
+            status="running", start_time=now_iso(), end_time=None, failure=None,
+        )
+
+    def _start_segment(self, resumed: bool) -> None:
+        """This launch's segment (the commit, host and span it trains; a resumed run lists several) after those
+        whose work the checkpoint kept, and the process's facts, in meta.json."""
         process = base_meta(self.device)
-        # One segment per launch: the commit, host and span it trained (a resumed run lists several).
-        if resumed:  # the launches whose work the checkpoint kept
+        if resumed:
             self.segments = [s for s in self.record.meta.get("segments", []) if s["env_steps"][0] < self.env_step]
         self.segments.append({"commit": process["commit"], "dirty": process["dirty"], "host": process["host"],
                               "cpu_platform": process["cpu_platform"], "threads": self.threads,
@@ -334,68 +343,104 @@ class Trainer:
             speed_levers=self.speed_levers,
             replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
         )
-        # TensorBoard events: rebuilt from the CSVs as the checkpoint left them, then written live
-        self.board = tensorboard_sink.rebuild(self.record.dir, self.resolved, enabled=bool(tc.get("tensorboard", True)),
-                                       say=lambda note: print(note, file=sys.stderr))
-        self.board = wandb_sink.beside(self.board, self.record.dir, self.resolved)  # W&B fed the same rows
-        self.t_start = time.time()
-        if not resumed:
-            if tc.eval_at_start:
-                self._record_eval()
-            self.checkpoint()  # a run always has a checkpoint to resume from
 
-        obs = self.env.reset()
-        self.replay.add_first(self.env.last_frame)
-        self.episode_return = 0.0
-        ar = cfg.action_repeat
+    def _open_board(self) -> None:
+        """TensorBoard events rebuilt from the CSVs as the checkpoint left them, then written live; W&B fed the
+        same rows."""
+        self.board = tensorboard_sink.rebuild(self.record.dir, self.resolved,
+                                              enabled=bool(self.cfg.train.get("tensorboard", True)),
+                                              say=lambda note: print(note, file=sys.stderr))
+        self.board = wandb_sink.beside(self.board, self.record.dir, self.resolved)
+
+    # ---- the step loop -------------------------------------------------------------------------
+    def _step_loop(self) -> None:
+        """Agent steps to the budget: evaluations on the grid of env steps, checkpoints and stops at episode ends."""
+        cfg, tc = self.cfg, self.cfg.train
+        obs = self._begin_episode()
         bar = _progress(cfg, initial=self.env_step)
-        seg_t, seg_step = time.time(), self.env_step
+        self._speed_from = (time.time(), self.env_step)  # train.csv's steps_per_s: this launch's pace
         while self.env_step < cfg.env_steps:
             interrupts.check()  # the safe point of training: between env steps, no write under way
-            if self.agent_step < tc.warmup_agent_steps:
-                action = self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
-            else:
-                action = self.agent.act(obs, eval_mode=False, env_step=self.env_step)
-                if not np.isfinite(action).all():  # NaN weights: fail naming the loss before the physics refuses it
-                    self._check_finite(action=action)
-                updates = self.agent.num_updates
-                self.metrics.add(self.agent.update(self.replay, self.env_step))
-                # an agent may skip a call (DrQ-v2 updates every 2nd agent step): a row per update count reached
-                if self.agent.num_updates != updates and self.agent.num_updates % tc.log_every_updates == 0:
-                    self._log_train((self.env_step - seg_step) / max(time.time() - seg_t, 1e-9))
-            obs, reward, done, discount = self.env.step(action)
-            self.replay.add(action, reward, discount, self.env.last_frame)
-            self.episode_return += reward
-            self.env_step += ar
-            self.agent_step += 1
-            bar.update(ar)
+            action = self._agent_step(obs)
+            obs, done = self._env_step(action)
+            bar.update(cfg.action_repeat)
             if self.env_step % tc.eval_every_env_steps == 0:
                 self._record_eval()
                 bar.set_postfix(eval=f"{self.last_eval:.1f}", ep_return=f"{self.last_train_return:.1f}")
             if done:
-                self.episode += 1
-                self.last_train_return = self.episode_return
-                # Checkpoints land on episode ends: the env needs only its RNG state to resume.
-                checkpoint_due = self.env_step - self.last_checkpoint_step >= tc.checkpoint_every_env_steps
-                if checkpoint_due or self.env_step >= cfg.env_steps:
-                    self.checkpoint()
-                if self.record.stop_path.exists() and self.env_step < cfg.env_steps:  # a stop asked for (campaign-stop)
-                    if self.last_checkpoint_step != self.env_step:
-                        self.checkpoint()
-                    self.record.stop_path.unlink(missing_ok=True)
-                    raise RunStopped(f"stopped as asked at env step {self.env_step}, checkpointed: run the same "
-                                     "command to resume")
+                self._end_episode()
                 if self.env_step < cfg.env_steps:
-                    obs = self.env.reset()
-                    self.replay.add_first(self.env.last_frame)
-                    self.episode_return = 0.0
+                    obs = self._begin_episode()
         bar.close()
+
+    def _begin_episode(self) -> np.ndarray:
+        obs = self.env.reset()
+        self.replay.add_first(self.env.last_frame)
+        self.episode_return = 0.0
+        return obs
+
+    def _agent_step(self, obs: np.ndarray) -> np.ndarray:
+        """The action for `obs` (uniform during warm-up, then the agent's) and, after warm-up, the agent's update:
+        a train.csv row each time its update count reaches a multiple of train.log_every_updates."""
+        if self.agent_step < self.cfg.train.warmup_agent_steps:
+            return self.action_rng.uniform(-1.0, 1.0, self.env.spec.action_shape).astype(np.float32)
+        action = self.agent.act(obs, eval_mode=False, env_step=self.env_step)
+        if not np.isfinite(action).all():  # NaN weights: fail naming the loss before the physics refuses it
+            self._check_finite(action=action)
+        updates = self.agent.num_updates
+        self.metrics.add(self.agent.update(self.replay, self.env_step))
+        # an agent may skip a call (DrQ-v2 updates every 2nd agent step): a row per update count reached
+        if self.agent.num_updates != updates and self.agent.num_updates % self.cfg.train.log_every_updates == 0:
+            started, from_step = self._speed_from
+            self._log_train((self.env_step - from_step) / max(time.time() - started, 1e-9))
+        return action
+
+    def _log_train(self, steps_per_s: float) -> None:
+        means = self.metrics.means()
+        self._check_finite(means)
+        row = {"env_step": self.env_step, "agent_step": self.agent_step, "update": self.agent.num_updates,
+               "episode": self.episode, "episode_return": self.last_train_return, "steps_per_s": round(steps_per_s, 2)}
+        row.update(means)  # the means over the updates since the previous row
+        self.record.train.write(row)
+        self.board.train_row(row)
+
+    def _env_step(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
+        """`action` in the environment, its transition into the replay; the next observation and whether the
+        episode ended."""
+        obs, reward, done, discount = self.env.step(action)
+        self.replay.add(action, reward, discount, self.env.last_frame)
+        self.episode_return += reward
+        self.env_step += self.cfg.action_repeat
+        self.agent_step += 1
+        return obs, done
+
+    def _end_episode(self) -> None:
+        """The episode's return kept; a checkpoint when one is due or the budget is reached, then a stop if asked."""
+        self.episode += 1
+        self.last_train_return = self.episode_return
+        # Checkpoints land on episode ends: the env needs only its RNG state to resume.
+        checkpoint_due = self.env_step - self.last_checkpoint_step >= self.cfg.train.checkpoint_every_env_steps
+        if checkpoint_due or self.env_step >= self.cfg.env_steps:
+            self.checkpoint()
+        self._stop_if_asked()
+
+    def _stop_if_asked(self) -> None:
+        """<run_dir>/STOP (campaign-stop) before the budget: checkpoint here, remove the file, raise RunStopped."""
+        if not self.record.stop_path.exists() or self.env_step >= self.cfg.env_steps:
+            return
+        if self.last_checkpoint_step != self.env_step:
+            self.checkpoint()
+        self.record.stop_path.unlink(missing_ok=True)
+        raise RunStopped(f"stopped as asked at env step {self.env_step}, checkpointed: run the same command to resume")
+
+    # ---- finishing -----------------------------------------------------------------------------
+    def _finish(self) -> None:
+        """The last checkpoint (unless the last episode end wrote it), meta.json's final fields, the board closed."""
         if self.last_checkpoint_step != self.env_step:
             self.checkpoint()
         self.record.write_meta(status="finished", end_time=now_iso(), wall_time_s=round(self.wall_time(), 1),
                                final_eval=self.last_eval, records=record_digests(self.record.dir))
         self.board.close()
-        return self.record
 
     def _gl_renderer(self) -> str | None:
         if self.gl_backend is None:
@@ -436,22 +481,40 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
         raise
     except BaseException as exc:
         trainer.board.close()  # what it holds past the checkpoint is rebuilt from the CSVs on resume
-        full = isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
-        stopped = isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) or full
-        if trainer.record.exists() and trainer.record.meta.get("status") == "running":
-            status = "pruned" if isinstance(exc, RunPruned) else "interrupted" if stopped else "failed"
-            failure = {"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}",
-                       "last_good_checkpoint_env_step": trainer.last_checkpoint_step}
-            try:
-                trainer.record.write_meta(status=status, end_time=now_iso(), failure=failure)
-            except OSError:  # no room for meta.json either: it keeps its last state (written atomically)
-                pass
-        resume = (f"the checkpoint at env step {trainer.last_checkpoint_step} is kept: run the same command to "
-                  "resume" if trainer.last_checkpoint_step >= 0 else "no checkpoint yet: the same command starts it")
-        if full:
-            raise RunOutOfSpace(f"{exc.filename or trainer.record.dir}: no space left on the device at env step "
-                                f"{trainer.env_step}; {resume} once space is freed") from None
-        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM as ccfdm.train turns it into one
-            cause = str(exc) or "SIGINT"
-            raise RunInterrupted(f"interrupted by {cause} at env step {trainer.env_step}; {resume}") from None
+        _record_unfinished(trainer, exc)
+        one_line = _unfinished_error(trainer, exc)
+        if one_line is not None:
+            raise one_line from None
         raise
+
+
+def _out_of_space(exc: BaseException) -> bool:
+    return isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
+
+
+def _record_unfinished(trainer: Trainer, exc: BaseException) -> None:
+    """meta.json of a running run that `exc` ended: "interrupted" (a signal, a stop asked for, a full disk), "pruned"
+    (RunPruned) or "failed", with the error and the last good checkpoint."""
+    stopped = isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) or _out_of_space(exc)
+    if trainer.record.exists() and trainer.record.meta.get("status") == "running":
+        status = "pruned" if isinstance(exc, RunPruned) else "interrupted" if stopped else "failed"
+        failure = {"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}",
+                   "last_good_checkpoint_env_step": trainer.last_checkpoint_step}
+        try:
+            trainer.record.write_meta(status=status, end_time=now_iso(), failure=failure)
+        except OSError:  # no room for meta.json either: it keeps its last state (written atomically)
+            pass
+
+
+def _unfinished_error(trainer: Trainer, exc: BaseException) -> Exception | None:
+    """The one line a full disk (RunOutOfSpace) or a signal (RunInterrupted) ends the run with, saying how to resume;
+    None for any other error, which keeps its traceback."""
+    resume = (f"the checkpoint at env step {trainer.last_checkpoint_step} is kept: run the same command to "
+              "resume" if trainer.last_checkpoint_step >= 0 else "no checkpoint yet: the same command starts it")
+    if _out_of_space(exc):
+        return RunOutOfSpace(f"{exc.filename or trainer.record.dir}: no space left on the device at env step "
+                             f"{trainer.env_step}; {resume} once space is freed")
+    if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM as ccfdm.train turns it into one
+        cause = str(exc) or "SIGINT"
+        return RunInterrupted(f"interrupted by {cause} at env step {trainer.env_step}; {resume}")
+    return None
