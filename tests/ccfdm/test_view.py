@@ -205,14 +205,25 @@ def start_serving(run_dir: Path, name: str, log: Path, *extra: str):
 
 
 def kill_session(proc) -> None:
-    """Whatever a test left running of a server it started (its whole session)."""
+    """Whatever a test left running of a server it started: `ccfdm.view` and every process under it. The web
+    viewer runs in a process group of its own, which a kill of the view's group alone would leave running (and
+    spinning a core) once the view is gone: SIGKILL to each of them, found while the view still runs."""
     import signal
 
+    import psutil
+
     try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
+        members = [psutil.Process(proc.pid), *psutil.Process(proc.pid).children(recursive=True)]
+    except psutil.NoSuchProcess:
+        members = []
+    for member in members:
+        try:
+            member.send_signal(signal.SIGKILL)
+        except psutil.NoSuchProcess:
+            pass
     proc.wait(timeout=30)
+    _, alive = psutil.wait_procs(members, timeout=30)
+    assert not alive, f"still running after SIGKILL: {alive}"
 
 
 @pytest.mark.integration
