@@ -51,9 +51,7 @@ class CURLAgent(SACAgent):
         with torch.no_grad():
             target_z_next = [self.critic_target.encoder(o) for o in next_obs]
         target_q = self.td_target_mean(batch.reward, batch.discount, next_obs, target_z_next)
-        critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
-        metrics.update(critic_metrics)
-        self._step(critic_loss, [self.critic_opt])
+        metrics.update(self.update_critic(conv, batch.action, target_q))
 
         # one conv pass of o at the critic's new weights: the actor's input (detached) and the query q (with grad)
         actor_due, cpc_due = self._due(self.actor_update_every), self._due(self.aux_update_every)

@@ -171,9 +171,7 @@ class CCFDMAgent(SACAgent):
                 conv = [self.critic.encoder.trunk(o) for o in obs]  # f_q moved: the critic reads a new pass
             # line 8: f_q and the critic by SAC with the intrinsic reward (the actor and temperature with it)
             target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
-            critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
-            metrics.update(critic_metrics)
-            self._step(critic_loss, [self.critic_opt])
+            metrics.update(self.update_critic(conv, batch.action, target_q))
             if actor_due:
                 metrics.update(self.update_actor_and_alpha(self.conv_pass(obs[0], grad=False)))
             if target_due:  # lines 9-11: the momentum (key) encoder, theta_k <- tau theta_q + (1 - tau) theta_k
@@ -182,9 +180,7 @@ class CCFDMAgent(SACAgent):
         elif self.update_schedule == "code":
             # update_critic with the intrinsic reward
             target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
-            critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
-            metrics.update(critic_metrics)
-            self._step(critic_loss, [self.critic_opt])
+            metrics.update(self.update_critic(conv, batch.action, target_q))
             # one conv pass of o at the critic's new weights: the actor's input (detached), the query (with grad)
             if actor_due or aux_due:
                 conv_after = self.conv_pass(obs[0], grad=aux_due)

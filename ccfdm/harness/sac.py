@@ -184,9 +184,7 @@ class SACAgent:
         with torch.no_grad():
             target_z_next = [self.critic_target.encoder(o) for o in next_obs]
         target_q = self.td_target_mean(batch.reward, batch.discount, next_obs, target_z_next)
-        critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
-        metrics.update(critic_metrics)
-        self._step(critic_loss, [self.critic_opt])
+        metrics.update(self.update_critic(conv, batch.action, target_q))
 
         # actor and temperature (Eq. 5) on the conv of o at the critic's new weights; `merged` (one conv pass
         # an update) reads the critic's own pass
@@ -246,6 +244,13 @@ class SACAgent:
         entropy = gaussian_entropy(log_std)
         return actor_loss, alpha_loss, {"actor_loss": actor_loss.detach(), "alpha_loss": alpha_loss.detach(),
                                         "alpha": self.alpha.detach(), "entropy": entropy.mean().detach()}
+
+    def update_critic(self, conv: list[torch.Tensor], action: torch.Tensor, target_q: torch.Tensor
+                      ) -> dict[str, torch.Tensor]:
+        """The critic's step (and its encoder's, through `conv`) on the Bellman error of Eq. 3-4."""
+        critic_loss, metrics = self.critic_loss(conv, action, target_q)
+        self._step(critic_loss, [self.critic_opt])
+        return metrics
 
     def update_actor_and_alpha(self, conv: torch.Tensor) -> dict[str, torch.Tensor]:
         """Eq. 5's step of the actor, then the temperature's, from conv features the actor cannot train."""
