@@ -100,17 +100,17 @@ class Board:
         return self.writer is not None
 
     def train_row(self, row: dict) -> None:
-        if self.writer is None:
-            return
-        step = int(float(row["env_step"]))
-        for tag, x in train_scalars(row).items():
-            self.writer.add_scalar(tag, x, step)
+        self._add_scalars(row, train_scalars)
 
     def eval_row(self, row: dict) -> None:
+        self._add_scalars(row, eval_scalars)
+
+    def _add_scalars(self, row: dict, scalars) -> None:
+        """The scalars `scalars(row)` names, at the row's env step."""
         if self.writer is None:
             return
         step = int(float(row["env_step"]))
-        for tag, x in eval_scalars(row).items():
+        for tag, x in scalars(row).items():
             self.writer.add_scalar(tag, x, step)
 
     def hparams(self) -> None:
