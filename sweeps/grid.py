@@ -105,7 +105,11 @@ class Cell:
         it, so one compose per task and method serves every seed)."""
         if self.config_fingerprint:
             return self.config_fingerprint
-        return config_fingerprint(OmegaConf.to_container(compose_run(list(self.overrides)), resolve=True))
+        return config_fingerprint(self.settings())
+
+    def settings(self) -> dict:
+        """The resolved config of the run this cell's command trains."""
+        return OmegaConf.to_container(compose_run(list(self.overrides)), resolve=True)
 
 
 

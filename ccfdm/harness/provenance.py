@@ -43,13 +43,26 @@ def git_state() -> dict:
         return {"commit": None, "dirty": None}
 
 
-def config_fingerprint(cfg_dict: dict) -> str:
-    """Hash of what the run computes: the resolved config without seed and bookkeeping keys."""
+def fingerprinted_settings(cfg_dict: dict) -> dict:
+    """What the run computes: the resolved config's settings, flattened ('agent.lr': 0.001), without seed and
+    bookkeeping keys."""
     flat = dict(_flatten(cfg_dict))
-    for key in list(flat):
-        if key == "seed" or any(key == b or key.startswith(b + ".") for b in BOOKKEEPING_KEYS):
-            del flat[key]
-    return hashlib.sha256(json.dumps(flat, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return {key: v for key, v in flat.items()
+            if key != "seed" and not any(key == b or key.startswith(b + ".") for b in BOOKKEEPING_KEYS)}
+
+
+def config_fingerprint(cfg_dict: dict) -> str:
+    """Hash of what the run computes: its fingerprinted settings."""
+    return hashlib.sha256(json.dumps(fingerprinted_settings(cfg_dict), sort_keys=True, default=str)
+                          .encode()).hexdigest()[:16]
+
+
+def same_settings_where_both_have_them(run_cfg: dict, cfg_dict: dict) -> bool:
+    """Whether a run's recorded config computes what `cfg_dict` does, with a setting that only one of them has not
+    held against the run: added after it trained (its behaviour the default), or left out since (a setting that
+    has no effect in that combination, as an ablation leaves it out). The rule of the method labels' drift."""
+    ran, now = fingerprinted_settings(run_cfg), fingerprinted_settings(cfg_dict)
+    return all(json.dumps(ran[k], default=str) == json.dumps(now[k], default=str) for k in ran.keys() & now.keys())
 
 
 def _flatten(d: dict, prefix: str = ""):

@@ -41,7 +41,7 @@ from omegaconf import OmegaConf
 from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.loop import RunOutOfSpace
-from ccfdm.harness.provenance import run_threads, training_platforms
+from ccfdm.harness.provenance import run_threads, same_settings_where_both_have_them, training_platforms
 from ccfdm.harness.record_csv import eval_returns, read_rows
 from ccfdm.harness.records import RunRecord
 from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
@@ -143,12 +143,20 @@ def plan_text(plan: dict) -> str:
 
 def committed(cell: Cell, store: Path, results: Path = RESULTS) -> dict | None:
     """The meta.json of this cell's run if its finished records, of the same config, are committed in
-    `results` (its place there mirrors the store's); None otherwise."""
+    `results` (its place there mirrors the store's); None otherwise. The same config: the same fingerprint, or a
+    recorded config.yaml that differs only by settings added or left out since the run trained."""
     target = results / Path(cell.run_dir).relative_to(store / "runs")
     meta = read_meta(target / META_NAME) if (target / META_NAME).is_file() else None
     if not meta or meta.get("status") != "finished":
         return None
-    return meta if meta.get("config_fingerprint") == cell.fingerprint() else None
+    if meta.get("config_fingerprint") == cell.fingerprint():
+        return meta
+    recorded = target / CONFIG_NAME
+    if recorded.is_file():
+        ran = OmegaConf.to_container(OmegaConf.load(recorded), resolve=False)
+        if same_settings_where_both_have_them(ran, cell.settings()):
+            return meta
+    return None
 
 
 def harvested(meta: dict, target: Path) -> bool:

@@ -268,6 +268,28 @@ def test_runs_committed_in_results_already_are_not_trained_again(tmp_path, monke
     assert rows["cartpole_swingup/rad/1k/seed1"] == ["queued"]
 
 
+def test_a_committed_run_whose_config_lacks_or_has_a_setting_added_or_left_out_since_is_not_trained_again(tmp_path):
+    """An ablation that leaves out a setting it makes dead changes the fingerprint of its preset, not what its
+    committed run computed; a setting of another value is another config."""
+    store, results = tmp_path / "store", tmp_path / "results_runs"
+    selection = {"overrides": TINY, "tasks": [CARTPOLE], "methods": ["sac_pixel", "rad"], "seeds": [1],
+                 "budget": 1000}
+    store.mkdir()
+    cells = campaign.queue(store, "cpu_campaign", selection)
+    for cell, change in zip(cells, ({"curl_weight": 0.2}, {"batch_size": 9})):
+        target = results / Path(cell.run_dir).relative_to(store / "runs")
+        target.mkdir(parents=True)
+        settings = cell.settings()
+        settings["agent"].update(change)
+        del settings["agent"]["init_temperature"]  # a setting added after the run trained
+        (target / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(settings)))
+        (target / "meta.json").write_text(json.dumps({"status": "finished", "config_fingerprint": "before",
+                                                      "env_steps": 1000, "final_eval": 12.5}))
+    left_out, other_value = (campaign.committed(c, store, results) for c in cells)
+    assert left_out is not None and left_out["final_eval"] == 12.5
+    assert other_value is None
+
+
 @pytest.mark.integration
 def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records(tmp_path, capsys):
     store, results = tmp_path / "store", tmp_path / "results_runs"
