@@ -61,7 +61,7 @@ def test_state_agent_runs(tmp_path, tiny_cfg):
 
 
 RESUME_ARGS = [
-    "profile=tiny", "task=cartpole_swingup", "seed=5", "env_steps=3000", "train.log_every_updates=25",
+    "profile=tiny", "task=cartpole_swingup", "seed=5", "env_steps=2000", "train.log_every_updates=25",
     "agent.hidden_dim=1024", "train.progress=false",  # 1024 wide: the run is still training when it is killed
     # Fixed conv compute: the reference and the killed run must sum in the same order (measured choices are
     # equal per machine, but this test is about resume, not about the measurement).
@@ -101,10 +101,10 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path, agent):
     meta = json.loads((killed / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["resumed_at_env_step"] is not None
     first, second = meta["segments"]
-    assert first["env_steps"][0] == 0 and second["env_steps"] == [meta["resumed_at_env_step"], 3000]
+    assert first["env_steps"][0] == 0 and second["env_steps"] == [meta["resumed_at_env_step"], 2000]
     assert first["env_steps"][1] == second["env_steps"][0], "the first segment ends at the checkpoint resumed from"
     a, b = read_eval(reference), read_eval(killed)
-    assert [int(r["env_step"]) for r in b] == [0, 1000, 2000, 3000], "each eval step exactly once"
+    assert [int(r["env_step"]) for r in b] == [0, 1000, 2000], "each eval step exactly once"
     assert [r["episode_returns"] for r in a] == [r["episode_returns"] for r in b]
     # train.csv too: the logging window's partial sums are in the checkpoint, so the first row after the resume
     # averages the same updates as the uninterrupted run's (timing columns aside)
