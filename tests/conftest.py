@@ -9,9 +9,10 @@ from typing import NamedTuple
 
 import pytest
 
-if os.environ.get("PYTEST_XDIST_WORKER"):
+if os.environ.get("PYTEST_XDIST_WORKER") or os.environ.get("CCFDM_CLUSTER_TESTS"):
     # Parallel workers share the cores: one torch (OpenMP) thread each, set before torch is imported. More threads
-    # than cores spin-wait and slow every worker (the fast tier on 2 cores took twice the CPU time).
+    # than cores spin-wait and slow every worker (the fast tier on 2 cores took twice the CPU time). The cluster
+    # tier's processes too: it runs beside the system tier's workers, and its tests start two tune workers at once.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("RERUN", "off")
