@@ -253,8 +253,7 @@ def test_tune_board_of_a_folder_without_a_study_names_the_field(tmp_path, capsys
 
 
 @pytest.mark.system
-def test_make_tune_board_serves_the_study_and_headless_chromium_shows_its_trials_parameters_and_views(
-        tmp_path, monkeypatch):
+def test_make_tune_board_serves_the_study_and_headless_chromium_shows_its_trials_parameters_and_views(tmp_path):
     import os
     import signal
     import subprocess
@@ -266,10 +265,9 @@ def test_make_tune_board_serves_the_study_and_headless_chromium_shows_its_trials
         pytest.skip("no chromium (apt-get install chromium)")
     pytest.importorskip("optuna_dashboard", reason="the dashboard extra: pip install -e .[dashboard]")
     pytest.importorskip("playwright", reason="the browser extra: pip install -e .[browser]")
-    monkeypatch.setattr(tune, "PARAMS", SAC_STATE_PARAMS)  # a smoke study of real tiny runs, named C and gamma
-    sd = tmp_path / "study"
-    name = "sac_state-cartpole_swingup-1k-smoke"
-    assert tune.main(["--agent", "sac_state", "--smoke", "--study-dir", str(sd), "--trials", "3",
+    sd = tmp_path / "study"  # a smoke study of CCFDM's C and gamma: three real tiny pixel runs
+    name = "ccfdm-cartpole_swingup-1k-smoke"
+    assert tune.main(["--agent", "ccfdm", "--smoke", "--study-dir", str(sd), "--trials", "3",
                       "--pruner", "none"]) == 0
     trials = load(sd, name).trials
     assert [t.state.name for t in trials] == ["COMPLETE"] * 3
