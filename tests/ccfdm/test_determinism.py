@@ -29,18 +29,26 @@ import torch
 
 from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.runtime import cpu_platform
-from tests.tiny_configs import make_tiny_cfg
+from tests.tiny_configs import tiny_overrides
 
 VALUES = Path(__file__).with_name("determinism.json")
 AGENTS = tuple(agent_names())
 ATOL = 1e-5
 
 
-def pinned_cfg(run_dir, agent):
-    return make_tiny_cfg(
-        run_dir, "seed=7", "train.eval_every_env_steps=960", "train.checkpoint_every_env_steps=1920",
+def pinned_overrides(run_dir, agent) -> list[str]:
+    """The pinned run's command line: 1920 env steps, evaluated at 0, 960 and 1920, a checkpoint at the first episode
+    end past 960 (tests/ccfdm/test_train.py resumes from it) and at the end; fixed conv compute."""
+    return tiny_overrides(
+        run_dir, "seed=7", "train.eval_every_env_steps=960", "train.checkpoint_every_env_steps=960",
         "train.log_every_updates=100", "agent.hidden_dim=128", "compute.conv_chunk=0", "compute.channels_last=false",
         agent=agent, env_steps=1920)
+
+
+def pinned_cfg(run_dir, agent):
+    from ccfdm.harness.hydra_config import compose
+
+    return compose(pinned_overrides(run_dir, agent))
 
 
 def digest(state: dict) -> dict:

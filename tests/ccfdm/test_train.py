@@ -13,10 +13,12 @@ import pytest
 import torch
 
 from ccfdm.harness.agent_registry import agent_names
+from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.validation import validate
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, run
 from ccfdm.harness.run_meta import sealed_meta_text
+from tests.ccfdm.test_determinism import pinned_overrides
 from tests.run_checks import assert_finished_run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -60,57 +62,44 @@ def test_state_agent_runs(tmp_path, tiny_cfg):
     assert_finished_run(tmp_path / "state", 1000, [0, 1000])
 
 
-RESUME_ARGS = [
-    "profile=tiny", "task=cartpole_swingup", "seed=5", "env_steps=2000", "train.log_every_updates=25",
-    "agent.hidden_dim=1024", "train.progress=false",  # 1024 wide: the run is still training when it is killed
-    # Fixed conv compute: the reference and the killed run must sum in the same order (measured choices are
-    # equal per machine, but this test is about resume, not about the measurement).
-    "compute.conv_chunk=0", "compute.channels_last=false",
-]
-
-
-def launch(run_dir, agent):
-    # One thread each: the reference and the killed run train side by side on 2 cores (oversubscribed
-    # OpenMP threads slow both many times over); the thread count is the same for every launch.
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.Popen([sys.executable, "-m", "ccfdm.train", *RESUME_ARGS, f"agent={agent}",
-                             f"run_dir={run_dir}"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+def train_pinned(run_dir, agent, failpoint=None):
+    """The agent's pinned run (tests/ccfdm/test_determinism.py) as `python -m ccfdm.train` trains it, at one
+    thread as the pinned runs train; `failpoint`: a kill set in ccfdm.harness.faults."""
+    env = {k: v for k, v in os.environ.items() if k != FAILPOINT_ENV} | {"OMP_NUM_THREADS": "1"}
+    if failpoint:
+        env[FAILPOINT_ENV] = failpoint
+    return subprocess.run([sys.executable, "-m", "ccfdm.train", *pinned_overrides(run_dir, agent)], cwd=ROOT,
+                          capture_output=True, text=True, env=env, timeout=600)
 
 
 @pytest.mark.integration
 @pytest.mark.parametrize("agent", agent_names())
-def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path, agent):
-    reference, killed = tmp_path / "reference", tmp_path / "killed"
-    ref = launch(reference, agent)
-    proc = launch(killed, agent)
-    # SIGKILL once the run is past its first checkpoint after training started (mid-training).
-    deadline = time.time() + 300
-    while time.time() < deadline:
-        if (killed / "eval.csv").exists() and len(read_eval(killed)) >= 2:
-            break
-        time.sleep(0.2)
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path, agent, pinned_run):
+    # SIGKILL once the last evaluation has played its episodes, its row not yet written: after the checkpoint at the
+    # first episode end past 960 env steps, with the second episode trained beyond it. The uninterrupted run is the
+    # agent's pinned run, trained once per test session (tests/conftest.py).
+    killed = tmp_path / "killed"
+    died = train_pinned(killed, agent, failpoint="evaluation.row@3")
+    assert died.returncode == -signal.SIGKILL, died.stderr[-2000:]
     assert json.loads((killed / "meta.json").read_text())["status"] == "running"
-    resumed = launch(killed, agent)
-    for proc in (resumed, ref):
-        _, err = proc.communicate(timeout=600)  # drains the pipes while waiting
-        assert proc.returncode == 0, err.decode()[-2000:]
+    assert [int(r["env_step"]) for r in read_eval(killed)] == [0, 960]
+    resumed = train_pinned(killed, agent)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
     meta = json.loads((killed / "meta.json").read_text())
-    assert meta["status"] == "finished" and meta["resumed_at_env_step"] is not None
+    assert meta["status"] == "finished" and 960 < meta["resumed_at_env_step"] < 1920
     first, second = meta["segments"]
-    assert first["env_steps"][0] == 0 and second["env_steps"] == [meta["resumed_at_env_step"], 2000]
+    assert first["env_steps"][0] == 0 and second["env_steps"] == [meta["resumed_at_env_step"], 1920]
     assert first["env_steps"][1] == second["env_steps"][0], "the first segment ends at the checkpoint resumed from"
+    reference = pinned_run(agent).dir
     a, b = read_eval(reference), read_eval(killed)
-    assert [int(r["env_step"]) for r in b] == [0, 1000, 2000], "each eval step exactly once"
+    assert [int(r["env_step"]) for r in b] == [0, 960, 1920], "each eval step exactly once"
     assert [r["episode_returns"] for r in a] == [r["episode_returns"] for r in b]
     # train.csv too: the logging window's partial sums are in the checkpoint, so the first row after the resume
     # averages the same updates as the uninterrupted run's (timing columns aside)
     rows = [list(csv.DictReader(open(d / "train.csv"))) for d in (reference, killed)]
     untimed = [[{k: v for k, v in r.items() if k != "steps_per_s"} for r in rs] for rs in rows]
     assert untimed[0] == untimed[1]
+    assert any(int(r["env_step"]) > meta["resumed_at_env_step"] for r in rows[1]), "a train.csv row after the resume"
 
 
 STATE_ARGS = ["profile=tiny", "agent=sac_state", "task=cartpole_swingup", "train.progress=false",
