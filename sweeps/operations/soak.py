@@ -70,16 +70,22 @@ from sweeps.common import lock_holder_pid
 SOAK_DIR = PROJECT_ROOT / "results" / "soak"
 COMMON = ["profile=tiny", "task=cartpole_swingup", "compute.conv_chunk=0", "compute.channels_last=false",
           "train.progress=false", "train.tensorboard=false"]
-RUNS = {"pixel": ["agent=rad", "env_steps=4000"], "state": ["agent=sac_state", "env_steps=40000"]}
-BUDGETS = {"pixel": 4000, "state": 40000}
+# The two kinds of run the scenarios train: agent and env steps (the state run's steps are cheap, so it lasts about
+# as long as the pixel run and random kills spread over a comparable span).
+AGENTS = {"pixel": "rad", "state": "sac_state"}
+BUDGETS = {"pixel": 3000, "state": 20000}
 STARTUP_S = 4.0  # about what a ccfdm.train process takes here before its first step
 UNTIMED = {EVAL_NAME: {"wall_time_s"}, TRAIN_NAME: {"steps_per_s"}}  # columns that measure the clock, not the run
 EXIT_WITHIN_S = 10.0  # SIGTERM / SIGINT: the process must be gone this soon
 SIGNAL_WINDOW_S = 6.0  # a signal lands at most this long after the run's start-up
 
 
+def run_overrides(kind: str) -> list[str]:
+    return [*COMMON, f"agent={AGENTS[kind]}", f"env_steps={BUDGETS[kind]}"]
+
+
 def command(run_dir: Path, kind: str) -> list[str]:
-    return [sys.executable, "-m", "ccfdm.train", *COMMON, *RUNS[kind], f"run_dir={run_dir}"]
+    return [sys.executable, "-m", "ccfdm.train", *run_overrides(kind), f"run_dir={run_dir}"]
 
 
 def launch(run_dir: Path, kind: str, failpoint: str | None = None) -> subprocess.Popen:
@@ -431,7 +437,7 @@ def scenario_study(work: Path, rng: random.Random, storage: str | None = None) -
     result = new_result("study_postgresql" if storage else "study_journal")
     study_dir = work / ("study-pg" if storage else "study")
     trials, name = 3, f"soak-{int(time.time())}"  # a shared database may hold the studies of earlier soaks
-    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--budget", "2000", "--trials",
+    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--trials",
            str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name]
     if storage:
         cmd += ["--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
@@ -490,7 +496,7 @@ def scenario_postgres_restart(work: Path, storage: str, restart: str) -> dict:
     result = new_result("postgres_restart")
     study_dir = work / "study-pg-restart"
     trials, name = 3, f"soak-restart-{int(time.time())}"
-    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--budget", "2000", "--trials",
+    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--trials",
            str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name,
            "--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
     proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -684,7 +690,7 @@ def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None =
     uninterrupted runs they compare with are trained in `references` (default `work`), or read from it."""
     provenance = {"date": now_iso(), **git_state(), "host": platform.node(), "cpu_platform": cpu_platform()}
     names = chosen_scenarios(only, postgres, postgres_restart)
-    kinds = [k for k in RUNS if any(k in SCENARIOS[n][0] for n in names)]
+    kinds = [k for k in AGENTS if any(k in SCENARIOS[n][0] for n in names)]
     refs: dict = {}
     for kind in kinds:
         refs[kind], refs[kind + "_seconds"] = reference_run(references or work, kind)
@@ -701,7 +707,7 @@ def soak(kills: int, signals: int, seed: int, work: Path, postgres: str | None =
         result["seconds"] = round(time.time() - t, 1)
         scenarios.append(result)
         print(summary_line(result), flush=True)
-    return {**provenance, "seed": seed, "runs": {k: " ".join(COMMON + RUNS[k]) for k in kinds},
+    return {**provenance, "seed": seed, "runs": {k: " ".join(run_overrides(k)) for k in kinds},
             "reference_seconds": {k: round(refs[k + "_seconds"], 1) for k in kinds},
             "versions": library_versions(), "scenarios": scenarios,
             "passed": all(not s["failures"] for s in scenarios)}
