@@ -28,8 +28,8 @@ queue:                       # the queue of a tool, not a sweep: `make campaign`
   order: [reacher_easy/ccfdm_code/1, reacher_easy/curl/1,      # the headline claim where the paper claims its
           cartpole_swingup/drqv2/1,                            # DrQ-v2 beside its published curves
           reacher_easy/ccfdm_code/2, reacher_easy/curl/2,      # largest 100k gain (811 vs 517), seed by seed
-          reacher_easy/ccfdm_code/3, reacher_easy/curl/3,
           cartpole_swingup/ccfdm_code/4, cartpole_swingup/curl/4,   # cartpole's headline comparison at 4, 5 seeds
+          reacher_easy/ccfdm_code/3, reacher_easy/curl/3,
           cartpole_swingup/ccfdm_code/5, cartpole_swingup/curl/5,
           reacher_easy/ccfdm_code/4, reacher_easy/curl/4,      # reacher_easy at 4, 5 seeds if still undecided
           reacher_easy/ccfdm_code/5, reacher_easy/curl/5,
