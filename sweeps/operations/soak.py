@@ -496,7 +496,7 @@ def scenario_postgres_restart(work: Path, storage: str, restart: str) -> dict:
     result = new_result("postgres_restart")
     study_dir = work / "study-pg-restart"
     trials, name = 3, f"soak-restart-{int(time.time())}"
-    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--trials",
+    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--budget", "2000", "--trials",
            str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name,
            "--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
     proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
