@@ -74,6 +74,7 @@ COMMON = ["profile=tiny", "task=cartpole_swingup", "compute.conv_chunk=0", "comp
 # as long as the pixel run and random kills spread over a comparable span).
 AGENTS = {"pixel": "rad", "state": "sac_state"}
 BUDGETS = {"pixel": 3000, "state": 20000}
+RESTART_TRIAL_BUDGET = 2000  # env steps per trial of the PostgreSQL-restart study: long enough that it lands mid-trial
 STARTUP_S = 4.0  # about what a ccfdm.train process takes here before its first step
 UNTIMED = {EVAL_NAME: {"wall_time_s"}, TRAIN_NAME: {"steps_per_s"}}  # columns that measure the clock, not the run
 EXIT_WITHIN_S = 10.0  # SIGTERM / SIGINT: the process must be gone this soon
@@ -430,6 +431,17 @@ def wait_for(condition, timeout: float, proc: subprocess.Popen | None = None) ->
     return False
 
 
+def study_command(study_dir: Path, name: str, trials: int, storage: str | None, budget: int | None = None) -> list[str]:
+    """The tuner's command for a soak study: CCFDM's smoke search (its budget unless `budget`), no pruner; on `storage`
+    (a database URL) with a heartbeat short enough that a dead worker's trial is failed within the scenario, else
+    the journal file."""
+    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", *(["--budget", str(budget)] if budget
+           else []), "--trials", str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name]
+    if storage:
+        cmd += ["--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
+    return cmd
+
+
 def scenario_study(work: Path, rng: random.Random, storage: str | None = None) -> dict:
     """An Optuna worker killed with SIGKILL mid-trial; the same command finishes the study."""
     import optuna
@@ -437,10 +449,7 @@ def scenario_study(work: Path, rng: random.Random, storage: str | None = None) -
     result = new_result("study_postgresql" if storage else "study_journal")
     study_dir = work / ("study-pg" if storage else "study")
     trials, name = 3, f"soak-{int(time.time())}"  # a shared database may hold the studies of earlier soaks
-    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--trials",
-           str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name]
-    if storage:
-        cmd += ["--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
+    cmd = study_command(study_dir, name, trials, storage)
     proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     victim = study_dir / "trials" / "0001" / "seed1"
     if not wait_for(lambda: (victim / EVAL_NAME).exists(), 600, proc):
@@ -496,9 +505,7 @@ def scenario_postgres_restart(work: Path, storage: str, restart: str) -> dict:
     result = new_result("postgres_restart")
     study_dir = work / "study-pg-restart"
     trials, name = 3, f"soak-restart-{int(time.time())}"
-    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", "--budget", "2000", "--trials",
-           str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name,
-           "--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
+    cmd = study_command(study_dir, name, trials, storage, RESTART_TRIAL_BUDGET)
     proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if not wait_for(lambda: (study_dir / "trials" / "0001" / "seed1" / EVAL_NAME).exists(), 600, proc):
         proc.kill()

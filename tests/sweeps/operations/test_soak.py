@@ -44,6 +44,19 @@ def test_the_short_soak_covers_every_scenario_without_a_server():
     assert sorted(SHORT_SCENARIOS) == sorted(set(soak.SCENARIOS) - needs_server)
 
 
+def test_the_study_scenarios_run_the_tuner_at_their_budgets(tmp_path):
+    """The commands parse as the tuner's. The journal study's trials are the smoke runs; the restart's are longer,
+    so that the restart lands mid-trial; on a database a dead worker's trial is failed within the scenario."""
+    from sweeps import tune
+
+    journal = tune.parse_args(soak.study_command(tmp_path, "s", 3, None)[3:])
+    restart = tune.parse_args(soak.study_command(tmp_path, "s", 3, "postgresql://h/db", soak.RESTART_TRIAL_BUDGET)[3:])
+    assert (journal.smoke, journal.budget, journal.storage, journal.trials) == (True, None, None, 3)
+    assert (restart.smoke, restart.storage) == (True, "postgresql://h/db")
+    assert int(restart.budget) > tune.SMOKE_BUDGET
+    assert (restart.heartbeat, restart.grace_period) == (2, 6)
+
+
 @pytest.fixture(scope="session")
 def soak_references(tmp_path_factory):
     """The soak's uninterrupted runs, trained once per session whichever worker asks first (each kind under a lock
