@@ -435,8 +435,9 @@ def study_command(study_dir: Path, name: str, trials: int, storage: str | None, 
     """The tuner's command for a soak study: CCFDM's smoke search (its budget unless `budget`), no pruner; on `storage`
     (a database URL) with a heartbeat short enough that a dead worker's trial is failed within the scenario, else
     the journal file."""
-    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", *(["--budget", str(budget)] if budget
-           else []), "--trials", str(trials), "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name]
+    budget_args = ["--budget", str(budget)] if budget else []
+    cmd = [sys.executable, "-m", "sweeps.tune", "--agent", "ccfdm", "--smoke", *budget_args, "--trials", str(trials),
+           "--pruner", "none", "--study-dir", str(study_dir), "--study-name", name]
     if storage:
         cmd += ["--storage", storage, "--heartbeat", "2", "--grace-period", "6"]
     return cmd

@@ -49,6 +49,7 @@ def test_the_study_scenarios_run_the_tuner_at_their_budgets(tmp_path):
     so that the restart lands mid-trial; on a database a dead worker's trial is failed within the scenario."""
     from sweeps import tune
 
+    # [3:]: past `python -m sweeps.tune`
     journal = tune.parse_args(soak.study_command(tmp_path, "s", 3, None)[3:])
     restart = tune.parse_args(soak.study_command(tmp_path, "s", 3, "postgresql://h/db", soak.RESTART_TRIAL_BUDGET)[3:])
     assert (journal.smoke, journal.budget, journal.storage, journal.trials) == (True, None, None, 3)
