@@ -197,6 +197,21 @@ def scenario_kill9(work: Path, references: dict[str, Path], kills: int, rng: ran
     return result
 
 
+def signal_exit_problems(sig: signal.Signals, returncode: int, took: float, err: str, status: str | None,
+                         had_meta: bool) -> list[str]:
+    """What is wrong with how a run ended after `sig` ([] if nothing): it must exit 130 or 143 within EXIT_WITHIN_S,
+    its last line naming the signal, no traceback, its meta.json saying "interrupted". A run signalled before it
+    wrote meta.json may have none, or may write it before the deferred signal's next safe point and then say
+    "interrupted"; it never says anything else."""
+    last = (err.strip().splitlines() or [""])[-1]
+    return [problem for problem, bad in [
+        (f"exit {returncode}", returncode not in (130, 143)),
+        (f"{took:.1f} s to exit", took > EXIT_WITHIN_S),
+        ("a traceback", "Traceback" in err),
+        (f"status {status}", status != "interrupted" and (had_meta or status is not None)),
+        (f"last line {last!r}", f"interrupted by {sig.name}" not in last)] if bad]
+
+
 def scenario_signals(work: Path, references: dict[str, Path], count: int, rng: random.Random) -> dict:
     result = new_result("signals")
     run_dir = work / "signals-pixel"
@@ -219,14 +234,7 @@ def scenario_signals(work: Path, references: dict[str, Path], count: int, rng: r
             _, err = proc.communicate()
         took = time.time() - sent
         result["injections"] += 1
-        status = meta_of(run_dir).get("status")
-        last = (err.strip().splitlines() or [""])[-1]
-        problems = [p for p, bad in [
-            (f"exit {proc.returncode}", proc.returncode not in (130, 143)),
-            (f"{took:.1f} s to exit", took > EXIT_WITHIN_S),
-            ("a traceback", "Traceback" in err),
-            (f"status {status}", status != "interrupted" if had_meta else status is not None),
-            (f"last line {last!r}", f"interrupted by {sig.name}" not in last)] if bad]
+        problems = signal_exit_problems(sig, proc.returncode, took, err, meta_of(run_dir).get("status"), had_meta)
         result.setdefault("exit_seconds", []).append(round(took, 2))
         if problems:
             result["failures"].append(f"{sig.name}: {', '.join(problems)}")

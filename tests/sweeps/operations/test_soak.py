@@ -7,6 +7,7 @@ one soak's scenarios read its own."""
 
 import fcntl
 import json
+import signal
 
 import pytest
 
@@ -56,6 +57,28 @@ def test_the_study_scenarios_run_the_tuner_at_their_budgets(tmp_path):
     assert (restart.smoke, restart.storage) == (True, "postgresql://h/db")
     assert int(restart.budget) > tune.SMOKE_BUDGET
     assert (restart.heartbeat, restart.grace_period) == (2, 6)
+
+
+CLEAN_EXIT = "...\ninterrupted by SIGINT at env step 0; no checkpoint yet: the same command starts it\n"
+
+
+@pytest.mark.parametrize("status, had_meta, problems", [
+    ("interrupted", True, []),
+    (None, False, []),  # signalled before it wrote meta.json, and stopped before writing one
+    ("interrupted", False, []),  # signalled before it wrote meta.json, which it wrote before its next safe point
+    (None, True, ["status None"]),
+    ("running", True, ["status running"]),
+    ("running", False, ["status running"]),
+    ("failed", False, ["status failed"]),
+])
+def test_a_signalled_run_must_end_interrupted_whenever_it_wrote_meta_json(status, had_meta, problems):
+    assert soak.signal_exit_problems(signal.SIGINT, 130, 1.0, CLEAN_EXIT, status, had_meta) == problems
+
+
+def test_a_signalled_run_that_exits_late_with_a_traceback_and_another_code_says_each():
+    err = "Traceback (most recent call last):\nKeyboardInterrupt\n"
+    assert soak.signal_exit_problems(signal.SIGTERM, 1, soak.EXIT_WITHIN_S + 1, err, "interrupted", True) == [
+        "exit 1", f"{soak.EXIT_WITHIN_S + 1:.1f} s to exit", "a traceback", "last line 'KeyboardInterrupt'"]
 
 
 @pytest.fixture(scope="session")
