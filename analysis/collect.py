@@ -24,6 +24,12 @@ class Column:
     method: str  # method label in the source data
 
 
+def own_protocol_label(method: str) -> str | None:
+    """The label of our runs of an agent on a protocol of its own (drqv2 -> 'drqv2 (ours)', beside the published
+    curves of that protocol); None for a label of this suite's protocol."""
+    return method + OURS_SUFFIX if method.partition("+")[0] in OWN_PROTOCOL_AGENTS else None
+
+
 def load_paper(path: Path) -> pd.DataFrame:
     """The paper's Table 1: env_steps, task, method, mean, std (absent rows = '-' in the paper)."""
     df = pd.read_csv(path)
@@ -70,10 +76,11 @@ def collect(args) -> dict:
         ours = ours[ours["method"].isin(args.methods)].reset_index(drop=True)
     # Our runs of an agent on a protocol of its own (drqv2: DrQ-v2's) join the published curves, as another
     # protocol: no column of this suite's protocol holds them.
-    own = ours["method"].astype(str).str.split("+").str[0].isin(OWN_PROTOCOL_AGENTS)
-    ext = pd.concat([ext, ours[own].assign(method=ours.loc[own, "method"] + OURS_SUFFIX)], ignore_index=True)
+    own = ours["method"].astype(str).map(own_protocol_label)
+    ext = pd.concat([ext, ours[own.notna()].assign(method=own[own.notna()])], ignore_index=True)
+    own = own.notna()
     ours = ours[~own].reset_index(drop=True)
-    our_labels = [m for m in args.methods if m.partition("+")[0] not in OWN_PROTOCOL_AGENTS] if args.methods else \
+    our_labels = [m for m in args.methods if own_protocol_label(m) is None] if args.methods else \
         list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
     columns = [Column(m, "ours", m) for m in our_labels]
     for m in sorted(set(ext["method"]) | set(curves["method"])):

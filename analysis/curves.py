@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -43,7 +44,8 @@ from analysis import (BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_optio
 from analysis import stats
 from ccfdm.harness.protocol import budget_label  # noqa: E402
 from analysis.runs import curve_points  # noqa: E402
-from analysis.collect import collect_and_report  # noqa: E402
+from analysis.collect import collect_and_report, own_protocol_label  # noqa: E402
+from analysis.external import against_published, describe_placement  # noqa: E402
 
 PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
 
@@ -100,7 +102,7 @@ def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
 # curves and the paper's columns each keep theirs (labels not listed take the leftover colours in order).
 FIXED_COLORS = {
     "ccfdm": "#d62728", "ccfdm_code": "#ff7f0e", "curl": "#1f77b4", "rad": "#2ca02c", "drq": "#9467bd",
-    "sac_pixel": "#8c564b", "sac_state": "#7f7f7f", "DrQ-v2": "#17becf",
+    "sac_pixel": "#8c564b", "sac_state": "#7f7f7f", "DrQ-v2": "#17becf", "drqv2 (ours)": "#004d40",
     "CCFDM (paper)": "#000000", "DrQ (paper)": "#e377c2", "SAC-CURL (paper)": "#393b79",
     "PlaNet (paper)": "#637939", "SAC-AE (paper)": "#8c6d31", "SLAC (paper)": "#843c39",
     "SAC-Pixel (paper)": "#bcbd22", "SAC-State (paper)": "#5254a3",
@@ -301,7 +303,7 @@ def main(argv=None) -> int:
         return 2
     label_of = {(c.kind, c.method): c.label for c in data["columns"]}
     ours = curve_points(data["runset"])
-    ours["label"] = [label_of.get(("ours", m), m) for m in ours["method"]]
+    ours["label"] = [label_of.get(("ours", m)) or own_protocol_label(m) or m for m in ours["method"]]
     ext = data["curves"].copy()
     ext["label"] = [label_of[("external", m)] for m in ext["method"]]
     curves = pd.concat([ours, ext], ignore_index=True)
@@ -312,6 +314,7 @@ def main(argv=None) -> int:
                    if b not in all_labels]  # an ablation's base is drawn (or named) beside it
     colors = method_colors(sorted(all_labels, key=lambda lab: (lab not in FIXED_COLORS, lab)))
     ours_labels = set(ours["label"])
+    published = against_published(data["ext"])
 
     out_dir = args.out / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -341,6 +344,11 @@ def main(argv=None) -> int:
             legend_ax = fig.add_subplot(grid[r, len(row_spans):])
             legend_ax.set_axis_off()
             legend_ax.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="upper left", borderaxespad=0)
+            checks = published[published["task"] == task] if what == "methods" else published.iloc[:0]
+            if len(checks):  # our runs of a published protocol, placed among its published seeds (table.md)
+                legend_ax.text(0, 0, "\n".join(textwrap.fill(f"{budget_label(r.env_steps)}: {describe_placement(r)}",
+                                                             60) for r in checks.itertuples()),
+                               transform=legend_ax.transAxes, fontsize=6.5, va="bottom")
         fig.suptitle(RULE_TEXT, fontsize=9)
         written += _save(fig, out_dir, f"curves_{task}", args.format)
 

@@ -28,6 +28,19 @@ PROTOCOLS["drqv2" + OURS_SUFFIX] = "this suite's drqv2 runs, on DrQ-v2's protoco
     ": ")[2]
 
 
+# The published curves that this suite's runs of an agent on their protocol are checked against (our label ->
+# the published agent): the harness run beside the seeds of the method's own code.
+PUBLISHED_COUNTERPART = {"drqv2" + OURS_SUFFIX: "DrQ-v2"}
+PUBLISHED_CHECK_COLUMNS = ["env_steps", "task", "label", "seed", "score", "published", "n_published",
+                           "published_mean", "published_std", "published_min", "published_max", "published_below",
+                           "placement"]
+SPREAD_RULE = ("A run falls within the published seeds' spread when it scores between the lowest and the highest "
+               "published seed at that budget. The range of n seeds holds a new seed of the same distribution with "
+               "probability (n - 1)/(n + 1) (9/11 for 10), so a run outside it is unusual for that method, and one "
+               "inside it agrees with the published runs without proving the two the same; the rank (how many "
+               "published seeds score below it) says where in the spread it falls.")
+
+
 def protocol_of(agent: str) -> str:
     """The protocol of a published curve's agent, in words; curves of an agent not listed are marked unknown."""
     return PROTOCOLS.get(agent, "another protocol (not recorded for this agent)")
@@ -100,3 +113,33 @@ def external_scores_at_budget(curves: pd.DataFrame, budget: int) -> pd.DataFrame
         "origin": last["source"].str.removeprefix("external:"),
     }, columns=SCORE_COLUMNS)
     return out.sort_values(["task", "method", "seed"]).reset_index(drop=True)
+
+
+def against_published(scores: pd.DataFrame) -> pd.DataFrame:
+    """Each seed of this suite's runs on a published protocol (PUBLISHED_COUNTERPART), per task and budget, placed
+    among the published seeds of that protocol read at the same budget (SPREAD_RULE): the published seeds' n,
+    mean, sample std, min and max, how many of them score below ours, and the placement ("below", "within" or
+    "above" their range). `scores`: SCORE_COLUMNS rows of the published curves and of our own-protocol runs (the
+    collected `ext`); a task or budget without both sides gives no row."""
+    rows = []
+    for label, published in PUBLISHED_COUNTERPART.items():
+        ours = scores[scores["method"] == label]
+        for (budget, task), mine in ours.groupby(["env_steps", "task"], sort=True):
+            theirs = scores.loc[(scores["method"] == published) & (scores["env_steps"] == budget)
+                                & (scores["task"] == task), "score"].to_numpy(float)
+            if not len(theirs):
+                continue
+            for seed, score in mine.sort_values("seed")[["seed", "score"]].itertuples(index=False):
+                placement = ("below" if score < theirs.min() else "above" if score > theirs.max() else "within")
+                rows.append([int(budget), task, label, int(seed), float(score), published, len(theirs),
+                             float(theirs.mean()), float(theirs.std(ddof=1)) if len(theirs) > 1 else float("nan"),
+                             float(theirs.min()), float(theirs.max()), int((theirs < score).sum()), placement])
+    return pd.DataFrame(rows, columns=PUBLISHED_CHECK_COLUMNS)
+
+
+def describe_placement(row) -> str:
+    """One check of `against_published` in words, e.g. "drqv2 (ours) seed 1: 612, within the range of the 10
+    published DrQ-v2 seeds (168 to 824; mean 626 ± 268); 3 of them score below it"."""
+    return (f"{row.label} seed {row.seed}: {row.score:.0f}, {row.placement} the range of the {row.n_published} "
+            f"published {row.published} seeds ({row.published_min:.0f} to {row.published_max:.0f}; mean "
+            f"{row.published_mean:.0f} ± {row.published_std:.0f}); {row.published_below} of them score below it")

@@ -133,7 +133,7 @@ def test_no_runs_still_writes_everything(tmp_path, capsys):
     empty = tmp_path / "empty"
     empty.mkdir()
     out = run_table(tmp_path, empty)
-    for name in ("table.md", "table.tex", "table.csv", "table_intervals.csv"):
+    for name in ("table.md", "table.tex", "table.csv", "table_intervals.csv", "table_published.csv"):
         assert (out / name).is_file()
     md = (out / "table.md").read_text()
     assert "No finished runs found" in md and "Probability of improvement skipped" in md
