@@ -138,7 +138,7 @@ def against_published(scores: pd.DataFrame) -> pd.DataFrame:
 
 
 def describe_placement(row) -> str:
-    """One check of `against_published` in words, e.g. "drqv2 (ours) seed 1: 612, within the range of the 10
+    """One check of `against_published` in words, e.g. "drqv2 (ours) seed 1: 700, within the range of the 10
     published DrQ-v2 seeds (168 to 824; mean 626 ± 268); 3 of them score below it"."""
     return (f"{row.label} seed {row.seed}: {row.score:.0f}, {row.placement} the range of the {row.n_published} "
             f"published {row.published} seeds ({row.published_min:.0f} to {row.published_max:.0f}; mean "
