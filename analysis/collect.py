@@ -76,9 +76,9 @@ def collect(args) -> dict:
         ours = ours[ours["method"].isin(args.methods)].reset_index(drop=True)
     # Our runs of an agent on a protocol of its own (drqv2: DrQ-v2's) join the published curves, as another
     # protocol: no column of this suite's protocol holds them.
-    own = ours["method"].astype(str).map(own_protocol_label)
-    ext = pd.concat([ext, ours[own.notna()].assign(method=own[own.notna()])], ignore_index=True)
-    own = own.notna()
+    own_label = ours["method"].astype(str).map(own_protocol_label)
+    own = own_label.notna()
+    ext = pd.concat([ext, ours[own].assign(method=own_label[own])], ignore_index=True)
     ours = ours[~own].reset_index(drop=True)
     our_labels = [m for m in args.methods if own_protocol_label(m) is None] if args.methods else \
         list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))

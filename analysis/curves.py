@@ -344,8 +344,8 @@ def main(argv=None) -> int:
             legend_ax = fig.add_subplot(grid[r, len(row_spans):])
             legend_ax.set_axis_off()
             legend_ax.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="upper left", borderaxespad=0)
-            checks = published[published["task"] == task] if what == "methods" else published.iloc[:0]
-            if len(checks):  # our runs of a published protocol, placed among its published seeds (table.md)
+            checks = published[published["task"] == task]
+            if what == "methods" and len(checks):  # our runs of a published protocol among its seeds (table.md)
                 legend_ax.text(0, 0, "\n".join(textwrap.fill(f"{budget_label(r.env_steps)}: {describe_placement(r)}",
                                                              60) for r in checks.itertuples()),
                                transform=legend_ax.transAxes, fontsize=6.5, va="bottom")
