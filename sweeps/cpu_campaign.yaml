@@ -1,5 +1,5 @@
 # The CPU results campaign at 100k env steps: the paper's headline comparison (CCFDM, the official code's preset,
-# against CURL) on reacher_easy, where the paper claims its largest 100k gain, and on cartpole_swingup, with the
+# against CURL) on reacher_easy, the claim the fewest CPU hours decide, and on cartpole_swingup, with the
 # pixel agents a 2-core machine can afford there (the paper preset at batch 128 as the batch-size ablation's cell;
 # the official code's preset for the other ablations), trained in the background by `make campaign`
 # (python -m sweeps.operations.campaign). Runs live in the campaign's store outside the checkout; finished runs
@@ -25,14 +25,14 @@ queue:                       # the queue of a tool, not a sweep: `make campaign`
   extra: [cartpole_swingup/drqv2/1]
   # The queue's head, in this order (<task>/<method>/<seed>); the other cells follow seed by seed in the order of
   # tasks and methods. Runs committed in results/runs already are skipped.
-  order: [reacher_easy/ccfdm_code/1, reacher_easy/curl/1,      # the headline claim where the paper claims its
-          cartpole_swingup/drqv2/1,                            # DrQ-v2 beside its published curves
-          reacher_easy/ccfdm_code/2, reacher_easy/curl/2,      # largest 100k gain (811 vs 517), seed by seed
-          cartpole_swingup/ccfdm_code/4, cartpole_swingup/curl/4,   # cartpole's headline comparison at 4, 5 seeds
-          reacher_easy/ccfdm_code/3, reacher_easy/curl/3,
-          cartpole_swingup/ccfdm_code/5, cartpole_swingup/curl/5,
-          reacher_easy/ccfdm_code/4, reacher_easy/curl/4,      # reacher_easy at 4, 5 seeds if still undecided
+  order: [reacher_easy/ccfdm_code/1, reacher_easy/curl/1,      # the headline claim where the fewest CPU hours
+          cartpole_swingup/drqv2/1,                            # decide it (811 vs 517 in the paper, 5 seeds)
+          reacher_easy/ccfdm_code/2, reacher_easy/curl/2,      # DrQ-v2 beside its published curves, then
+          reacher_easy/ccfdm_code/3, reacher_easy/curl/3,      # reacher_easy to 5 seeds a side, seed by seed
+          reacher_easy/ccfdm_code/4, reacher_easy/curl/4,
           reacher_easy/ccfdm_code/5, reacher_easy/curl/5,
+          cartpole_swingup/ccfdm_code/4, cartpole_swingup/curl/4,   # cartpole's headline comparison at 4, 5 seeds
+          cartpole_swingup/ccfdm_code/5, cartpole_swingup/curl/5,
           cartpole_swingup/rad/2, cartpole_swingup/sac_pixel/3,     # the rest of cartpole's 3-seed round
           cartpole_swingup/ccfdm+batch_size_128/2,
           cartpole_swingup/rad/3, cartpole_swingup/ccfdm+batch_size_128/3,

@@ -41,6 +41,7 @@ train:
   eval_episodes: 10
   eval_at_start: true        # also evaluate at env step 0
   checkpoint_every_env_steps: 10000   # checkpoints land on the first episode end past each interval
+  checkpoint_every_minutes: 20        # and on wall time: the last episode end before it passes (null: steps only)
   log_every_updates: 250
   progress: true
   rerun_eval: false          # record the first episode of each evaluation to <run_dir>/rerun/ (ccfdm.view)

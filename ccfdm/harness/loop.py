@@ -181,6 +181,7 @@ class Trainer:
         self.metrics = MetricWindow()
         self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
         self.last_checkpoint_step = -1
+        self.last_checkpoint_clock = self.episode_start_clock = time.monotonic()  # wall-time checkpoints' clocks
         self.segments: list[dict] = []  # meta.json "segments": commit, host and env-step span of each launch
         self.board = tensorboard_sink.Board(self.record.dir, self.resolved, enabled=False)  # train() opens the real one
 
@@ -245,6 +246,7 @@ class Trainer:
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
         self.last_checkpoint_step = self.env_step
+        self.last_checkpoint_clock = time.monotonic()
         self.board.flush()
         if self.segments:
             self.segments[-1].update(end=now_iso(), env_steps=[self.segments[-1]["env_steps"][0], self.env_step])
@@ -304,6 +306,7 @@ class Trainer:
         self._start_segment(resumed)
         self._open_board()
         self.t_start = time.time()
+        self.last_checkpoint_clock = time.monotonic()  # a resumed run's wall-time interval counts from its launch
         if not resumed:
             if self.cfg.train.eval_at_start:
                 self._record_eval()
@@ -375,6 +378,7 @@ class Trainer:
 
     def _begin_episode(self) -> np.ndarray:
         obs = self.env.reset()
+        self.episode_start_clock = time.monotonic()
         self.replay.add_first(self.env.last_frame)
         self.episode_return = 0.0
         return obs
@@ -419,7 +423,10 @@ class Trainer:
         self.episode += 1
         self.last_train_return = self.episode_return
         # Checkpoints land on episode ends: the env needs only its RNG state to resume.
-        checkpoint_due = self.env_step - self.last_checkpoint_step >= self.cfg.train.checkpoint_every_env_steps
+        now = time.monotonic()
+        checkpoint_due = (self.env_step - self.last_checkpoint_step >= self.cfg.train.checkpoint_every_env_steps
+                          or wall_checkpoint_due(now - self.last_checkpoint_clock, now - self.episode_start_clock,
+                                                 self.cfg.train.get("checkpoint_every_minutes")))
         if checkpoint_due or self.env_step >= self.cfg.env_steps:
             self.checkpoint()
         self._stop_if_asked()
@@ -447,6 +454,13 @@ class Trainer:
             return None
         self.env.render()
         return gl_renderer_string(self.env.physics)
+
+
+def wall_checkpoint_due(since_checkpoint_s: float, episode_s: float, every_minutes: float | None) -> bool:
+    """Whether an episode end is the last before `every_minutes` of wall time pass since the last checkpoint, the
+    next episode taken to last as long as the one that just ended (an evaluation inside it runs over): a run that
+    ends without warning then loses about that interval at most, not the env-step interval's hours."""
+    return every_minutes is not None and since_checkpoint_s + episode_s >= 60.0 * every_minutes
 
 
 def _progress(cfg, initial: int):

@@ -14,7 +14,8 @@ import subprocess
 from ccfdm.harness.run_layout import PROJECT_ROOT
 
 # Keys that may differ between two launches of the same run without changing what it computes.
-BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device", "train.rerun_eval",
+BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device",
+                    "train.checkpoint_every_minutes", "train.rerun_eval",
                     "train.rerun_eval_hook", "train.tensorboard", "logger",
                     "optuna",
                     "compute.tf32", "compute.compile", "compute.threads")

@@ -88,6 +88,9 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"train.eval_every_env_steps: {every} does not divide the budget env_steps={budget}")
     _positive_int(t.eval_episodes, "train.eval_episodes")
     _positive_int(t.checkpoint_every_env_steps, "train.checkpoint_every_env_steps")
+    minutes = t.get("checkpoint_every_minutes")
+    if minutes is not None and (isinstance(minutes, bool) or not isinstance(minutes, (int, float)) or minutes <= 0):
+        raise ValueError(f"train.checkpoint_every_minutes: must be a number > 0 or null, got {minutes!r}")
     _positive_int(t.warmup_agent_steps, "train.warmup_agent_steps")  # >= 1: the first update needs data
     _positive_int(t.log_every_updates, "train.log_every_updates")
     _positive_int(e.frame_stack, "env.frame_stack")

@@ -160,6 +160,8 @@ def test_a_nan_critic_loss_fails_the_run_naming_it_before_the_physics_sees_a_nan
     ("agent.discount=2", "agent.discount"),
     ("agent.hidden_dim=0", "agent.hidden_dim"),
     ("train.replay_device=gpu", "train.replay_device"),
+    ("train.checkpoint_every_minutes=0", "train.checkpoint_every_minutes"),
+    ("train.checkpoint_every_minutes=soon", "train.checkpoint_every_minutes"),
 ])
 def test_invalid_values_name_the_field_before_any_build(tmp_path, tiny_cfg, override, field, monkeypatch):
     import ccfdm.harness.loop
@@ -394,6 +396,35 @@ def test_a_stop_file_checkpoints_at_the_episode_end_and_the_run_resumes_to_the_s
     meta = json.loads((stopped_dir / "meta.json").read_text())
     assert meta["status"] == "finished" and meta["segments"][1]["env_steps"] == [1000, 3000]
     assert [r["episode_returns"] for r in read_eval(stopped_dir)] == [r["episode_returns"] for r in read_eval(ref_dir)]
+
+
+def test_a_wall_time_checkpoint_is_due_at_the_last_episode_end_before_the_interval_passes():
+    from ccfdm.harness.loop import wall_checkpoint_due
+
+    assert not wall_checkpoint_due(since_checkpoint_s=14 * 60, episode_s=5 * 60, every_minutes=20)
+    assert wall_checkpoint_due(since_checkpoint_s=15 * 60, episode_s=5 * 60, every_minutes=20)
+    assert wall_checkpoint_due(since_checkpoint_s=25 * 60, episode_s=5 * 60, every_minutes=20), "late: due at once"
+    assert not wall_checkpoint_due(since_checkpoint_s=10 ** 6, episode_s=10 ** 6, every_minutes=None)
+
+
+@pytest.mark.integration
+def test_wall_time_checkpoints_land_on_episode_ends_and_keep_the_fingerprint(tmp_path, tiny_cfg, monkeypatch):
+    from ccfdm.harness.loop import Trainer
+
+    steps = []
+    checkpoint = Trainer.checkpoint
+    monkeypatch.setattr(Trainer, "checkpoint", lambda self: (steps.append(self.env_step), checkpoint(self)))
+    often, steps_only = tmp_path / "often", tmp_path / "steps_only"
+    run(tiny_cfg(often, "train.checkpoint_every_env_steps=1000000", "train.checkpoint_every_minutes=1e-9",
+                 agent="sac_state", env_steps=3000))
+    assert steps == [0, 1000, 2000, 3000], "every episode end is past so short an interval"
+    run(tiny_cfg(steps_only, "train.checkpoint_every_env_steps=1000000", "train.checkpoint_every_minutes=null",
+                 agent="sac_state", env_steps=3000))
+    assert steps[4:] == [0, 3000], "without it: the start and the budget"
+    fingerprints = [json.loads((d / "meta.json").read_text())["config_fingerprint"] for d in (often, steps_only)]
+    assert fingerprints[0] == fingerprints[1], "when a run checkpoints does not change what it computes"
+    returns = [[r["episode_returns"] for r in read_eval(d)] for d in (often, steps_only)]
+    assert returns[0] == returns[1], "nor what it scores"
 
 
 def test_train_csv_rows_are_means_over_the_logging_window():
