@@ -41,7 +41,7 @@ from omegaconf import OmegaConf
 from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.loop import RunOutOfSpace
-from ccfdm.harness.provenance import run_threads, same_settings_where_both_have_them, training_platforms
+from ccfdm.harness.provenance import now_iso, run_threads, same_settings_where_both_have_them, training_platforms
 from ccfdm.harness.record_csv import eval_returns, read_rows
 from ccfdm.harness.records import RunRecord
 from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
@@ -438,11 +438,17 @@ def status(store: Path, results: Path = RESULTS) -> int:
             print(f"{row['name']:<52} {'queued':<11}")
         else:
             last_eval = "-" if row["last_eval"] is None else f"{row['last_eval']:.1f}"
-            eta = "-" if row["status"] == "finished" or not row["speed"] > 0 else _fmt(row["remaining"] / row["speed"])
-            shown_speed = f"{row['speed']:.1f}" if row["speed"] > 0 else "-"  # the warm-up logs no training row
-            print(f"{row['name']:<52} {row['status']:<11} {row['env_step']:>9} {last_eval:>10} {shown_speed:>9} "
-                  f"{eta:>8}")
+            pace, eta = pace_and_eta(row)
+            print(f"{row['name']:<52} {row['status']:<11} {row['env_step']:>9} {last_eval:>10} {pace:>9} {eta:>8}")
     return 0
+
+
+def pace_and_eta(row: dict) -> tuple[str, str]:
+    """A run row's recent pace (env steps/s) and the time to its budget at that pace, as shown ('-' where the
+    run has finished or logged too few training rows in its last segment: the warm-up logs none)."""
+    if row["status"] in ("committed", "queued", "finished") or not row["speed"] > 0:
+        return "-", "-"
+    return f"{row['speed']:.1f}", _fmt(row["remaining"] / row["speed"])
 
 
 def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
@@ -486,8 +492,8 @@ def run_rows(store: Path, state: dict, results: Path = RESULTS) -> list[dict]:
 
 def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
     """results/campaign.md: the queue as the run records show it at this harvest (status, env step, last
-    evaluation, wall time, threads, CPU platforms, and the commits each segment trained under). No paths of this
-    machine."""
+    evaluation, pace and ETA as `status` shows them, wall time, threads, CPU platforms, and the commits each
+    segment trained under). No paths of this machine."""
     known = state_path(store)
     if not known.exists():
         return None
@@ -497,9 +503,12 @@ def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
              "campaign "
              f"`{state['sweep']}` (`sweeps/{state['sweep']}.yaml`); `make campaign-status` shows the live state. "
              "Finished runs' records are in `results/runs`; the order and the thread counts: `docs/campaign.md`.",
-             "", "| run | status | env step | last eval | wall time | threads | CPU platform | "
+             "", "A run not finished shows its pace over the last training rows of its last segment (env steps/s) and "
+             "the campaign time to its budget at that pace (ETA); wall time is a finished run's.",
+             "", f"Harvested {now_iso()}.",
+             "", "| run | status | env step | last eval | env st/s | ETA | wall time | threads | CPU platform | "
              "segments (commit: env steps) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in run_rows(store, state, results):
         meta = row["meta"]
         segments = "; ".join(f"{str(seg.get('commit'))[:10]}: {seg['env_steps'][0]}-{seg['env_steps'][1]}"
@@ -508,9 +517,10 @@ def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
         threads = run_threads(meta) if meta else None
         platforms = training_platforms(meta).replace(";", ", then ") if meta else ""
         last = "-" if row["last_eval"] is None else f"{row['last_eval']:.1f}"
+        pace, eta = pace_and_eta(row)
         lines.append(f"| {row['name']} | {row['status']} | {row['env_step'] if row['status'] != 'queued' else '-'} | "
-                     f"{last} | {_fmt(wall) if wall else '-'} | {threads or '-'} | {platforms or '-'} | "
-                     f"{segments or '-'} |")
+                     f"{last} | {pace} | {eta} | {_fmt(wall) if wall else '-'} | {threads or '-'} | "
+                     f"{platforms or '-'} | {segments or '-'} |")
     path = results.parent / "campaign.md"
     path.write_text("\n".join(lines) + "\n")
     return path

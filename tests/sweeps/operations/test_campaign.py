@@ -326,10 +326,11 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     page = (tmp_path / "campaign.md").read_text()  # beside results_runs/, as results/campaign.md is
     [line] = [ln for ln in page.splitlines() if ln.startswith("| cartpole_swingup/sac_pixel/1k/seed1 ")]
     cells_of = [c.strip() for c in line.strip("|").split("|")]
-    assert cells_of[1:3] == ["committed", "1000"] and cells_of[5] == str(meta["threads"]), \
+    assert cells_of[1:3] == ["committed", "1000"] and cells_of[7] == str(meta["threads"]), \
         "a finished run whose records are in results/runs reads as committed, as one harvested by another store"
-    assert cells_of[6] == meta["cpu_platform"] == cpu_platform()
-    assert cells_of[7] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
+    assert cells_of[4:6] == ["-", "-"], "a committed run has no pace or ETA"
+    assert cells_of[8] == meta["cpu_platform"] == cpu_platform()
+    assert cells_of[9] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
     assert str(tmp_path) not in page and str(campaign.PROJECT_ROOT) not in page, "no paths of this machine"
     # the final networks load into a fresh agent of the same config
     import torch
@@ -415,7 +416,14 @@ def test_stop_checkpoints_the_running_run_at_an_episode_end_and_the_worker_exits
     campaign.main(["status", "--store", str(store)])
     [line] = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("cartpole_swingup/")]
     assert line.split()[1:3] == ["interrupted", str(segment["env_steps"][1])], "status shows the checkpoint's step"
+    pace, eta = line.split()[4:6]
+    assert float(pace) > 0 and re.fullmatch(r"\d+h\d\dm", eta), "its pace and ETA at the pace of its last segment"
     assert not (store / "STOP").exists() and not (run_dir / "STOP").exists()
+    campaign.progress_page(store, tmp_path / "results_runs")
+    [row] = [ln for ln in (tmp_path / "campaign.md").read_text().splitlines() if ln.startswith("| cartpole_swingup/")]
+    assert [c.strip() for c in row.strip("|").split("|")][1:6] == ["interrupted", str(segment["env_steps"][1]),
+                                                                   line.split()[3], pace, eta], \
+        "the page a sitting commits shows the run's progress as the status does"
 
 
 def test_eta_pace_is_the_recent_one_not_the_segments_average_with_its_warm_up():
