@@ -140,7 +140,8 @@ RESULT_FILES := table.md table.tex table.csv table_intervals.csv generalization.
 check-results: $(STAMP)
 	@tmp=$$(mktemp -d) && $(PY) -m analysis.table --out $$tmp >/dev/null && $(PY) -m analysis.curves --out $$tmp >/dev/null \
 	&& for f in $(RESULT_FILES); do cmp results/$$f $$tmp/$$f || { echo "results/$$f is not what make table writes"; exit 1; }; done \
-	&& diff -rq results/figures $$tmp/figures && echo "results/: tables and figures match the committed runs"
+	&& diff -rq results/figures $$tmp/figures && echo "results/: tables and figures match the committed runs" \
+	&& $(PY) -m analysis.recordings
 
 # Wheels for an offline node (e.g. a cluster GPU node without network) of Python $(WHEEL_PYTHON).
 # torch is left out (GPU nodes bring their own); add it with WHEEL_EXTRA=torch==$(TORCH_VERSION).

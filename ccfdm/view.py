@@ -59,12 +59,16 @@ from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET
 from ccfdm.harness.checkpoints import RunLoadError, load_run, run_like_training
+from ccfdm.harness.provenance import git_state
+from ccfdm.harness.record_csv import read_rows
+from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE
+from ccfdm.harness.records import RunRecord
+from ccfdm.harness.run_layout import EVAL_NAME, FINAL_AGENT_NAME, FINAL_RECORDING, RERUN_DIR
 from ccfdm.harness.runtime import resolve_device
 
 RERUN_PIN = "rerun-sdk==0.41.*"
 APPLICATION_ID = "ccfdm"
 VIEW_SEED_OFFSET = 2_000_000  # training env: seed, evaluation env: seed + EVAL_SEED_OFFSET
-TRAIN_EVAL_SUBDIR = "rerun"
 
 
 class ViewError(RunLoadError):
@@ -161,9 +165,10 @@ def has_fdm_diagnostics(agent) -> bool:
 class RolloutRecorder:
     """Plays deterministic episodes of `agent` in `env` and logs them to a RecordingStream."""
 
-    def __init__(self, rr, stream, agent, env, train_env_step: int):
+    def __init__(self, rr, stream, agent, env, train_env_step: int, jpeg_quality: int | None = None):
         self.rr, self.stream, self.agent, self.env = rr, stream, agent, env
         self.train_env_step = int(train_env_step)
+        self.jpeg_quality = jpeg_quality  # None: frames as they are (lossless)
         self.pixels = env.obs_type == "pixels"
         self.crop = self.pixels and getattr(agent, "crops", False)
         self.ccfdm = has_fdm_diagnostics(agent)
@@ -174,14 +179,17 @@ class RolloutRecorder:
         self.stream.log(path, self.rr.Scalars(float(value)))
 
     def _frames(self, obs) -> None:
-        rr = self.rr
         frame = self.env.last_frame if self.pixels else self.env.render()
         if self.pixels:
             frame = frame.transpose(1, 2, 0)
-        self.stream.log("frames/render", rr.Image(np.ascontiguousarray(frame)))
+        self.stream.log("frames/render", self._image(frame))
         if self.crop:
             x = self.agent.net_input(torch.as_tensor(obs).unsqueeze(0))[0, -3:]
-            self.stream.log("frames/crop", rr.Image(np.ascontiguousarray(x.permute(1, 2, 0).cpu().numpy())))
+            self.stream.log("frames/crop", self._image(x.permute(1, 2, 0).cpu().numpy()))
+
+    def _image(self, hwc: np.ndarray):
+        image = self.rr.Image(np.ascontiguousarray(hwc))
+        return image if self.jpeg_quality is None else image.compress(jpeg_quality=self.jpeg_quality)
 
     def _act(self, obs):
         """The deterministic action (agent.act(obs, eval_mode=True)), Q1/Q2 of it, the entropy (None for a
@@ -252,6 +260,22 @@ def describe(rr, stream, *, cfg, train_env_step: int, checkpoint: str, fingerpri
 
 
 # ---- loading a run ---------------------------------------------------------------------------------
+def configure_frames(cfg) -> None:
+    """Headless GL as the run's config asks, for every agent (a state agent's frames are rendered for the view)."""
+    try:
+        configure_gl(None if cfg.env.get("gl", "auto") == "auto" else cfg.env.gl)
+    except RuntimeError as exc:  # no headless GL: the message says what to install
+        raise ViewError(str(exc)) from None
+
+
+def trained_agent(cfg, state: dict, run_dir: Path, env: DMCEnv, device):
+    """The run's agent with the checkpoint's networks, computing as the run did (run_like_training)."""
+    agent = validation.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape, device)
+    agent.load_state_dict(state["agent"])
+    run_like_training(agent, run_dir)
+    return agent
+
+
 # ---- the command -------------------------------------------------------------------------------------
 def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
@@ -280,6 +304,8 @@ def parse_args(argv):
                    help=f"viewing env seed (default: training seed + {VIEW_SEED_OFFSET})")
     p.add_argument("--setting", default="clean", help="a visual perturbation of ccfdm.generalize (e.g. color_hard): "
                    "what the agent sees under it")
+    p.add_argument("--final", action="store_true", help="a finished run's final agent (final_agent.pt): the first "
+                   "episode of its last evaluation, frames JPEG-compressed, into <run_dir>/rerun/final.rrd")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--spawn", action="store_true", help="open the native viewer on the file (needs a display)")
     mode.add_argument("--serve", action="store_true", help="host the web viewer on 127.0.0.1 until Ctrl-C")
@@ -293,6 +319,13 @@ def parse_args(argv):
 
     if args.setting not in SETTINGS:
         p.error(f"--setting {args.setting!r}: not one of {', '.join(SETTINGS)}")
+    if args.final:
+        given = [flag for flag, value in (("--checkpoint", args.checkpoint), ("--name", args.name),
+                                          ("--seed", args.seed), ("--max-steps", args.max_steps),
+                                          ("--episodes", args.episodes != 1), ("--setting", args.setting != "clean"))
+                 if value]
+        if given:
+            p.error(f"--final plays the final agent's one episode as it was evaluated; {given[0]} does not apply")
     name = args.name
     if name is not None and (not name or "/" in name or os.sep in name or name.startswith(".")):
         p.error(f"--name {args.name!r}: a plain file name without directories")
@@ -309,16 +342,10 @@ def view(args) -> Path | None:
         print("RERUN=off: Rerun logging is disabled, nothing recorded (unset RERUN to record)", file=sys.stderr)
         return None
     rr = import_rerun()
-    try:
-        configure_gl(None if cfg.env.get("gl", "auto") == "auto" else cfg.env.gl)  # frames for every agent
-    except RuntimeError as exc:  # no headless GL: the message says what to install
-        raise ViewError(str(exc)) from None
-    device = resolve_device(args.device)
+    configure_frames(cfg)
     seed = int(cfg.seed) + VIEW_SEED_OFFSET if args.seed is None else args.seed
     env = DMCEnv(cfg.task, seed=seed, **env_kwargs(cfg))
-    agent = validation.instantiate_agent(cfg, env.spec.obs_shape, env.spec.action_shape, device)
-    agent.load_state_dict(state["agent"])
-    run_like_training(agent, args.run_dir)
+    agent = trained_agent(cfg, state, args.run_dir, env, resolve_device(args.device))
 
     name = args.name or f"eval-{train_env_step}" + ("" if args.setting == "clean" else f"-{args.setting}")
     path = unique_path(args.run_dir / "rerun", name)
@@ -399,13 +426,72 @@ def stop_group(process: subprocess.Popen, grace_s: float = 10.0) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
-        path = view(args)
+        path = record_final(args.run_dir, args.device) if args.final else view(args)
     except RunLoadError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if path is not None:
         print(path)
     return 0
+
+
+# ---- a finished run's final agent (the campaign records it for results/runs) ------------------------------
+FINAL_JPEG_QUALITY = 80  # a reacher_easy episode's frames (251 renders and crops) stay well under the size bound
+
+
+def record_final(run_dir: Path, device: str = "cpu") -> Path | None:
+    """<run_dir>/rerun/final.rrd: one deterministic episode of a finished run's final agent (final_agent.pt), as
+    `make view` records it, its frames JPEG-compressed so that the committed record stays small. The episode is
+    the first of the run's last evaluation, replayed from the eval env's RNG state that final_agent.pt kept (its
+    return is then the first of eval.csv's last row); networks saved without that state play an episode of the
+    viewing seed instead. The recording's `final` properties say which, and give its provenance
+    (ccfdm.harness.recordings reads them back). An existing final.rrd is never overwritten."""
+    run_dir = Path(run_dir)
+    path = run_dir / FINAL_RECORDING
+    if path.exists():
+        raise ViewError(f"{path} exists and is never overwritten: move it aside to record it again")
+    meta = RunRecord(run_dir).meta
+    if meta.get("status") != "finished":
+        raise ViewError(f"{run_dir}: status {meta.get('status')!r}; --final records a finished run's final agent")
+    cfg, state, _, train_env_step = load_run(run_dir, run_dir / FINAL_AGENT_NAME)
+    if rerun_disabled():
+        print("RERUN=off: Rerun logging is disabled, nothing recorded (unset RERUN to record)", file=sys.stderr)
+        return None
+    rr = import_rerun()
+    configure_frames(cfg)
+    replay_rng = state.get("last_eval_rng")
+    seed = int(cfg.seed) + (VIEW_SEED_OFFSET if replay_rng is None else EVAL_SEED_OFFSET)
+    env = DMCEnv(cfg.task, seed=seed, **env_kwargs(cfg))
+    if replay_rng is not None:
+        env.set_rng_state(replay_rng)
+    agent = trained_agent(cfg, state, run_dir, env, resolve_device(device))
+    last = read_rows(run_dir / EVAL_NAME)[-1]
+    bp = blueprint(rr, has_fdm_diagnostics(agent), env.obs_type == "pixels" and agent.crops,
+                   int(np.prod(env.spec.action_shape)))
+    rec = Recording(rr, path, "final", bp)
+    try:
+        describe(rr, rec.stream, cfg=cfg, train_env_step=train_env_step, checkpoint=FINAL_AGENT_NAME,
+                 fingerprint=state.get("fingerprint"), agent=agent, view_seed=seed)
+        episode_return = RolloutRecorder(rr, rec.stream, agent, env, train_env_step, FINAL_JPEG_QUALITY).play(0)
+        rec.stream.send_property(FINAL_PROPERTY, rr.AnyValues(**final_facts(
+            meta, train_env_step, episode_return, last,
+            episode=REPLAYED_EPISODE if replay_rng is not None else f"viewing seed {seed}")))
+    except BaseException:
+        rec.close(keep=False)
+        raise
+    return rec.close()
+
+
+def final_facts(meta: dict, checkpoint_env_step: int, episode_return: float, last_eval: dict, episode: str) -> dict:
+    """The provenance of a final recording: the commit it was recorded at, the commits the run trained under, the
+    networks' env step, which episode it plays, its return, and the run's last evaluation beside it."""
+    here = git_state()
+    return {"recorded_at_commit": str(here["commit"]), "recorded_dirty": bool(here["dirty"]),
+            "trained_under": ",".join(dict.fromkeys(str(s.get("commit")) for s in meta.get("segments") or [])),
+            "checkpoint_env_step": int(checkpoint_env_step), "episode": episode,
+            "episode_return": float(episode_return), "last_eval_env_step": int(float(last_eval["env_step"])),
+            "last_eval_mean_return": float(last_eval["mean_return"]),
+            "last_eval_first_return": float(last_eval["episode_returns"].split(";")[0])}
 
 
 # ---- during training (train.rerun_eval) --------------------------------------------------------------
@@ -424,7 +510,7 @@ def record_training_eval(view) -> Path | None:
         return None
     env, agent, cfg, env_step = view.eval_env, view.agent, view.cfg, view.env_step
     after = env.rng_state()
-    path = unique_path(Path(cfg.run_dir) / TRAIN_EVAL_SUBDIR, f"train-eval-{env_step}")
+    path = unique_path(Path(cfg.run_dir) / RERUN_DIR, f"train-eval-{env_step}")
     ccfdm = has_fdm_diagnostics(agent)
     bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
     rec = Recording(rr, path, path.stem, bp)

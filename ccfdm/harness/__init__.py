@@ -27,6 +27,7 @@ The training loop and a run's records
     run_meta        meta.json, sealed by a digest, and the digests of the record files
     provenance      git state, fingerprints, thread counts and CPU platforms of a run
     records         a run directory's files as one object (the trainer's writer)
+    recordings      a finished run's final Rerun recording read back, and its checks
     tensorboard_sink, wandb_sink  the scalars beside the CSVs, in TensorBoard and in W&B
 Compute and the process
     compute         how the conv trunk runs on the present device (chunks, memory format)

@@ -51,7 +51,9 @@ def save_final_agent(run_dir: Path) -> Path | None:
         return None
     state = read_torch_file(latest, map_location="cpu")
     agent = {k: v for k, v in state["agent"].items() if k != "optimizers"}
-    networks = {"fingerprint": state["fingerprint"], "agent": agent, "env_step": state["counters"]["env_step"]}
+    # the eval env's RNG state before the last evaluation: its first episode can be replayed (ccfdm.view --final)
+    networks = {"fingerprint": state["fingerprint"], "agent": agent, "env_step": state["counters"]["env_step"],
+                "last_eval_rng": state.get("last_eval_rng")}
     atomic_write(final, lambda f: torch.save(networks, f))
     return final
 
@@ -116,13 +118,16 @@ def load_run(run_dir: Path, checkpoint: Path | None):
 
 def run_like_training(agent, run_dir: Path) -> int | None:
     """Set up a trained run's agent to compute as the run did: its conv trunks on the conv compute recorded in
-    its meta.json (chunks and memory format change the summation order), and torch at the run's recorded thread
-    count, which is returned (None where the run recorded none; the caller may restore its own count)."""
+    its meta.json (chunks and memory format change the summation order), denormals flushed where the run flushed
+    them, and torch at the run's recorded thread count, which is returned (None where the run recorded none; the
+    caller may restore its own count)."""
     meta = RunRecord(run_dir).meta
     recorded = meta.get("conv_compute")
     if recorded:
         agent.set_conv_compute(ConvCompute(chunk=recorded["chunk"], channels_last=recorded["channels_last"],
                                            autocast=recorded.get("autocast")))
+    if meta.get("flush_denormal"):  # as the trainer set it: a denormal flushed or kept can change a result
+        torch.set_flush_denormal(True)
     threads = run_threads(meta)
     if threads:
         torch.set_num_threads(threads)

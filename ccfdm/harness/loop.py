@@ -178,6 +178,7 @@ class Trainer:
         self.episode_return = 0.0
         self.last_train_return = math.nan
         self.last_eval = math.nan
+        self.last_eval_rng = None  # the eval env's RNG state before the last evaluation
         self.metrics = MetricWindow()
         self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
         self.last_checkpoint_step = -1
@@ -205,8 +206,9 @@ class Trainer:
 
     def _record_eval(self) -> None:
         self._check_finite()  # a policy made of NaN weights would only meet the physics' refusal
-        rng_before = self.eval_env.rng_state() if self.eval_hooks else None
+        rng_before = self.eval_env.rng_state()
         returns = self.evaluate()
+        self.last_eval_rng = rng_before  # kept in checkpoints: the last evaluation's first episode can be replayed
         for hook in self.eval_hooks:  # e.g. train.rerun_eval: the first episode again, into <run_dir>/rerun/
             hook(EvalView(self.agent, self.eval_env, self.cfg, self.env_step, self.fingerprint, rng_before))
         self.last_eval = float(np.mean(returns))
@@ -242,6 +244,7 @@ class Trainer:
             "metric_window": self.metrics.state_dict(),
             "action_rng": self.action_rng.bit_generator.state,
             "env_rng": [e.rng_state() for e in (self.env, self.eval_env)],
+            "last_eval_rng": self.last_eval_rng,
             "records": record_digests(self.record.dir),  # what a resume checks its record files against
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
@@ -274,6 +277,7 @@ class Trainer:
         self.action_rng.bit_generator.state = state["action_rng"]
         for env, s in zip((self.env, self.eval_env), state["env_rng"]):
             env.set_rng_state(s)
+        self.last_eval_rng = state.get("last_eval_rng")  # None in a checkpoint of an earlier suite
         for log in (self.record.eval, self.record.train):  # rows written after the checkpoint are recomputed
             log.truncate_to(state["records"][log.path.name]["bytes"])
         self.last_checkpoint_step = self.env_step

@@ -10,6 +10,7 @@ Standard library only, so that the trainer, the sweeps and the analysis share it
     <run_dir>/train.csv            losses, temperature, entropy, steps/s, and what an agent adds
     <run_dir>/checkpoints/         latest.pt + replay chunks (git-ignored; large; ccfdm.harness.checkpoints)
     <run_dir>/tensorboard/         TensorBoard events, a view of the CSVs (git-ignored; ccfdm.harness.tensorboard_sink)
+    <run_dir>/rerun/               Rerun recordings (ccfdm.view); final.rrd, a finished run's final agent, is committed
 
 The small records are what gets committed to results/; checkpoints are not.
 """
@@ -40,11 +41,17 @@ FINAL_AGENT_NAME = "final_agent.pt"  # a finished campaign run's networks (no re
 GENERALIZATION_CSV, GENERALIZATION_JSON = "generalization.csv", "generalization.json"  # by ccfdm.generalize
 
 
+RERUN_DIR = "rerun"  # Rerun recordings of a run (ccfdm.view); only the final one is committed
+FINAL_RECORDING = f"{RERUN_DIR}/final.rrd"  # a finished run's final agent, one episode (ccfdm.view --final)
+FINAL_RECORDING_MAX_BYTES = 3 * 2 ** 20
+
+
 GENERALIZATION_NAMES = (GENERALIZATION_CSV, GENERALIZATION_JSON)
 
 
 # What results/ commits of a run (never checkpoints or replay).
 SMALL_RECORDS = (CONFIG_NAME, META_NAME, EVAL_NAME, TRAIN_NAME, *GENERALIZATION_NAMES)
+BINARY_RECORDS = (FINAL_RECORDING,)  # committed as they are: they name no path
 
 
 STATUSES = ("running", "finished", "failed", "pruned", "interrupted")  # meta.json "status"

@@ -44,8 +44,8 @@ from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.provenance import now_iso, run_threads, same_settings_where_both_have_them, training_platforms
 from ccfdm.harness.record_csv import eval_returns, read_rows
 from ccfdm.harness.records import RunRecord
-from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CONFIG_NAME, GENERALIZATION_CSV, META_NAME, PROJECT_ROOT,
-                                      STOP_NAME, TRAIN_NAME)
+from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CONFIG_NAME, FINAL_AGENT_NAME, FINAL_RECORDING,
+                                      GENERALIZATION_CSV, META_NAME, PROJECT_ROOT, STOP_NAME, TRAIN_NAME)
 from ccfdm.harness.run_meta import read_meta
 from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
                            read_run, run_lock)
@@ -347,8 +347,7 @@ def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -
     then its networks kept and its generalization evaluated. The training process's exit code (None: none ran)."""
     run = read_run(Path(cell.run_dir))
     if run is not None and run.status == "finished":
-        finalize(Path(cell.run_dir))
-        generalize(Path(cell.run_dir))
+        after_finish(Path(cell.run_dir))
         return
     if run is not None and run.status == "failed":
         log(f"{cell.run_dir}: failed earlier ({run.meta.get('failure')}); skipped")
@@ -372,9 +371,17 @@ def train_cell(cell: Cell, store: Path, results: Path, threads, children: set) -
     log(f"{cell.run_dir}: exit {rc}")
     run = read_run(Path(cell.run_dir))
     if run is not None and run.status == "finished":
-        finalize(Path(cell.run_dir))
-        generalize(Path(cell.run_dir))
+        after_finish(Path(cell.run_dir))
     return rc
+
+
+def after_finish(run_dir: Path) -> None:
+    """What a finished run's slot does before it takes the next run: keep its networks, evaluate it under the
+    visual perturbations, record its final agent. Each is done once; a slot that died between them does the
+    rest."""
+    finalize(run_dir)
+    generalize(run_dir)
+    record_final(run_dir)
 
 
 def finalize(run_dir: Path) -> None:
@@ -395,6 +402,17 @@ def generalize(run_dir: Path) -> None:
     log(f"{run_dir}: generalization evaluation")
     rc = subprocess.run([sys.executable, "-m", "ccfdm.generalize", str(run_dir)], cwd=PROJECT_ROOT).returncode
     log(f"{run_dir}: generalization exit {rc}")
+
+
+def record_final(run_dir: Path) -> None:
+    """The final agent's Rerun recording (`python -m ccfdm.view --final`: the first episode of its last evaluation,
+    frames JPEG-compressed), once; harvested into results/runs with the run's records."""
+    if (run_dir / FINAL_RECORDING).exists() or not (run_dir / FINAL_AGENT_NAME).exists():
+        return
+    log(f"{run_dir}: final agent's recording")
+    rc = subprocess.run([sys.executable, "-m", "ccfdm.view", str(run_dir), "--final"], cwd=PROJECT_ROOT,
+                        stdout=subprocess.DEVNULL).returncode
+    log(f"{run_dir}: final recording exit {rc}")
 
 
 # ---- status ------------------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 
 from ccfdm.harness.compute import cache_dir
-from ccfdm.harness.run_layout import META_NAME, PROJECT_ROOT, SMALL_RECORDS
+from ccfdm.harness.run_layout import BINARY_RECORDS, META_NAME, PROJECT_ROOT, SMALL_RECORDS
 from ccfdm.harness.run_meta import DIGESTED_RECORDS, META_SEAL, check_finished_digests, read_meta, sealed_meta_text
 
 RESULTS_RUNS = PROJECT_ROOT / "results" / "runs"  # where finished runs' records are committed
@@ -34,8 +34,9 @@ def portable(text: str, run_dir: Path, target_rel: str, scratch: Path | None = N
 
 
 def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None) -> dict[str, bytes]:
-    """The run's small records (those it has) as the project will hold them at `target_rel`. A finished run whose
-    record files differ from the digests its meta.json recorded raises ValueError naming the file."""
+    """The run's small records (those it has; its final recording as it is) as the project will hold them at
+    `target_rel`. A finished run whose record files differ from the digests its meta.json recorded raises
+    ValueError naming the file."""
     meta_path = Path(run_dir) / META_NAME
     meta = read_meta(meta_path) if meta_path.exists() else None  # its own digest checked
     if meta is not None:
@@ -50,6 +51,9 @@ def portable_records(run_dir: Path, target_rel: str, scratch: Path | None = None
             if name == META_NAME and META_SEAL in meta:  # its paths changed: sealed again, as the project holds it
                 text = sealed_meta_text(json.loads(text))
             files[name] = text.encode()
+    for name in BINARY_RECORDS:
+        if (Path(run_dir) / name).exists():
+            files[name] = (Path(run_dir) / name).read_bytes()
     return files
 
 
@@ -68,11 +72,13 @@ def land(target: Path, files: dict[str, bytes]) -> str:
             return "other run"
         changed = [n for n, data in files.items() if not (target / n).exists() or (target / n).read_bytes() != data]
         for name in changed:
+            (target / name).parent.mkdir(parents=True, exist_ok=True)
             (target / name).write_bytes(files[name])
         return "updated" if changed else "unchanged"
     target.mkdir(parents=True, exist_ok=True)
     for name, data in files.items():
         if name != META_NAME:
+            (target / name).parent.mkdir(parents=True, exist_ok=True)
             (target / name).write_bytes(data)
     (target / META_NAME).write_bytes(files[META_NAME])  # last: a run dir with meta.json is complete
     return "new"

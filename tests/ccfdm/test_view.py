@@ -102,6 +102,78 @@ def test_every_agent_of_the_registry_is_recorded(agent, pinned_run, tmp_path, mo
     assert f"# {agent} on cartpole_swingup" in data and "stopped after 3 agent steps" in data
 
 
+def finished_copy(run_dir: Path, dest: Path) -> Path:
+    """A finished run's records and final networks, copied as the campaign's slot leaves them."""
+    from ccfdm.harness.checkpoints import save_final_agent
+
+    copy = copy_for_evaluation(run_dir, dest)
+    shutil.copy(run_dir / "eval.csv", copy / "eval.csv")
+    save_final_agent(copy)
+    return copy
+
+
+def test_the_final_recording_replays_the_last_evaluations_first_episode_small_and_with_its_provenance(
+        ccfdm_run, tmp_path, monkeypatch, capsys):
+    from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE, final_recording_problems, read_properties
+    from ccfdm.harness.run_layout import FINAL_RECORDING, FINAL_RECORDING_MAX_BYTES
+    from ccfdm.harness.provenance import git_state
+
+    run_dir = finished_copy(ccfdm_run, tmp_path / "run")
+    monkeypatch.delenv("RERUN", raising=False)
+    assert view_main(run_dir, "--final") == 0
+    rrd = run_dir / FINAL_RECORDING
+    assert capsys.readouterr().out.strip() == str(rrd)
+    verify(rrd)
+    assert rrd.stat().st_size <= FINAL_RECORDING_MAX_BYTES
+    assert str(tmp_path).encode() not in rrd.read_bytes() and str(ROOT).encode() not in rrd.read_bytes(), \
+        "a committed record names no path of this machine"
+    assert {"/frames/render", "/frames/crop", "/critic/q1", "/critic/q2", "/reward/return", "/ccfdm/fdm_error",
+            "/ccfdm/intrinsic_reward"} <= {p.split(" ")[0] for p in entity_paths(rrd)}
+    assert "EncodedImage" in text_data(rrd), "frames JPEG-compressed"
+    facts = read_properties(rrd)[FINAL_PROPERTY]
+    last = (run_dir / "eval.csv").read_text().splitlines()[-1].split(",")
+    first_return = float(last[4].split(";")[0])
+    assert facts["episode"] == REPLAYED_EPISODE and f"{facts['episode_return']:.4f}" == f"{first_return:.4f}", \
+        "the first episode of the last evaluation, played again: its return as eval.csv has it"
+    assert facts["checkpoint_env_step"] == facts["last_eval_env_step"] == 1000
+    assert facts["recorded_at_commit"] == git_state()["commit"] and facts["trained_under"]
+    assert final_recording_problems(run_dir) == []
+
+    before = rrd.read_bytes()
+    assert view_main(run_dir, "--final") == 2 and "never overwritten" in capsys.readouterr().err
+    assert rrd.read_bytes() == before
+    # A return that is not eval.csv's is named by the check that make check-results runs.
+    rows = (run_dir / "eval.csv").read_text().splitlines()
+    rows[-1] = ",".join([*last[:4], f"{first_return + 1:.4f}", *last[5:]])  # episode_returns: one episode here
+    (run_dir / "eval.csv").write_text("\n".join(rows) + "\n")
+    [problem] = final_recording_problems(run_dir)
+    assert "replays the last evaluation's first episode" in problem
+
+
+def test_final_networks_saved_without_the_evaluations_rng_play_a_viewing_episode_and_say_so(
+        ccfdm_run, tmp_path, monkeypatch, capsys):
+    import torch
+
+    from ccfdm.harness.recordings import FINAL_PROPERTY, final_recording_problems, read_properties
+    from ccfdm.harness.run_layout import FINAL_RECORDING
+
+    run_dir = finished_copy(ccfdm_run, tmp_path / "run")
+    saved = torch.load(run_dir / "final_agent.pt", weights_only=False)
+    del saved["last_eval_rng"]  # as final_agent.pt of a run that trained before the suite kept it
+    torch.save(saved, run_dir / "final_agent.pt")
+    monkeypatch.delenv("RERUN", raising=False)
+    assert view_main(run_dir, "--final") == 0
+    facts = read_properties(run_dir / FINAL_RECORDING)[FINAL_PROPERTY]
+    assert facts["episode"].startswith("viewing seed ") and final_recording_problems(run_dir) == []
+
+
+@pytest.mark.parametrize("extra", [["--checkpoint", "x.pt"], ["--episodes", "2"], ["--setting", "color_hard"]])
+def test_final_takes_no_choice_of_episode(ccfdm_run, extra, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        view_main(ccfdm_run, "--final", *extra)
+    assert exit_info.value.code == 2 and extra[0] in capsys.readouterr().err
+
+
 def test_unknown_setting_is_refused(ccfdm_run, capsys):
     with pytest.raises(SystemExit) as exit_info:
         view_main(ccfdm_run, "--setting", "colour_hard")

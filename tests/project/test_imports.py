@@ -90,20 +90,25 @@ STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.agent_registry", "ccf
 # run's preset with them to tell which label its recorded config earns.
 CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.hydra_config", "ccfdm.harness.method_labels"}
 CONFIG_LIBRARIES = {"omegaconf", "hydra"}
+# The harness module that reads a run's final Rerun recording back (rerun, no torch): what the results check shares.
+RECORDING_HARNESS = {"ccfdm.harness.recordings"}
 
 
 def test_analysis_reads_files_only():
     """Analysis imports no torch and no trainer: only itself, the standard-library harness modules (the
-    protocol's facts, the agent registry, the run-record reader), which import nothing but the stdlib, and the
-    config modules (the ablation table, compose, presets), which add only OmegaConf and Hydra."""
+    protocol's facts, the agent registry, the run-record reader), which import nothing but the stdlib, the
+    config modules (the ablation table, compose, presets), which add only OmegaConf and Hydra, and the reader of
+    final recordings, which adds only rerun."""
     mods = project_modules()
     graph = import_graph()
     for module, targets in graph.items():
         if module.startswith("analysis"):
-            foreign = {t for t in targets if not t.startswith("analysis")} - STDLIB_HARNESS - CONFIG_HARNESS
+            foreign = ({t for t in targets if not t.startswith("analysis")} - STDLIB_HARNESS - CONFIG_HARNESS
+                       - RECORDING_HARNESS)
             assert not foreign, f"{module} imports {foreign}"
             assert "import torch" not in mods[module].read_text(), f"{module} imports torch"
-    for group, libraries in ((STDLIB_HARNESS, set()), (CONFIG_HARNESS, CONFIG_LIBRARIES)):
+    for group, libraries in ((STDLIB_HARNESS, set()), (CONFIG_HARNESS, CONFIG_LIBRARIES),
+                             (RECORDING_HARNESS, {"rerun"})):
         for module in group:
             for node in ast.walk(ast.parse(mods[module].read_text())):
                 names = ([a.name for a in node.names] if isinstance(node, ast.Import) else

@@ -12,6 +12,7 @@ import psutil
 import pytest
 from omegaconf import OmegaConf
 
+from ccfdm.harness.recordings import final_recording_problems
 from ccfdm.harness.run_meta import check_finished_digests
 from ccfdm.harness.runtime import cpu_platform
 from sweeps.operations import campaign
@@ -291,7 +292,8 @@ def test_a_committed_run_whose_config_lacks_or_has_a_setting_added_or_left_out_s
 
 
 @pytest.mark.integration
-def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records(tmp_path, capsys):
+def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("RERUN", raising=False)  # the slot records the final agent (conftest turns Rerun off)
     store, results = tmp_path / "store", tmp_path / "results_runs"
     args = ["--store", str(store), "--tasks", CARTPOLE, "--methods", "sac_pixel", "--seeds", "1", "--budget", "1000",
             *[f"--override={o}" for o in TINY]]
@@ -311,7 +313,9 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     assert "cartpole_swingup/sac_pixel/1k/seed1" in out and "finished" in out and "machine load" in out
     [target] = campaign.harvest(store, results)
     assert sorted(p.name for p in target.iterdir()) == ["config.yaml", "eval.csv", "generalization.csv",
-                                                        "generalization.json", "meta.json", "train.csv"]
+                                                        "generalization.json", "meta.json", "rerun", "train.csv"]
+    assert [p.name for p in (target / "rerun").iterdir()] == ["final.rrd"], "the final agent's one episode"
+    assert final_recording_problems(target) == [], "its size and provenance, as make check-results checks them"
     for name in ("config.yaml", "meta.json", "generalization.json"):
         text = (target / name).read_text()
         assert str(tmp_path) not in text and str(campaign.PROJECT_ROOT) not in text, f"{name} has absolute paths"
