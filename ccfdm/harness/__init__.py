@@ -1,7 +1,8 @@
 """The harness every method runs on; it imports no method. Its rooms, one module each:
 
 The algorithm's parts
-    sac             the SAC core every agent shares (the four named steps of an update, the schedules)
+    sac             the SAC core the SAC agents build on (the four named steps of an update, the schedules);
+                    DrQ-v2 (DDPG-style) meets agent_protocol without it
     nets            the CURL / RAD / CCFDM networks (SAC-AE lineage)
     losses          losses more than one method uses (contrastive logits, InfoNCE)
     augment         batched image augmentations on the device

@@ -52,8 +52,10 @@ def action_repeat_for(task: str, agent_repeat: int | None = None) -> int:
 
 
 def evaluate_policy(agent, env, episodes: int, before_episode: Callable[[int], None] | None = None) -> list[float]:
-    """The protocol's evaluation: `episodes` whole episodes of the deterministic policy (tanh of the
-    mean, centre crop), extrinsic returns. `before_episode(i)` runs before episode i's reset."""
+    """The protocol's evaluation: `episodes` whole episodes of each agent's deterministic policy,
+    `agent.act(obs, eval_mode=True)` (the SAC agents: tanh of the mean, centre crop, `SACAgent.act`; DrQ-v2: its
+    actor's tanh(mu) without exploration noise, `DrQV2Agent.act`), extrinsic returns. `before_episode(i)` runs
+    before episode i's reset."""
     returns = []
     for i in range(episodes):
         if before_episode is not None:

@@ -48,7 +48,8 @@ def frozen(module: torch.nn.Module):
 
 
 class SACAgent:
-    """SAC on pixels (or states) with the CURL architecture; the base of every agent."""
+    """SAC on pixels (or states) with the CURL architecture; the core the SAC agents build on (DrQ-v2, DDPG-style,
+    meets the agent protocol without it: baselines/drqv2.py)."""
 
     replay_sample = ONE_STEP  # 1-step batches; the TD target applies gamma (ccfdm.harness.agent_protocol)
 
