@@ -9,6 +9,8 @@ an exact moment (`make soak` and the tests use them; databases test crash recove
                          that update is NaN, and the run must fail, naming it
 
 They sit at the I/O boundaries (a file written, a row written, a batch read), never inside a loss or a policy.
+replay.reward is installed from outside the replay (`poison_replay_rewards` wraps its `sample` when it is set),
+so the sampling path of every real run holds no test hook.
 
 Unset, as in every real run, `hit` is one dictionary lookup. Standard library only.
 """
@@ -48,3 +50,17 @@ def hit(name: str) -> bool:
     if name in KILL_POINTS:
         os.kill(os.getpid(), signal.SIGKILL)
     return True
+
+
+def poison_replay_rewards(replay) -> None:
+    """Where replay.reward is set, wrap `replay.sample` so that the batch of the n-th sample comes back with NaN
+    rewards, as from a corrupted replay (the rest of the batch untouched); otherwise leave the replay as it is."""
+    if _ARMED is None or _ARMED[0] != "replay.reward":
+        return
+    sample = replay.sample
+
+    def sample_then_poison(*args, **kwargs):
+        batch = sample(*args, **kwargs)
+        return batch._replace(reward=batch.reward * float("nan")) if hit("replay.reward") else batch
+
+    replay.sample = sample_then_poison

@@ -165,6 +165,7 @@ class Trainer:
             cfg.train.replay_capacity, spec.frame_shape, spec.frame_dtype, spec.action_shape,
             spec.frame_stack, device=replay_device, seed=cfg.seed,
         )
+        faults.poison_replay_rewards(self.replay)  # only where the test-only failpoint replay.reward is set
         self.agent = validation.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
         recorded = self.record.meta.get("conv_compute") if self.record.exists() else None
         self.conv_compute, self.conv_compute_source = compute_lib.resolve(

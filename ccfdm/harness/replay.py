@@ -33,7 +33,6 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ccfdm.harness import faults
 from ccfdm.harness.disk import atomic_write
 
 _CHUNK = re.compile(r"chunk_(\d{12})_(\d{12})\.npz$")
@@ -218,8 +217,6 @@ class FrameReplay:
     def _finish(self, batch: Batch, device) -> Batch:
         if device is not None and torch.device(device) != self.device:
             batch = Batch(*(t.to(device, non_blocking=True) for t in batch))
-        if faults.hit("replay.reward"):  # a test-only setting (ccfdm.harness.faults): a corrupted replay's rewards
-            batch = batch._replace(reward=batch.reward * float("nan"))
         return batch
 
     # ---- memory --------------------------------------------------------------------------------

@@ -16,8 +16,9 @@ Scenarios (each against real `ccfdm.train` processes, compared with an uninterru
               command refuses in one line naming the file, and changes no file of the run; a finished run's eval.csv
               and train.csv damaged: `make table` skips the run naming the file, the campaign's harvest refuses it;
               undamaged (the control), it lands as the very records its meta.json's digests vouch for.
-    nonfinite a NaN injected into the critic loss (failpoint): the run fails naming the loss and the update, and
-              keeps its last good checkpoint.
+    nonfinite the 150th sampled batch's rewards made NaN (failpoint `replay.reward@150`: the replay's `sample`
+              wrapped by `poison_replay_rewards`, ccfdm.harness.faults), so that update's critic loss is NaN: the run
+              fails naming `critic_loss` and the update, and keeps its last good checkpoint.
     study_journal, study_postgresql
               an Optuna worker (`sweeps.tune`, journal file; PostgreSQL with --postgres URL) killed with SIGKILL
               mid-trial: the same command finishes the study, the killed trial FAIL and retried once with its

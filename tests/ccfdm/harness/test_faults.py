@@ -46,7 +46,7 @@ def test_failpoints_sit_at_io_boundaries_never_in_a_loss_or_a_policy():
     users = sorted(str(p.relative_to(root)) for folder in ("ccfdm", "baselines") for p in (root / folder).rglob("*.py")
                    if re.search(r"^from ccfdm\.harness(\.faults)? import .*\bfaults?\b|^from ccfdm\.harness\.faults",
                                 p.read_text(), re.M) and p.name != "faults.py")
-    assert users == ["ccfdm/harness/checkpoints.py", "ccfdm/harness/loop.py", "ccfdm/harness/replay.py"]
+    assert users == ["ccfdm/harness/checkpoints.py", "ccfdm/harness/loop.py"], "none on the replay's sampling path"
 
 
 def test_the_replay_failpoint_hands_one_batch_of_nan_rewards(monkeypatch):
@@ -56,7 +56,15 @@ def test_the_replay_failpoint_hands_one_batch_of_nan_rewards(monkeypatch):
     replay.add_first(np.zeros((3, 8, 8), np.uint8))
     for i in range(10):
         replay.add(np.zeros(1, np.float32), float(i), False, np.full((3, 8, 8), i, np.uint8))
+    faults.poison_replay_rewards(replay)
     first, second, third = (replay.sample(4) for _ in range(3))
     assert torch.isfinite(first.reward).all() and torch.isfinite(third.reward).all()
     assert torch.isnan(second.reward).all()
     assert torch.equal(second.obs, second.obs) and second.obs.dtype == torch.uint8, "only the rewards are touched"
+
+
+def test_unset_the_replay_is_left_as_it_is(monkeypatch):
+    monkeypatch.setattr(faults, "_ARMED", None)
+    replay = FrameReplay(16, (3, 8, 8), np.uint8, (1,), 3, seed=0)
+    faults.poison_replay_rewards(replay)
+    assert "sample" not in vars(replay), "no wrapper on a real run's sampling path"
