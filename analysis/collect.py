@@ -13,8 +13,11 @@ from pathlib import Path
 import pandas as pd
 
 from analysis import BUDGETS, DEFAULT_METHODS, OWN_PROTOCOL_AGENTS, PAPER_METHODS, reference_dir
-from analysis.external import OURS_SUFFIX, default_files, external_scores_at_budget, load_external
+from analysis.external import (default_files, external_scores_at_budget, load_external, ours_label, ours_protocol,
+                               protocol_of, published_label, smaller_replay)
 from analysis.runs import RunSet, load_runs, scores_at_budget
+
+OWN_PROTOCOL_COLUMNS = ["path", "label", "protocol"]
 
 
 @dataclass
@@ -22,12 +25,25 @@ class Column:
     label: str  # header shown in the table
     kind: str  # "ours", "external", "paper"
     method: str  # method label in the source data
+    protocol: str = ""  # an external column's protocol, in words (none of them is this suite's)
 
 
-def own_protocol_label(method: str) -> str | None:
-    """The label of our runs of an agent on a protocol of its own (drqv2 -> 'drqv2 (ours)', beside the published
-    curves of that protocol); None for a label of this suite's protocol."""
-    return method + OURS_SUFFIX if method.partition("+")[0] in OWN_PROTOCOL_AGENTS else None
+def is_own_protocol(method: str) -> bool:
+    """A label of an agent on a protocol of its own (drqv2: DrQ-v2's), not this suite's."""
+    return method.partition("+")[0] in OWN_PROTOCOL_AGENTS
+
+
+def own_protocol_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """Each of our runs of an agent on a protocol of its own, with the label it sits under beside the published
+    curves of that protocol and that protocol in words (analysis.external.ours_label, ours_protocol): a run whose
+    replay kept fewer frames than the protocol's (train.replay_capacity below what the run writes, read from its
+    config.yaml) is labelled so. OWN_PROTOCOL_COLUMNS."""
+    rows = []
+    for run in runs[runs["method"].astype(str).map(is_own_protocol)].itertuples():
+        capacity, needed = (None if pd.isna(v) else int(v) for v in (run.replay_capacity, run.replay_slots_needed))
+        smaller = smaller_replay(run.method, capacity, needed)
+        rows.append([run.path, ours_label(run.method, smaller), ours_protocol(run.method, smaller)])
+    return pd.DataFrame(rows, columns=OWN_PROTOCOL_COLUMNS)
 
 
 def load_paper(path: Path) -> pd.DataFrame:
@@ -76,15 +92,22 @@ def collect(args) -> dict:
         ours = ours[ours["method"].isin(args.methods)].reset_index(drop=True)
     # Our runs of an agent on a protocol of its own (drqv2: DrQ-v2's) join the published curves, as another
     # protocol: no column of this suite's protocol holds them.
-    own_label = ours["method"].astype(str).map(own_protocol_label)
-    own = own_label.notna()
-    ext = pd.concat([ext, ours[own].assign(method=own_label[own])], ignore_index=True)
+    own_runs = own_protocol_runs(runset.runs)
+    own_label_of_run = dict(zip(own_runs["path"], own_runs["label"]))
+    own = ours["method"].astype(str).map(is_own_protocol).astype(bool)
+    ext = pd.concat([ext, ours[own].assign(method=ours.loc[own, "origin"].map(own_label_of_run))], ignore_index=True)
     ours = ours[~own].reset_index(drop=True)
-    our_labels = [m for m in args.methods if own_protocol_label(m) is None] if args.methods else \
+    our_labels = [m for m in args.methods if not is_own_protocol(m)] if args.methods else \
         list(DEFAULT_METHODS) + sorted(set(ours["method"]) - set(DEFAULT_METHODS))
     columns = [Column(m, "ours", m) for m in our_labels]
+    own_protocol_of = dict(zip(own_runs["label"], own_runs["protocol"]))
     for m in sorted(set(ext["method"]) | set(curves["method"])):
-        columns.append(Column(m if m not in our_labels else f"{m} (external)", "external", m))
+        if m in own_protocol_of:
+            columns.append(Column(m, "external", m, own_protocol_of[m]))
+            continue
+        label = published_label(m)
+        columns.append(Column(label if label not in our_labels else f"{label} (external)", "external", m,
+                              protocol_of(m)))
     paper = load_paper(args.paper)
     columns += [Column(f"{m} (paper)", "paper", m) for m in PAPER_METHODS]
 
@@ -94,7 +117,7 @@ def collect(args) -> dict:
                             ext.assign(column=[label_of[("external", m)] for m in ext["method"]])],
                            ignore_index=True)
     return dict(runset=runset, ext_files=ext_files, curves=curves, ours=ours, ext=ext, notes=notes,
-                columns=columns, paper=paper, run_scores=run_scores)
+                columns=columns, paper=paper, run_scores=run_scores, own_label_of_run=own_label_of_run)
 
 
 def collect_and_report(args) -> dict | None:

@@ -13,7 +13,8 @@ Writes under --out/figures (default results/figures/):
                              n >= MIN_SEEDS: the mean over seeds (thick line) and its 95% bootstrap band;
                              n <  MIN_SEEDS: the mean (thick line) and one thin, lighter line per seed, no band.
                              Each legend entry says which, e.g. "curl (n=3, one line per seed)" or
-                             "DrQ-v2 (n=10, mean, 95% bootstrap band)".
+                             "DrQ-v2 (published, DrQ-v2's protocol: action repeat 2, DDPG) (n=10, mean, 95%
+                             bootstrap band)": a label of another protocol names it (analysis.external).
     curves_all.png/.pdf      the six tasks in one grid, the methods only (ablations: curves_<task>), same rule
     fig3_mean_score.png/.pdf mean normalised score over the six tasks at 100k and 500k, per method; a 95%
                              stratified bootstrap CI only where every task has at least MIN_SEEDS runs of the
@@ -44,8 +45,8 @@ from analysis import (BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_optio
 from analysis import stats
 from ccfdm.harness.protocol import budget_label  # noqa: E402
 from analysis.runs import curve_points  # noqa: E402
-from analysis.collect import collect_and_report, own_protocol_label  # noqa: E402
-from analysis.external import against_published, describe_placement  # noqa: E402
+from analysis.collect import collect_and_report  # noqa: E402
+from analysis.external import DRQV2, against_published, describe_placement, ours_label, published_label  # noqa: E402
 
 PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
 
@@ -102,7 +103,7 @@ def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
 # curves and the paper's columns each keep theirs (labels not listed take the leftover colours in order).
 FIXED_COLORS = {
     "ccfdm": "#d62728", "ccfdm_code": "#ff7f0e", "curl": "#1f77b4", "rad": "#2ca02c", "drq": "#9467bd",
-    "sac_pixel": "#8c564b", "sac_state": "#7f7f7f", "DrQ-v2": "#17becf", "drqv2 (ours)": "#004d40",
+    "sac_pixel": "#8c564b", "sac_state": "#7f7f7f", published_label(DRQV2): "#17becf", ours_label("drqv2"): "#004d40",
     "CCFDM (paper)": "#000000", "DrQ (paper)": "#e377c2", "SAC-CURL (paper)": "#393b79",
     "PlaNet (paper)": "#637939", "SAC-AE (paper)": "#8c6d31", "SLAC (paper)": "#843c39",
     "SAC-Pixel (paper)": "#bcbd22", "SAC-State (paper)": "#5254a3",
@@ -141,7 +142,7 @@ MEAN_LINE = {"marker": "o", "markersize": 2.5, "lw": 1.6}
 
 
 def curve_label(label: str, g: pd.DataFrame, s: pd.DataFrame, prefix: str = "") -> str:
-    """E.g. 'curl (n=3, one line per seed)', 'DrQ-v2 (n=10, mean, 95% bootstrap band)'."""
+    """E.g. 'curl (n=3, one line per seed)', 'DrQ-v2 (published, ...) (n=10, mean, 95% bootstrap band)'."""
     seeds = g["seed"].nunique()
     banded = s["low"].notna()
     if banded.all():
@@ -303,7 +304,9 @@ def main(argv=None) -> int:
         return 2
     label_of = {(c.kind, c.method): c.label for c in data["columns"]}
     ours = curve_points(data["runset"])
-    ours["label"] = [label_of.get(("ours", m)) or own_protocol_label(m) or m for m in ours["method"]]
+    own_label_of_run = data["own_label_of_run"]
+    ours["label"] = [label_of.get(("ours", m)) or own_label_of_run.get(path) or m
+                     for m, path in zip(ours["method"], ours["origin"])]
     ext = data["curves"].copy()
     ext["label"] = [label_of[("external", m)] for m in ext["method"]]
     curves = pd.concat([ours, ext], ignore_index=True)

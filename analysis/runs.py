@@ -19,6 +19,7 @@ import pandas as pd
 from omegaconf import OmegaConf
 
 from ccfdm.harness.method_labels import config_label
+from ccfdm.harness.protocol import EPISODE_ENV_STEPS
 from ccfdm.harness.provenance import run_threads, training_commits, training_platforms
 from ccfdm.harness.record_csv import EVAL_FIELDS, EvalFormatError, read_eval
 from ccfdm.harness.run_layout import CONFIG_NAME, EVAL_NAME, META_NAME, find_runs
@@ -28,7 +29,7 @@ from ccfdm.harness.run_meta import check_finished_digests, check_meta, read_meta
 RUN_COLUMNS = [
     "path", "task", "method", "seed", "budget", "status", "config_fingerprint",
     "start_time", "end_time", "n_evals", "last_env_step", "commits", "threads", "platforms",
-    "recorded_method",
+    "recorded_method", "replay_capacity", "replay_slots_needed",
 ]
 # Columns of `RunSet.evals` (one row per run and evaluation).
 EVAL_TIDY_COLUMNS = ["path", "task", "method", "seed", "budget", "status", "env_step", "score"]
@@ -77,16 +78,43 @@ def describe_platforms(platforms: str) -> str:
     return f"on {platforms.replace(';', ', then ')}" if platforms else "not recorded"
 
 
-def run_label(run_dir: Path, meta: dict) -> tuple[str | None, str | None]:
-    """The label a run is grouped by: the one its config.yaml earns today (ccfdm.harness.method_labels.config_label),
-    so a run trained under a preset's earlier default is relabelled or refused, never averaged with the new
-    preset's runs. (label, None), or (None, the reason it is refused)."""
+class RunRefused(Exception):
+    """A run whose records cannot be trusted; the message is the reason it is skipped."""
+
+
+def run_config(run_dir: Path) -> dict | None:
+    """The run's config.yaml as a dict, None where it has none; RunRefused where it is unreadable."""
     path = Path(run_dir) / CONFIG_NAME
     try:
         config = OmegaConf.to_container(OmegaConf.load(path)) if path.is_file() else None
     except Exception as err:  # noqa: BLE001  (any YAML error: the record cannot be trusted)
-        return None, f"config.yaml unreadable: {str(err).splitlines()[0]}"
-    return config_label(meta, config if isinstance(config, dict) else None)
+        raise RunRefused(f"config.yaml unreadable: {str(err).splitlines()[0]}") from None
+    return config if isinstance(config, dict) else None
+
+
+def run_label(run_dir: Path, meta: dict) -> tuple[str | None, str | None]:
+    """The label a run is grouped by: the one its config.yaml earns today (ccfdm.harness.method_labels.config_label),
+    so a run trained under a preset's earlier default is relabelled or refused, never averaged with the new
+    preset's runs. (label, None), or (None, the reason it is refused)."""
+    try:
+        return config_label(meta, run_config(run_dir))
+    except RunRefused as refused:
+        return None, str(refused)
+
+
+def replay_slots_needed(config: dict | None) -> int | None:
+    """The replay slots that keep every frame a run writes, from its config: one per agent step and one per
+    episode's first frame (ccfdm.harness.replay); None where the config lacks env_steps or action_repeat."""
+    env_steps, action_repeat = (config or {}).get("env_steps"), (config or {}).get("action_repeat")
+    if not isinstance(env_steps, int) or not isinstance(action_repeat, int) or action_repeat < 1:
+        return None
+    return -(-env_steps // action_repeat) + -(-env_steps // EPISODE_ENV_STEPS)
+
+
+def replay_capacity(config: dict | None) -> int | None:
+    """The run's train.replay_capacity (slots), None where its config does not record one."""
+    capacity = ((config or {}).get("train") or {}).get("replay_capacity")
+    return capacity if isinstance(capacity, int) else None
 
 
 def read_eval_csv(path: Path) -> pd.DataFrame:
@@ -95,10 +123,6 @@ def read_eval_csv(path: Path) -> pd.DataFrame:
     df = pd.DataFrame(rows, columns=EVAL_FIELDS)
     df["env_step"] = df["env_step"].astype(np.int64)
     return df
-
-
-class RunRefused(Exception):
-    """A run whose records cannot be trusted; the message is the reason it is skipped."""
 
 
 def evals_without_meta(root: Path) -> list[Skipped]:
@@ -133,7 +157,7 @@ def run_evaluations(run_dir: Path, meta: dict) -> pd.DataFrame:
     return pd.DataFrame({"env_step": pd.Series(dtype=np.int64), "mean_return": pd.Series(dtype=float)})
 
 
-def run_row(where: str, meta: dict, method: str, ev: pd.DataFrame) -> dict:
+def run_row(where: str, meta: dict, method: str, ev: pd.DataFrame, config: dict | None) -> dict:
     """The run's row of `RunSet.runs` (RUN_COLUMNS)."""
     return {
         "path": where,
@@ -151,6 +175,8 @@ def run_row(where: str, meta: dict, method: str, ev: pd.DataFrame) -> dict:
         "threads": run_threads(meta),
         "platforms": training_platforms(meta),
         "recorded_method": meta["method"],
+        "replay_capacity": replay_capacity(config),
+        "replay_slots_needed": replay_slots_needed(config),
     }
 
 
@@ -158,13 +184,14 @@ def load_run(run_dir: Path, where: str) -> tuple[dict, list[tuple]]:
     """One run's row of `RunSet.runs` and its rows of `RunSet.evals` (EVAL_TIDY_COLUMNS); RunRefused when
     its meta.json, its digests, its label or its eval.csv cannot be trusted."""
     meta = checked_meta(run_dir)
-    method, refused = run_label(run_dir, meta)
+    config = run_config(run_dir)
+    method, refused = config_label(meta, config)
     if refused:
         raise RunRefused(refused)
     ev = run_evaluations(run_dir, meta)
     evals = [(where, meta["task"], method, meta["seed"], meta["env_steps"], meta["status"], int(step), float(score))
              for step, score in zip(ev["env_step"], ev["mean_return"])]
-    return run_row(where, meta, method, ev), evals
+    return run_row(where, meta, method, ev, config), evals
 
 
 def drop_mixed_configs(runs_df: pd.DataFrame, evals_df: pd.DataFrame
@@ -259,12 +286,12 @@ def scores_at_budget(runset: RunSet, budget: int) -> tuple[pd.DataFrame, list[st
 def curve_points(runset: RunSet) -> pd.DataFrame:
     """Evaluation curves of finished runs: one run per (task, method, seed), the longest one.
 
-    Columns: source, method, task, seed, env_step, score.
+    Columns: source, method, task, seed, env_step, score, origin (the run's path, as in SCORE_COLUMNS).
     """
     runs = runset.runs[runset.runs["status"] == "finished"]
     runs = runs.sort_values(["budget", "end_time"], ascending=[False, False])
     keep = runs.drop_duplicates(["task", "method", "seed"], keep="first")["path"]
     ev = runset.evals[runset.evals["path"].isin(keep)]
-    out = ev[["method", "task", "seed", "env_step", "score"]].copy()
+    out = ev[["method", "task", "seed", "env_step", "score", "path"]].rename(columns={"path": "origin"})
     out.insert(0, "source", "ours")
     return out.reset_index(drop=True)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
@@ -34,8 +35,7 @@ from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS,
                       check_input_options, is_focus_label)
 from analysis import ablation_table, claims, generalization, stats
 from analysis.collect import Column, collect_and_report, paper_cell
-from analysis.external import (OURS_SUFFIX, PUBLISHED_COUNTERPART, SPREAD_RULE, against_published,
-                               describe_placement, protocol_of)
+from analysis.external import PUBLISHED_COUNTERPART, SPREAD_RULE, against_published, describe_placement, ours_method
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.provenance import DIRTY_MARK
@@ -136,11 +136,11 @@ def rule_note(sides: dict[str, dict[str, np.ndarray]], what: str = "interval") -
 
 
 def build_intervals(scores: pd.DataFrame, labels: list[str], focus: list[str],
-                    external: frozenset[str] = frozenset()) -> tuple[pd.DataFrame, list[str]]:
+                    external: Mapping[str, str]) -> tuple[pd.DataFrame, list[str]]:
     """IQM and mean (normalised by 1000) with stratified bootstrap CIs where the interval rule allows one;
     probability of improvement of each `focus` label (a preset of the method under study, or an ablation of one)
-    over each label of another method run under this suite's protocol (`external` labels, published curves of
-    another protocol, never enter it).
+    over each label of another method run under this suite's protocol (`external` labels, columns of another
+    protocol -> that protocol, never enter it).
 
     `scores` holds per-run scores with a `column` label (ours and external; the paper gives only
     mean and std, so it cannot enter run-level statistics).
@@ -249,7 +249,8 @@ def tex_quotes(text: str) -> str:
     return re.sub(r"(?<![\w`])'([^']*)'", r"`\1'", text)
 
 
-def rules(focus: list[str]) -> list[str]:
+def rules(focus: list[str], external: Mapping[str, str]) -> list[str]:
+    """The notes under Table 1; `external`: each external column's label -> its protocol in words."""
     return [
         "Each cell is the mean ± sample standard deviation (ddof=1) over seeds of each run's score, "
         "and n is the number of seeds; '± n/a' means a single seed. A run's score at a step is the mean "
@@ -269,8 +270,9 @@ def rules(focus: list[str]) -> list[str]:
         "default, `--no-external` leaves them out): per seed, the last evaluation at or before the row's env "
         "step (frames, action repeat included); seeds whose curve ends before that step are left out; † marks "
         "a cell read before the exact step. The shipped DrQ-v2 curves evaluate every 20k frames, so 100k and "
-        "500k are read exactly. They ran another protocol (action repeat, algorithm and update count: the "
-        "interval section's note), so they are a reference beside our cells, not a like-for-like column.",
+        "500k are read exactly. They ran another protocol, which their header names (the notes below spell it "
+        "out), so they are a reference beside our cells, not a like-for-like column.",
+        *(f"Column {label}: {protocol}." for label, protocol in external.items()),
         "Interval estimates (Agarwal et al. 2021): scores normalised by 1000; IQM = 25% trimmed mean of all "
         "runs pooled over the tasks a method has; mean = mean over tasks of the per-task mean; 95% percentile "
         f"stratified bootstrap CIs ({stats.N_RESAMPLES} resamples of runs within each task, seed {stats.SEED}); "
@@ -307,16 +309,16 @@ INTERVAL_RULE = (f"The rule of every results page: an interval, a probability of
                  f"and max), and the row lists the seeds instead.")
 
 
-def interval_rows(intervals: pd.DataFrame, external: frozenset[str] = frozenset()):
-    """IQM / mean rows (text cells) of this suite's labels and of the published curves (`external`, another
-    protocol), and the probability-of-improvement header and rows."""
+def interval_rows(intervals: pd.DataFrame, external: Mapping[str, str]):
+    """IQM / mean rows (text cells) of this suite's labels and of the external columns (`external`: label -> its
+    protocol, another one), and the probability-of-improvement header and rows."""
     ours_rows, external_rows = [], []
     for (budget, method), g in intervals[intervals["statistic"] != "prob_improvement"].groupby(
             ["env_steps", "method"], sort=False):
         g = g.set_index("statistic")
         note = g.loc["iqm", "note"] or ""
         if method in external:
-            note = "; ".join(part for part in (protocol_of(method), note) if part)
+            note = "; ".join(part for part in (external[method], note) if part)
         (external_rows if method in external else ours_rows).append(
             [budget_label(budget), method, str(g.loc["iqm", "n_tasks"]), str(g.loc["iqm", "n_runs"]),
              _fmt_ci(*g.loc["iqm", ["value", "ci_low", "ci_high"]]),
@@ -355,14 +357,14 @@ def published_check_md(published: pd.DataFrame) -> list[str]:
     md = ["### This suite's runs on a published protocol, against its published seeds", "",
           "A check of the harness, not a comparison of methods: one line per seed and budget. " + SPREAD_RULE, ""]
     md += [f"- {budget_label(r.env_steps)}, {r.task}: {describe_placement(r)}" for r in published.itertuples()]
-    md += [f"- No finished `{label.removesuffix(OURS_SUFFIX)}` run at a budget of a task with published "
-           f"{theirs} curves yet." for label, theirs in PUBLISHED_COUNTERPART.items()
-           if label not in set(published["label"])]
+    placed = {ours_method(label) for label in published["label"]}
+    md += [f"- No finished `{agent}` run at a budget of a task with published {theirs} curves yet."
+           for agent, theirs in PUBLISHED_COUNTERPART.items() if agent not in placed]
     return md + [""]
 
 
 def render_md(columns, cells, intervals, interval_notes, runset, notes, missing, focus, no_runs, ext_files,
-              external: frozenset[str], published: pd.DataFrame) -> str:
+              external: Mapping[str, str], published: pd.DataFrame) -> str:
     """results/table.md: Table 1, the interval estimates, the rules, and every run left out and why."""
     md = ["# Table 1: DMC scores at 100k and 500k environment steps", "",
           "Generated by `python -m analysis.table` from the run records; do not edit by hand.", ""]
@@ -393,7 +395,7 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
         md += (_md_table(poi_header, poi_md) if poi_md else ["No method to compare with."]) + [""]
     md += [f"- {n}" for n in interval_notes] + ([""] if interval_notes else [])
 
-    md += ["## Notes", ""] + [f"{i}. {r}" for i, r in enumerate(rules(focus), 1)] + [""]
+    md += ["## Notes", ""] + [f"{i}. {r}" for i, r in enumerate(rules(focus, external), 1)] + [""]
     if notes:
         md += ["## Runs not averaged in", ""] + [f"- {n}" for n in notes] + [""]
     if runset.skipped:
@@ -423,7 +425,7 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
     return "\n".join(md) + "\n"
 
 
-def render_tex(columns, cells, intervals, runset, notes, focus, external: frozenset[str] = frozenset()) -> str:
+def render_tex(columns, cells, intervals, runset, notes, focus, external: Mapping[str, str]) -> str:
     """results/table.tex: this suite's columns and the paper's as two tables (each fits a page), the interval
     estimates and the probability of improvement; the rules and left-out runs as notes."""
     labels = [c.label for c in columns]
@@ -436,7 +438,7 @@ def render_tex(columns, cells, intervals, runset, notes, focus, external: frozen
     caption = (r"Mean $\pm$ sample std over seeds (n seeds) of the evaluation return at exactly 100k and 500k "
                r"environment steps. ``no run'': no finished run yet; ``-'': not reported by that source; "
                r"$^\dagger$: read at the last evaluation before that step.")
-    notes_tex = [tex_quotes(tex_escape(r.replace("`", ""))) for r in rules(focus)]
+    notes_tex = [tex_quotes(tex_escape(r.replace("`", ""))) for r in rules(focus, external)]
     notes_tex += [tex_quotes(tex_escape(n)) for n in notes]
     notes_tex += ["skipped: " + tex_escape(f"{s.path}: {s.reason}") for s in runset.skipped]
     for part, title in ((lambda c: kinds[c] != "paper", "This suite's runs and published curves. "),
@@ -483,7 +485,7 @@ def main(argv=None) -> int:
     cells = build_cells(columns, ours, data["ext"], data["paper"])
     labels = [c.label for c in columns if c.kind != "paper"]
     focus = [label for label in labels if is_focus_label(label) and (ours["method"] == label).any()]
-    external = frozenset(c.label for c in columns if c.kind == "external")
+    external = {c.label: c.protocol for c in columns if c.kind == "external"}
     intervals, interval_notes = build_intervals(data["run_scores"], labels, focus, external)
     no_runs = ours.empty
     our_cells = cells[cells["source"] == "ours"]

@@ -23,6 +23,30 @@ from ccfdm.harness.agent_schema import AgentConfig, above, at_least, one_of, wit
 from ccfdm.harness.nets import ConvCompute, ConvTrunk, weight_init
 from ccfdm.harness.replay import ReplaySample
 
+# `schedule` (utils.py), `RandomShiftsAug` (drqv2.py) and `TruncatedNormal` (utils.py) are copied from
+# facebookresearch/drqv2 (commit c0c650b) under the MIT licence, with names and layout changed; its notice:
+#
+# MIT License
+#
+# Copyright (c) Facebook, Inc. and its affiliates.
+#
+# Permission is hereby granted, free of charge, to any person obtaining a copy
+# of this software and associated documentation files (the "Software"), to deal
+# in the Software without restriction, including without limitation the rights
+# to use, copy, modify, merge, publish, distribute, sublicense, and/or sell
+# copies of the Software, and to permit persons to whom the Software is
+# furnished to do so, subject to the following conditions:
+#
+# The above copyright notice and this permission notice shall be included in all
+# copies or substantial portions of the Software.
+#
+# THE SOFTWARE IS PROVIDED "AS IS", WITHOUT WARRANTY OF ANY KIND, EXPRESS OR
+# IMPLIED, INCLUDING BUT NOT LIMITED TO THE WARRANTIES OF MERCHANTABILITY,
+# FITNESS FOR A PARTICULAR PURPOSE AND NONINFRINGEMENT. IN NO EVENT SHALL THE
+# AUTHORS OR COPYRIGHT HOLDERS BE LIABLE FOR ANY CLAIM, DAMAGES OR OTHER
+# LIABILITY, WHETHER IN AN ACTION OF CONTRACT, TORT OR OTHERWISE, ARISING FROM,
+# OUT OF OR IN CONNECTION WITH THE SOFTWARE OR THE USE OR OTHER DEALINGS IN THE
+# SOFTWARE.
 _LINEAR = re.compile(r"linear\((.+),(.+),(.+)\)")
 _STEP_LINEAR = re.compile(r"step_linear\((.+),(.+),(.+),(.+),(.+)\)")
 
@@ -79,6 +103,7 @@ class DrQV2Config(AgentConfig):
                              "(DrQ-v2 shifts whole frames, it does not crop)")
 
 
+# Copied from facebookresearch/drqv2's drqv2.py under the MIT licence (its notice: above `schedule`).
 class RandomShiftsAug(nn.Module):
     """Replicate-pad by `pad`, then a shift of 0..2 pad pixels per sample by bilinear grid_sample (drqv2.py)."""
 
@@ -102,6 +127,7 @@ class RandomShiftsAug(nn.Module):
         return F.grid_sample(x, grid, padding_mode="zeros", align_corners=False)
 
 
+# Copied from facebookresearch/drqv2's utils.py under the MIT licence (its notice: above `schedule`).
 class TruncatedNormal(pyd.Normal):
     """N(mu, std) whose samples are clamped to (-1, 1) with a straight-through gradient (utils.TruncatedNormal)."""
 

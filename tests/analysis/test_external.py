@@ -55,3 +55,21 @@ def test_missing_column_is_named(tmp_path):
     pd.DataFrame({"agent": ["X"], "task": ["t"], "seed": [1], "step": [0], "episode_reward": [1.0]}).to_csv(path)
     with pytest.raises(ValueError, match="missing column.*frame"):
         load_external([path])
+
+
+def test_the_drqv2_protocol_is_stated_per_task_from_the_agent_config(monkeypatch):
+    from analysis import external
+
+    text = external.protocol_of(external.DRQV2)
+    assert "DDPG with 3-step returns at batch 256 (walker_walk: 1-step returns at batch 512)" in text
+    assert text.startswith("another protocol: action repeat 2 on every task") and "(24k updates per 100k" in text
+    # The text is read from the config's by_task mappings, so a task the config sets apart is named in it.
+    composed = external.preset_agent
+    monkeypatch.setattr(external, "preset_agent", lambda agent, ablation, task: {
+        **composed(agent, ablation, task), **({"nstep": 5} if task == "cheetah_run" else {})})
+    external.drqv2_protocol.cache_clear()
+    try:
+        assert ("3-step returns at batch 256 (cheetah_run: 5-step returns at batch 256; walker_walk: 1-step returns "
+                "at batch 512)") in external.protocol_of(external.DRQV2)
+    finally:
+        external.drqv2_protocol.cache_clear()

@@ -5,6 +5,7 @@ import pandas as pd
 import pytest
 
 from analysis import BUDGETS, DEFAULT_METHODS, PAPER_METHODS, TASKS
+from analysis.external import DRQV2, published_label
 from analysis.table import main
 
 
@@ -70,7 +71,7 @@ def test_markdown_and_latex_parse(tmp_path, fixture_runs):
     for rows in tables:
         assert len({len(r) for r in rows}) == 1
     main_table = tables[0]
-    assert main_table[0][:3] == ["Env steps", "Task", "ccfdm"] and "DrQ-v2" in main_table[0]
+    assert main_table[0][:3] == ["Env steps", "Task", "ccfdm"] and published_label(DRQV2) in main_table[0]
     assert len(main_table) == 2 + len(TASKS) * len(BUDGETS)
 
     tex = (out / "table.tex").read_text()
@@ -93,7 +94,8 @@ def test_intervals_follow_the_rule_and_published_curves_of_another_protocol_stay
         lambda s: s.sort_values().iloc[1:4].mean()))
     assert pd.isna(ccfdm["ci_low"]), "3 and 2 seeds: below the rule, no interval"
     assert "n = 2 < 5 seeds: no interval (cartpole_swingup: 700, 800, 900; walker_walk: 100, 150)" in ccfdm["note"]
-    drq = iv[(iv["method"] == "DrQ-v2") & (iv["statistic"] == "iqm") & (iv["env_steps"] == 500_000)].iloc[0]
+    drq = iv[(iv["method"] == published_label(DRQV2)) & (iv["statistic"] == "iqm") & (iv["env_steps"] == 500_000)
+             ].iloc[0]
     assert drq["n_tasks"] == 4 and drq["n_runs"] == 40 and drq["ci_low"] < drq["value"] < drq["ci_high"]
     poi = iv[iv["statistic"] == "prob_improvement"]
     vs_curl = poi[(poi["versus"] == "curl") & (poi["env_steps"] == 100_000)].iloc[0]
@@ -103,7 +105,7 @@ def test_intervals_follow_the_rule_and_published_curves_of_another_protocol_stay
     assert set(poi["versus"]) == {"curl"}, "DrQ-v2 ran another protocol: not compared"
     md = (out / "table.md").read_text()
     block = md.split("### Published curves, another protocol")[1].split("###")[0]
-    assert "| DrQ-v2 |" in block and "action repeat 2 on every task" in block
+    assert f"| {published_label(DRQV2)} |" in block and "action repeat 2 on every task" in block
     assert "| 100k | ccfdm | curl | - | 1 |" in md and "[CI n/a]" not in md
 
 
