@@ -38,7 +38,6 @@ def register_resolvers() -> None:
         "method_label": method_label,
         "by_task": _by_task,
         "agent_list": lambda: ", ".join(agent_names()),
-        "agent_names": agent_names,            # the registry, as a list (sweeps/paper_grid.yaml)
         "paper_tasks": lambda: list(PAPER_TASKS),  # the protocol's six tasks (sweeps/_common.yaml)
         "ablation_table": ablations,           # config/ablations.yaml (sweeps/_common.yaml)
         "run_dir_for": run_dir_for,            # the one run-directory layout (config.yaml's default run_dir)

@@ -19,7 +19,7 @@ SWEEPS = ["paper_grid", "no_curiosity", "no_fdm", "similarity", "batch_size", "a
 def test_sweep_names():
     assert set(sweep_names()) == set(SWEEPS), "make sweep offers the sweeps, not the tools' queues"
     spec = load_spec("paper_grid")
-    assert list(spec.sweep.methods) == FINAL_AGENTS
+    assert set(spec.sweep.methods) <= set(FINAL_AGENTS), "the paper grid's methods are agents of the registry"
     assert tuple(spec.sweep.tasks) == PAPER_TASKS
     assert list(spec.sweep.seeds) == [1, 2, 3, 4, 5] and spec.sweep.budget == 500_000
 
@@ -41,14 +41,24 @@ def test_every_cell_composes_and_validates(method):
 
 @pytest.mark.parametrize("sweep", SWEEPS)
 def test_sweep_cell_counts(sweep):
-    cells = expand(load_spec(sweep), validate=False)
-    n_methods = {"paper_grid": 7, "no_curiosity": 2, "no_fdm": 2, "similarity": 2, "batch_size": 3, "all_ablations": 7}
-    # a variant equal to ccfdm's default is the plain ccfdm run: one of similarity / batch_size is shared
+    spec = load_spec(sweep)
+    named = list(dict.fromkeys(str(m) for m in spec.sweep.methods))  # the sweep file's methods
+    cells = expand(spec, validate=False)
     methods = {c.method for c in cells}
     assert len(cells) == 6 * 5 * len(methods)
-    assert len(methods) in (n_methods[sweep], n_methods[sweep] - 1, n_methods[sweep] + 1)
+    # a variant equal to ccfdm's default is the plain ccfdm run (similarity_bilinear, batch_size_512): shared with it
+    assert methods <= set(named) | {"ccfdm"}
+    assert all(m.startswith("ccfdm+") for m in set(named) - methods), "only a ccfdm variant may be shared"
     if sweep == "all_ablations":
         assert "ccfdm" in methods and "ccfdm+similarity_dot" in methods and "ccfdm+no_fdm" in methods
+
+
+def test_the_paper_grid_names_the_papers_methods_not_the_whole_registry():
+    """Table 1's grid: the paper's methods this suite implements, and RAD; an agent added to the registry (or one on
+    a protocol of its own, drqv2) joins it only by being named."""
+    assert [str(m) for m in load_spec("paper_grid").sweep.methods] == ["ccfdm", "ccfdm_code", "curl", "drq", "rad",
+                                                                      "sac_pixel", "sac_state"]
+    assert {c.method for c in expand(load_spec("paper_grid", methods=["drqv2"], seeds=[1]))} == {"drqv2"}
 
 
 def test_present_agents_compose():

@@ -199,9 +199,9 @@ def test_a_tools_queue_is_not_offered_as_a_sweep(queue, tool, capsys):
     assert err.startswith(f"error: sweep: {queue} is the queue of {tool}, not a sweep") and err.count("\n") == 1
 
 
-def test_a_dry_run_lists_the_cells_of_every_agent_of_the_registry(tmp_path, capsys):
-    assert main(["paper_grid", "--tasks", "cartpole_swingup", "--seeds", "1", "--budget", "10000", "--runs-root",
-                 str(tmp_path), "--dry-run", "--list", "--estimate", "none"]) == 0
+def test_a_dry_run_lists_the_cells_of_every_agent_of_the_registry_named(tmp_path, capsys):
+    assert main(["paper_grid", "--tasks", "cartpole_swingup", "--methods", ",".join(agent_names()), "--seeds", "1",
+                 "--budget", "10000", "--runs-root", str(tmp_path), "--dry-run", "--list", "--estimate", "none"]) == 0
     out = capsys.readouterr().out
     assert f"1 tasks x {len(agent_names())} methods x 1 seeds" in out
     for agent in agent_names():
@@ -231,8 +231,9 @@ def test_the_estimate_counts_agent_steps_at_the_action_repeat_of_each_run(tmp_pa
 @pytest.mark.integration
 def test_every_agent_of_the_registry_is_probed_for_the_estimate(tmp_path, capsys):
     """With no finished run to read, each method's pace is measured on this machine: a real agent, env and replay."""
-    assert main(["paper_grid", "--tasks", "cartpole_swingup", "--seeds", "1", "--budget", "1000", "--runs-root",
-                 str(tmp_path), "--dry-run", "--estimate", "probe", "--probe-seconds", "0.5", *TINY]) == 0
+    assert main(["paper_grid", "--tasks", "cartpole_swingup", "--methods", ",".join(agent_names()), "--seeds", "1",
+                 "--budget", "1000", "--runs-root", str(tmp_path), "--dry-run", "--estimate", "probe",
+                 "--probe-seconds", "0.5", *TINY]) == 0
     out = capsys.readouterr().out
     for agent in agent_names():
         assert f"  {agent}: " in out and "train / " in out.split(f"  {agent}: ")[1].splitlines()[0], out
