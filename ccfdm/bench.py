@@ -31,19 +31,26 @@ import numpy as np
 import torch
 
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.envs import configure_gl
-from ccfdm.harness.loop import run
-from ccfdm.harness.measure import (FixedBatchReplay, PassCounter, bench_agent, bench_render, make_agent,
-                                   random_batch, sync, time_updates)
+from ccfdm.harness.hydra_config import compose
+from ccfdm.harness.loop import Trainer, run
+from ccfdm.harness.measure import (
+    FixedBatchReplay,
+    PassCounter,
+    bench_agent,
+    bench_render,
+    make_agent,
+    random_batch,
+    sync,
+    time_updates,
+)
 from ccfdm.harness.nets import ConvCompute, ConvTrunk
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
 from ccfdm.harness.provenance import now_iso
 from ccfdm.harness.replay import FrameReplay
 from ccfdm.harness.runtime import base_meta, resolve_device, retain_freed_memory
 from ccfdm.reference_update import reference_update
-
 
 
 def pixel_agents() -> list[str]:
@@ -179,6 +186,53 @@ def bench_end_to_end(agent: str, agent_steps: int, batch_size: int, device) -> d
             "env_steps_per_s_incl_eval_and_setup": round(8 * agent_steps / total, 2)}
 
 
+def bench_checkpoint(agent: str, task: str, env_steps: int, new_env_steps: int, batch_size: int, device) -> dict:
+    """What a checkpoint of a real run costs at `env_steps`: its replay filled with real frames to that step
+    (uniform random actions: an uncompressed chunk's size does not depend on what the frames show), the
+    optimizers' moments present (a few updates). First the checkpoint that writes the whole replay (a run's
+    first after a resume from nothing), then one after `new_env_steps` more: what a running run's wall-time
+    checkpoint writes (latest.pt and a chunk of the new frames). Seconds and bytes of each, and the store's
+    total."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = compose([f"agent={agent}", f"task={task}", f"env_steps={env_steps + new_env_steps}",
+                       f"agent.batch_size={batch_size}", "train.progress=false", "train.tensorboard=false",
+                       f"run_dir={tmp}/run", f"device={device}"])
+        trainer = Trainer(cfg)
+        env, replay, rng = trainer.env, trainer.replay, np.random.default_rng(0)
+
+        def play(steps: int) -> None:
+            done = trainer.env_step % EPISODE_ENV_STEPS == 0
+            for _ in range(steps // cfg.action_repeat):
+                if done:
+                    env.reset()
+                    replay.add_first(env.last_frame)
+                action = rng.uniform(-1.0, 1.0, env.spec.action_shape).astype(np.float32)
+                _, reward, done, discount = env.step(action)
+                replay.add(action, reward, discount, env.last_frame)
+                trainer.env_step += cfg.action_repeat
+
+        t = time.perf_counter()
+        play(env_steps)
+        fill_s = time.perf_counter() - t
+        for _ in range(4):  # every optimizer stepped at least once (actors update every 2nd call)
+            trainer.agent.update(replay, trainer.env_step)
+        trainer.t_start = time.time()
+        record = trainer.record
+        timed = []
+        for steps in (0, new_env_steps):
+            play(steps)
+            t = time.perf_counter()
+            trainer.checkpoint()
+            timed.append(time.perf_counter() - t)
+        chunks = sorted((record.replay_dir).glob("chunk_*.npz"))
+        return {"agent": agent, "task": task, "batch_size": batch_size, "env_steps": env_steps,
+                "new_env_steps": new_env_steps, "replay_slots": replay.total, "fill_s": round(fill_s, 1),
+                "first_checkpoint_s": round(timed[0], 2), "checkpoint_s": round(timed[1], 2),
+                "latest_pt_bytes": record.checkpoint_path.stat().st_size,
+                "new_chunk_bytes": chunks[-1].stat().st_size,
+                "store_bytes": sum(p.stat().st_size for p in record.checkpoint_dir.rglob("*") if p.is_file())}
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="auto")
@@ -191,6 +245,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--out", default="results/bench")
     p.add_argument("--updates-only", action="store_true",
                    help="time only the updates (no replay, render, conv, bf16, reference or end-to-end)")
+    p.add_argument("--checkpoint-cost", default=None, metavar="AGENT:TASK",
+                   help="only what a checkpoint of AGENT on TASK costs at --checkpoint-env-steps (seconds, bytes), "
+                        "at the first batch size")
+    p.add_argument("--checkpoint-env-steps", type=int, default=100000)
+    p.add_argument("--checkpoint-new-env-steps", type=int, default=4000,
+                   help="env steps between the two checkpoints timed (about 20 minutes of a reacher_easy run)")
     p.add_argument("--profile", default=None, metavar="AGENT",
                    help="only profile AGENT's update (torch.profiler, operators by self CPU time) at the first "
                         "batch size")
@@ -241,9 +301,9 @@ def bench_updates_into(result: dict, agents: list[str], batch_sizes: list[int], 
     by = {(r["agent"], r["batch_size"]): r["update_s"] for r in result["updates"]}
     if len(batch_sizes) > 1:
         lo, hi = min(batch_sizes), max(batch_sizes)
-        result["update_ratio_batch_%d_over_%d" % (hi, lo)] = {
-            name: round(by[(name, hi)] / by[(name, lo)], 2) for name in agents}
-        print(result["update_ratio_batch_%d_over_%d" % (hi, lo)], flush=True)
+        ratio_key = f"update_ratio_batch_{hi}_over_{lo}"
+        result[ratio_key] = {name: round(by[(name, hi)] / by[(name, lo)], 2) for name in agents}
+        print(result[ratio_key], flush=True)
 
 
 def bench_beyond_updates_into(result: dict, args: argparse.Namespace, batch_sizes: list[int], device) -> None:
@@ -272,6 +332,12 @@ def main(argv=None):
     if args.profile:
         profile_into(result, args.profile, batch_sizes[0], device, args.overrides)
         return write_result(result, args.out, device)
+    if args.checkpoint_cost:
+        agent, _, task = args.checkpoint_cost.partition(":")
+        result["checkpoint"] = bench_checkpoint(agent, task, args.checkpoint_env_steps,
+                                                args.checkpoint_new_env_steps, batch_sizes[0], device)
+        print(result["checkpoint"])
+        return write_result(result, args.out, device, kind="checkpoint")
     if not args.updates_only:
         bench_machine_into(result, batch_sizes, device, args.render_frames)
     agents = args.agents.split(",") if args.agents else pixel_agents()
@@ -281,12 +347,12 @@ def main(argv=None):
     return write_result(result, args.out, device)
 
 
-def write_result(result: dict, out: str, device) -> Path:
+def write_result(result: dict, out: str, device, kind: str = "bench") -> Path:
     result["finished"] = now_iso()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tag = "cuda" if device.type == "cuda" else "cpu"
-    path = out / f"bench-{tag}-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    path = out / f"{kind}-{tag}-{time.strftime('%Y%m%d-%H%M%S')}.json"
     path.write_text(json.dumps(result, indent=2, default=str) + "\n")
     print(path)
     return path
