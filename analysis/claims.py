@@ -36,8 +36,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as scipy_stats
 
-from analysis import BUDGETS, FOCUS_AGENTS, TASKS
-from analysis import stats
+from analysis import BUDGETS, FOCUS_AGENTS, TASKS, stats
 from analysis.ablation_table import difference_ci
 from analysis.collect import paper_cell
 from ccfdm.harness.protocol import budget_label

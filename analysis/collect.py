@@ -13,8 +13,16 @@ from pathlib import Path
 import pandas as pd
 
 from analysis import BUDGETS, DEFAULT_METHODS, OWN_PROTOCOL_AGENTS, PAPER_METHODS, reference_dir
-from analysis.external import (default_files, external_scores_at_budget, load_external, ours_label, ours_protocol,
-                               protocol_of, published_label, smaller_replay)
+from analysis.external import (
+    default_files,
+    external_scores_at_budget,
+    load_external,
+    ours_label,
+    ours_protocol,
+    protocol_of,
+    published_label,
+    smaller_replay,
+)
 from analysis.runs import RunSet, load_runs, scores_at_budget
 
 OWN_PROTOCOL_COLUMNS = ["path", "label", "protocol"]

@@ -35,18 +35,16 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")  # files only; never needs a display
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.ticker  # noqa: E402,F401
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import matplotlib.pyplot as plt
+import matplotlib.ticker
+import numpy as np
+import pandas as pd
 
-from analysis import (BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_options,  # noqa: E402
-                      check_input_options)
-from analysis import stats
-from ccfdm.harness.protocol import budget_label  # noqa: E402
-from analysis.runs import curve_points  # noqa: E402
-from analysis.collect import collect_and_report  # noqa: E402
-from analysis.external import DRQV2, against_published, describe_placement, ours_label, published_label  # noqa: E402
+from analysis import BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_options, check_input_options, stats
+from analysis.collect import collect_and_report
+from analysis.external import DRQV2, against_published, describe_placement, ours_label, published_label
+from analysis.runs import curve_points
+from ccfdm.harness.protocol import budget_label
 
 PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
 

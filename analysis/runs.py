@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-
 from omegaconf import OmegaConf
 
 from ccfdm.harness.method_labels import config_label
@@ -87,7 +86,7 @@ def run_config(run_dir: Path) -> dict | None:
     path = Path(run_dir) / CONFIG_NAME
     try:
         config = OmegaConf.to_container(OmegaConf.load(path)) if path.is_file() else None
-    except Exception as err:  # noqa: BLE001  (any YAML error: the record cannot be trusted)
+    except Exception as err:
         raise RunRefused(f"config.yaml unreadable: {str(err).splitlines()[0]}") from None
     return config if isinstance(config, dict) else None
 

@@ -31,9 +31,20 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from analysis import (BUDGETS, DEFAULT_METHODS, FOCUS_AGENTS, MAX_RETURN, TASKS, add_input_options,
-                      check_input_options, is_focus_label)
-from analysis import ablation_table, claims, generalization, stats
+from analysis import (
+    BUDGETS,
+    DEFAULT_METHODS,
+    FOCUS_AGENTS,
+    MAX_RETURN,
+    TASKS,
+    ablation_table,
+    add_input_options,
+    check_input_options,
+    claims,
+    generalization,
+    is_focus_label,
+    stats,
+)
 from analysis.collect import Column, collect_and_report, paper_cell
 from analysis.external import PUBLISHED_COUNTERPART, SPREAD_RULE, against_published, describe_placement, ours_method
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 import torch
@@ -79,14 +78,14 @@ class CCFDMConfig(SACConfig):
     fdm: bool = field()
     curiosity: bool = field()
     # FDM_SETTINGS: None (left out) without the FDM
-    intrinsic_weight: Optional[float] = at_least(0, optional=True)  # C
-    intrinsic_decay: Optional[float] = at_least(0, optional=True)  # gamma, per env step
-    curiosity_error: Optional[str] = one_of(*CURIOSITY_ERRORS, optional=True)
-    curiosity_query: Optional[str] = one_of("online", "target", optional=True)
-    curl_weight: Optional[float] = within(0, 1, low_open=False, optional=True)
-    fdm_hidden_dim: Optional[int] = at_least(1, optional=True)
-    fdm_hidden_layers: Optional[int] = at_least(1, optional=True)
-    fdm_init: Optional[str] = one_of(*FDM_INITS, optional=True)
+    intrinsic_weight: float | None = at_least(0, optional=True)  # C
+    intrinsic_decay: float | None = at_least(0, optional=True)  # gamma, per env step
+    curiosity_error: str | None = one_of(*CURIOSITY_ERRORS, optional=True)
+    curiosity_query: str | None = one_of("online", "target", optional=True)
+    curl_weight: float | None = within(0, 1, low_open=False, optional=True)
+    fdm_hidden_dim: int | None = at_least(1, optional=True)
+    fdm_hidden_layers: int | None = at_least(1, optional=True)
+    fdm_init: str | None = one_of(*FDM_INITS, optional=True)
 
     def check(self) -> None:
         super().check()

@@ -47,8 +47,8 @@ def train_command() -> None:
     import hydra
     from omegaconf import DictConfig
 
-    from ccfdm.harness.validation import ConfigError
     from ccfdm.harness.loop import RunFailed, RunInterrupted, RunOutOfSpace, RunStopped, run
+    from ccfdm.harness.validation import ConfigError
 
     problem = check_command_line(sys.argv[1:])
     if problem is not None:

@@ -55,10 +55,10 @@ import numpy as np
 import torch
 
 from ccfdm.harness import validation
+from ccfdm.harness.checkpoints import RunLoadError, load_run, run_like_training
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET
-from ccfdm.harness.checkpoints import RunLoadError, load_run, run_like_training
 from ccfdm.harness.provenance import git_state
 from ccfdm.harness.record_csv import read_rows
 from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE
@@ -84,7 +84,7 @@ def rerun_disabled() -> bool:
 def import_rerun():
     try:
         import rerun as rr
-        import rerun.blueprint  # noqa: F401
+        import rerun.blueprint
     except ImportError as exc:
         raise ViewError(
             f"rerun-sdk is not installed ({exc}); install it with `make install` or "

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import HydraException
@@ -25,7 +24,13 @@ from ccfdm.harness.method_labels import split_label
 from ccfdm.harness.provenance import config_fingerprint
 from ccfdm.harness.run_layout import run_dir_for
 from sweeps.common import (
-    SWEEPS_DIR, ExistingRun, compose_run, is_locked, read_run, scan_runs, split_method,
+    SWEEPS_DIR,
+    ExistingRun,
+    compose_run,
+    is_locked,
+    read_run,
+    scan_runs,
+    split_method,
 )
 
 

@@ -26,6 +26,7 @@ to the study dir at the end of every call (--summary-only just writes it).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
 import math
@@ -37,14 +38,13 @@ import zlib
 from pathlib import Path
 
 from ccfdm.harness import validation
-from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.agent_registry import agent_names
+from ccfdm.harness.hydra_config import compose
+from ccfdm.harness.loop import RunFailed, RunPruned, run
 from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.record_csv import eval_returns
 from ccfdm.harness.records import RunRecord
-from ccfdm.harness.loop import RunFailed, RunPruned, run
-from sweeps.common import (compose_run, flock, lock_held, parse_budget, parse_list, parse_seeds,
-                           run_lock)
+from sweeps.common import compose_run, flock, lock_held, parse_budget, parse_list, parse_seeds, run_lock
 
 # The search space: name -> (config key, default low, default high); both log-uniform.
 PARAMS = {
@@ -181,7 +181,7 @@ def shown_storage(spec: str | None) -> str:
 
     try:
         return make_url(spec).render_as_string(hide_password=True)
-    except Exception:  # noqa: BLE001 - an unparsable URL is reported by open_storage; never print it whole
+    except Exception:
         return spec.split("://", 1)[0] + "://..."
 
 
@@ -219,7 +219,7 @@ def open_storage(spec: str | None, study_dir: Path, heartbeat: float = 60.0, gra
         return JournalStorage(JournalFileBackend(str(path)))
     except ValueError:
         raise
-    except Exception as err:  # noqa: BLE001 - every failure to open is the same bad input
+    except Exception as err:
         raise ValueError(f"storage: cannot open {shown_storage(spec) if spec else str(study_dir / 'journal.log')!r}: "
                          f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}") from None
 
@@ -568,7 +568,7 @@ def write_summary(study, study_dir: Path) -> dict:
             fig.savefig(study_dir / name, dpi=120)
             plt.close(fig)
             summary["plots"][name] = "written"
-        except Exception as err:  # noqa: BLE001 - e.g. importance needs 2+ complete trials
+        except Exception as err:
             summary["plots"][name] = f"not drawn: {type(err).__name__}: {err}"
             plt.close("all")
     (study_dir / "best.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -613,10 +613,8 @@ def serve_board(args) -> int:
 
     print(f"[tune] optuna-dashboard of study {name!r} at http://127.0.0.1:{args.port}/dashboard/ (Ctrl-C stops it; "
           f"from another machine: ssh -L {args.port}:localhost:{args.port})", flush=True)
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         run_server(storage, host="127.0.0.1", port=args.port)
-    except KeyboardInterrupt:
-        pass
     return 0
 
 
@@ -647,7 +645,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("[tune] interrupted; re-run the same command to resume the study", file=sys.stderr)
         rc = 130
-    except Exception as err:  # noqa: BLE001 - recorded as a FAIL trial by Optuna; the summary still gets written
+    except Exception as err:
         print(f"[tune] error: {type(err).__name__}: {err}", file=sys.stderr)
         rc = 1
     if not args.no_setup:

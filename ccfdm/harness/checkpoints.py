@@ -9,10 +9,10 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness import faults
-from ccfdm.harness.nets import ConvCompute
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.disk import atomic_write
+from ccfdm.harness.nets import ConvCompute
 from ccfdm.harness.provenance import config_fingerprint, run_threads
 from ccfdm.harness.records import RunRecord
 from ccfdm.harness.run_layout import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME

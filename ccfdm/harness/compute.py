@@ -20,8 +20,8 @@ from pathlib import Path
 
 import torch
 
-from ccfdm.harness.nets import ConvCompute, ConvTrunk
 from ccfdm.harness.disk import atomic_write
+from ccfdm.harness.nets import ConvCompute, ConvTrunk
 
 PRECISIONS = ("fp32", "bf16")
 CHUNK_CANDIDATES = (256, 128, 64)  # samples per pass tried below the batch size (0 = the whole batch)
@@ -37,10 +37,7 @@ def cache_dir() -> Path:
 
 
 def device_key(device: torch.device) -> str:
-    if device.type == "cuda":
-        name = torch.cuda.get_device_name(device)
-    else:
-        name = _cpu_model()
+    name = torch.cuda.get_device_name(device) if device.type == "cuda" else _cpu_model()
     return f"{name} | torch {torch.__version__} | {torch.get_num_threads()} threads"
 
 

@@ -11,11 +11,12 @@ Re-running the same command with the same run_dir resumes from the last checkpoi
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable
 
 import hydra
 import numpy as np
@@ -23,24 +24,26 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from ccfdm.harness import tensorboard_sink
-from ccfdm.harness import validation
-from ccfdm.harness.hydra_config import method_label
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness import faults
-from ccfdm.harness import interrupts
-from ccfdm.harness import wandb_sink
-from ccfdm.harness.validation import ConfigError
+from ccfdm.harness import faults, interrupts, tensorboard_sink, validation, wandb_sink
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
-from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
-from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.disk import DISK_FULL_ERRNOS, atomic_write_text
+from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
+from ccfdm.harness.hydra_config import method_label
+from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.provenance import config_fingerprint, now_iso, run_threads
 from ccfdm.harness.records import RunRecord
-from ccfdm.harness.run_meta import check_record_digests, record_digests
 from ccfdm.harness.replay import FrameReplay
-from ccfdm.harness.runtime import (base_meta, global_rng_state, resolve_device, retain_freed_memory, seed_everything,
-                                   set_global_rng_state)
+from ccfdm.harness.run_meta import check_record_digests, record_digests
+from ccfdm.harness.runtime import (
+    base_meta,
+    global_rng_state,
+    resolve_device,
+    retain_freed_memory,
+    seed_everything,
+    set_global_rng_state,
+)
+from ccfdm.harness.validation import ConfigError
 
 
 class RunFailed(RuntimeError):
@@ -519,10 +522,8 @@ def _record_unfinished(trainer: Trainer, exc: BaseException) -> None:
         status = "pruned" if isinstance(exc, RunPruned) else "interrupted" if stopped else "failed"
         failure = {"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}",
                    "last_good_checkpoint_env_step": trainer.last_checkpoint_step}
-        try:
+        with contextlib.suppress(OSError):  # no room for meta.json either: it keeps its last state (atomic writes)
             trainer.record.write_meta(status=status, end_time=now_iso(), failure=failure)
-        except OSError:  # no room for meta.json either: it keeps its last state (written atomically)
-            pass
 
 
 def _unfinished_error(trainer: Trainer, exc: BaseException) -> Exception | None:

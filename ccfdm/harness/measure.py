@@ -13,11 +13,11 @@ import numpy as np
 import torch
 
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.validation import instantiate_agent
-from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.nets import ConvTrunk
 from ccfdm.harness.replay import Batch, FixedBatchReplay
+from ccfdm.harness.validation import instantiate_agent
 
 
 def sync(device):

@@ -19,11 +19,11 @@ import functools
 from omegaconf import OmegaConf
 
 from ccfdm.harness.ablations import ablation_overrides, ablations, override_values, split_label
-from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.agent_registry import agent_names
+from ccfdm.harness.hydra_config import compose
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def preset_agent(agent: str, ablation: str | None, task: str) -> dict:
     """The resolved agent section that `ccfdm.train agent=<agent> task=<task>` with the ablation's overrides
     composes today."""

@@ -16,9 +16,8 @@ import math
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 import torch.nn as nn
-
+import torch.nn.functional as F
 
 CONV_INITS = ("delta_orthogonal", "orthogonal")
 

@@ -6,7 +6,7 @@ six tasks of the CCFDM paper's Table 1; the evaluation episode loop.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from ccfdm.harness.interrupts import check as check_interrupts
 

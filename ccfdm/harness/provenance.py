@@ -22,7 +22,7 @@ BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device"
 
 
 def now_iso() -> str:
-    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
 
 
 def git_state() -> dict:

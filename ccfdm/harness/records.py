@@ -8,9 +8,17 @@ from pathlib import Path
 
 from ccfdm.harness.disk import atomic_write_text
 from ccfdm.harness.record_csv import EVAL_FIELDS, CSVLog
+from ccfdm.harness.run_layout import (
+    CHECKPOINT_DIR,
+    CHECKPOINT_NAME,
+    CONFIG_NAME,
+    EVAL_NAME,
+    META_NAME,
+    REPLAY_DIR,
+    STOP_NAME,
+    TRAIN_NAME,
+)
 from ccfdm.harness.run_meta import read_meta, sealed_meta_text
-from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, EVAL_NAME, META_NAME, REPLAY_DIR,
-                                      STOP_NAME, TRAIN_NAME)
 
 
 class RunRecord:

@@ -3,6 +3,7 @@ state), and the provenance of this process (code, library versions, device, host
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import platform
@@ -90,13 +91,11 @@ def cpu_platform() -> str:
     vector ISA and the torch build, e.g. 'AuthenticAMD AVX2 torch 2.13.0+cpu'. Two machines of one platform
     repeat a run exactly; an AVX2 AMD EPYC and an AVX-512 Xeon part after the first update."""
     vendor = platform.machine()
-    try:
-        for line in open("/proc/cpuinfo"):
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as cpuinfo:
+        for line in cpuinfo:
             if line.startswith("vendor_id"):
                 vendor = line.split(":", 1)[1].strip()
                 break
-    except OSError:
-        pass
     return f"{vendor} {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
 
 

@@ -29,8 +29,18 @@ import torch.nn.functional as F
 
 from ccfdm.harness.agent_schema import SACConfig
 from ccfdm.harness.augment import AUGMENTATIONS, center_crop
-from ccfdm.harness.nets import (Actor, ConvCompute, ConvTrunk, Critic, Head, Identity, gaussian_entropy, make_encoder,
-                                soft_update, weight_init)
+from ccfdm.harness.nets import (
+    Actor,
+    ConvCompute,
+    ConvTrunk,
+    Critic,
+    Head,
+    Identity,
+    gaussian_entropy,
+    make_encoder,
+    soft_update,
+    weight_init,
+)
 from ccfdm.harness.replay import ONE_STEP
 
 

@@ -54,7 +54,7 @@ def hparams_of(config: dict) -> dict[str, float | int | str | bool]:
 
 
 def _value(v):
-    if isinstance(v, bool) or isinstance(v, (int, float, str)):
+    if isinstance(v, (bool, int, float, str)):
         return v
     return "none" if v is None else str(v)
 

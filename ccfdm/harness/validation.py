@@ -14,9 +14,9 @@ import torch
 from omegaconf import DictConfig
 
 from ccfdm.harness import compute as compute_lib
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.agent_schema import typed_agent_config
 from ccfdm.harness.envs import configure_gl, split_task
-from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.wandb_sink import validate as validate_wandb
 
 

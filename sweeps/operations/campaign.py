@@ -26,6 +26,7 @@ on another machine) is not trained again.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -44,11 +45,29 @@ from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.provenance import now_iso, run_threads, same_settings_where_both_have_them, training_platforms
 from ccfdm.harness.record_csv import eval_returns, read_rows
 from ccfdm.harness.records import RunRecord
-from ccfdm.harness.run_layout import (CHECKPOINT_DIR, CONFIG_NAME, FINAL_AGENT_NAME, FINAL_RECORDING,
-                                      GENERALIZATION_CSV, META_NAME, PROJECT_ROOT, STOP_NAME, TRAIN_NAME)
+from ccfdm.harness.run_layout import (
+    CHECKPOINT_DIR,
+    CONFIG_NAME,
+    FINAL_AGENT_NAME,
+    FINAL_RECORDING,
+    GENERALIZATION_CSV,
+    META_NAME,
+    PROJECT_ROOT,
+    STOP_NAME,
+    TRAIN_NAME,
+)
 from ccfdm.harness.run_meta import read_meta
-from sweeps.common import (flock, is_locked, lock_held, lock_holder_pid, parse_budget, parse_list, parse_seeds,
-                           read_run, run_lock)
+from sweeps.common import (
+    flock,
+    is_locked,
+    lock_held,
+    lock_holder_pid,
+    parse_budget,
+    parse_list,
+    parse_seeds,
+    read_run,
+    run_lock,
+)
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config, single_cells
 from sweeps.operations.landing import RESULTS_RUNS, land, portable_records, same_run
 
@@ -231,11 +250,11 @@ def start(store: Path, sweep: str, selection: dict, workers=None, threads=None, 
     # A stop asked for earlier and never carried out (its worker died first) must not stop this one.
     for path in [stop_path(store)] + [RunRecord(c.run_dir).stop_path for c in cells]:
         path.unlink(missing_ok=True)
-    log_file = open(store / "campaign.log", "ab")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sweeps.operations.campaign", "worker", "--store", str(store)],
-        cwd=PROJECT_ROOT, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-        preexec_fn=lowest_priority)
+    with open(store / "campaign.log", "ab") as log_file:  # the worker holds its own copy of the descriptor
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sweeps.operations.campaign", "worker", "--store", str(store)],
+            cwd=PROJECT_ROOT, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True, preexec_fn=lowest_priority)
     print(f"campaign: worker {proc.pid} started at {priority_of(proc.pid)} on {store} "
           f"({len(cells)} runs in the queue; {plan_text(plan)}); log {store / 'campaign.log'}")
     return 0
@@ -263,10 +282,9 @@ def lowest_priority() -> None:
     autogroup), for its session's group: otherwise a new session competes as an equal with every other
     one, whatever its processes' nice value."""
     os.nice(19 - os.nice(0))
-    try:
+    # no autogroup scheduling here (or no say in it): `start` reports the group's nice value
+    with contextlib.suppress(OSError):
         Path("/proc/self/autogroup").write_text("19")
-    except OSError:  # no autogroup scheduling here (or no say in it): `start` reports the group's nice value
-        pass
 
 
 def priority_of(pid: int) -> str:

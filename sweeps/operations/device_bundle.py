@@ -367,7 +367,7 @@ def verify(manifest_path: Path) -> dict:
                     report["needs_torch"].append(name)
                 else:
                     report["failed"][name] = f"{type(err).__name__}: {err}"
-            except Exception as err:  # noqa: BLE001  (reported, not raised: the report lists every module)
+            except Exception as err:
                 report["failed"][name] = f"{type(err).__name__}: {err}"
     from importlib.metadata import version
 
@@ -395,7 +395,7 @@ def verify(manifest_path: Path) -> dict:
                 env.reset()
                 if not env.physics.render(32, 32, camera_id=0).any():
                     report["failed"][name] = "blank frame"
-            except Exception as err:  # noqa: BLE001
+            except Exception as err:
                 report["failed"][name] = f"{type(err).__name__}: {err}"
     report["tasks_checked"] = len(kept)
     report["task_seconds"] = round(time.perf_counter() - t, 1)

@@ -42,17 +42,17 @@ from pathlib import Path
 
 import torch
 
-from ccfdm.harness.measure import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
 from ccfdm.harness import compute as compute_lib
-from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
+from ccfdm.harness.hydra_config import compose
+from ccfdm.harness.measure import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
 from ccfdm.harness.run_layout import META_NAME, PROJECT_ROOT, TRAIN_NAME
 from ccfdm.harness.run_meta import sealed_meta_text
 from ccfdm.harness.runtime import library_versions
-from sweeps.operations.landing import RESULTS_RUNS, portable_records
 from sweeps.common import compose_run, read_run
 from sweeps.grid import expand, load_spec, make_plan
+from sweeps.operations.landing import RESULTS_RUNS, portable_records
 
 WINDOW_SPEC = "gpu_window"
 CONCURRENCY_LEVELS = (1, 2, 4, 8, 12)
@@ -102,7 +102,7 @@ def preflight(device_name: str, tiny: bool) -> dict:
         gl = configure_gl()
         env = DMCEnv("cartpole_swingup", action_repeat=8, seed=0, image_size=84)
         env.reset()
-    except Exception as err:  # noqa: BLE001  (any GL failure is the same advice)
+    except Exception as err:
         raise WindowError(f"preflight: dm_control cannot render ({type(err).__name__}: {str(err)[:200]}); "
                           f"{fix}") from None
     renderer = gl_renderer_string(env.physics)
@@ -168,7 +168,7 @@ def try_levers(agent: str, batch_size: int, device, updates_per_run: int, repeat
         out["compile"] = {"on": compiled < 0.95 * base and saving > 1.2 * compile_s, "tried": True,
                           "update_s_off": round(base, 5), "update_s_on": round(compiled, 5),
                           "compile_s": round(compile_s, 1), "saving_per_run_s": round(saving, 1)}
-    except Exception as err:  # noqa: BLE001  (a lever that fails is left off, and the window goes on)
+    except Exception as err:
         out["compile"] = {"on": False, "tried": True, "error": f"{type(err).__name__}: {str(err)[:200]}"}
     compute_lib.set_tf32(keep_tf32)
     return out

@@ -1,5 +1,5 @@
-from analysis.curves import main
 from analysis import TASKS
+from analysis.curves import main
 
 
 def test_curves_without_runs(tmp_path):

@@ -99,8 +99,9 @@ def test_runs_are_grouped_by_the_label_their_config_earns_not_by_a_default_that_
     """Two seeds of `ccfdm+batch_size_128`: one trained when `merged` was ccfdm's default, one under
     Algorithm 1's order. They are never averaged: the first is relabelled by its config, and a config no
     ablation explains is refused, naming the field."""
-    from ccfdm.harness.hydra_config import compose
     from omegaconf import OmegaConf
+
+    from ccfdm.harness.hydra_config import compose
 
     root = tmp_path / "runs"
     composed = compose(["agent=ccfdm", "agent.batch_size=128", "ablation=batch_size_128", "run_dir=_"])

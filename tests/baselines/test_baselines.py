@@ -7,9 +7,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from ccfdm.harness.validation import instantiate_agent
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.replay import FixedBatchReplay
+from ccfdm.harness.validation import instantiate_agent
 from tests.run_checks import assert_finished_run
 
 OBS = (9, 56, 56)

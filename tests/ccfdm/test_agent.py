@@ -10,8 +10,8 @@ import torch
 
 from ccfdm.agent import curiosity_reward, fdm_prediction_error
 from ccfdm.harness.hydra_config import compose
-from ccfdm.reference_update import reference_update
 from ccfdm.harness.replay import FixedBatchReplay
+from ccfdm.reference_update import reference_update
 
 OBS = (9, 64, 64)
 
@@ -262,8 +262,8 @@ def test_schedules_cost_their_stated_conv_passes(batch):
 
 @pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
 def test_curiosity_without_an_fdm_is_refused_and_the_no_fdm_ablation_drops_both(preset):
-    from ccfdm.harness.validation import validate
     from ccfdm.harness.method_labels import ablation_overrides
+    from ccfdm.harness.validation import validate
 
     with pytest.raises(ValueError, match=r"^agent\.curiosity: needs agent\.fdm=true"):
         validate(compose([f"agent={preset}", "agent.fdm=false"]))

@@ -16,9 +16,8 @@ def finished_run(tmp_path_factory, request):
     """A tiny real run whose only evaluation is of its final agent on the fresh evaluation env, trained with
     channels-last conv passes (not the plain pass a fresh agent builds: the evaluation must compute as the run
     did to repeat its returns to the digit)."""
-    from tests.tiny_configs import make_tiny_cfg
-
     from ccfdm.harness.loop import run
+    from tests.tiny_configs import make_tiny_cfg
 
     run_dir = tmp_path_factory.mktemp("gen") / "run"
     run(make_tiny_cfg(run_dir, "train.eval_at_start=false", "train.eval_episodes=2", "train.warmup_agent_steps=100",
@@ -29,8 +28,8 @@ def finished_run(tmp_path_factory, request):
 @pytest.mark.integration
 def test_clean_returns_what_the_standard_evaluation_returned(finished_run):
     assert main([str(finished_run), "--settings", "clean,color_hard"]) == 0
-    rows = list(csv.DictReader(open(finished_run / "generalization.csv")))
-    [standard] = list(csv.DictReader(open(finished_run / "eval.csv")))
+    rows = list(csv.DictReader((finished_run / "generalization.csv").read_text().splitlines()))
+    [standard] = list(csv.DictReader((finished_run / "eval.csv").read_text().splitlines()))
     assert [r["setting"] for r in rows] == ["clean", "color_hard"]
     assert rows[0]["episode_returns"] == standard["episode_returns"]
     assert rows[0]["checkpoint_env_step"] == "1000" and rows[0]["suite_version"] == "1"
@@ -72,7 +71,7 @@ def test_every_agent_of_the_registry_is_evaluated_or_refused_in_one_line(agent, 
     err = capsys.readouterr().err
     if compose([f"agent={agent}"]).agent.obs_type == "pixels":
         assert rc == 0, err
-        rows = list(csv.DictReader(open(run_dir / "generalization.csv")))
+        rows = list(csv.DictReader((run_dir / "generalization.csv").read_text().splitlines()))
         assert [(r["setting"], r["episodes"], r["checkpoint_env_step"]) for r in rows] == [
             ("clean", "1", "1920"), ("color_hard", "1", "1920")]
         assert all(float(r["mean_return"]) >= 0 for r in rows)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from ccfdm.harness.validation import instantiate_agent
-from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.envs import DMCEnv
+from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.replay import FixedBatchReplay, FrameReplay
+from ccfdm.harness.validation import instantiate_agent
 
 
 @pytest.fixture(scope="module")
@@ -92,5 +92,5 @@ def test_sac_state_learns_cartpole_swingup_within_20k_env_steps(tmp_path):
         run(cfg)
     finally:
         torch.set_num_threads(threads)
-    rows = list(csv.DictReader(open(tmp_path / "learn" / "eval.csv")))
+    rows = list(csv.DictReader((tmp_path / "learn" / "eval.csv").read_text().splitlines()))
     assert float(rows[-1]["mean_return"]) > 130.0, "between the flipped actor's 75 and the healthy runs' 176-242"

@@ -14,10 +14,10 @@ import torch
 
 from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.faults import FAILPOINT_ENV
-from ccfdm.harness.validation import validate
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, run
 from ccfdm.harness.run_meta import sealed_meta_text
+from ccfdm.harness.validation import validate
 from tests.ccfdm.test_determinism import pinned_overrides
 from tests.run_checks import assert_finished_run
 
@@ -47,7 +47,7 @@ def test_short_real_run_writes_all_records(tmp_path, tiny_cfg):
     assert [int(r["env_step"]) for r in rows] == [0, 1000, 2000]
     assert [int(r["agent_step"]) for r in rows] == [0, 125, 250]
     assert all(len(r["episode_returns"].split(";")) == 1 for r in rows)
-    train_rows = list(csv.DictReader(open(run_dir / "train.csv")))
+    train_rows = list(csv.DictReader((run_dir / "train.csv").read_text().splitlines()))
     assert train_rows and {"critic_loss", "actor_loss", "alpha", "entropy", "steps_per_s"} <= set(train_rows[0])
     assert (run_dir / "config.yaml").exists() and record.checkpoint_path.exists()
     # a finished run is never re-run or overwritten
@@ -96,7 +96,7 @@ def test_kill_and_resume_gives_the_uninterrupted_run(tmp_path, agent, pinned_run
     assert [r["episode_returns"] for r in a] == [r["episode_returns"] for r in b]
     # train.csv too: the logging window's partial sums are in the checkpoint, so the first row after the resume
     # averages the same updates as the uninterrupted run's (timing columns aside)
-    rows = [list(csv.DictReader(open(d / "train.csv"))) for d in (reference, killed)]
+    rows = [list(csv.DictReader((d / "train.csv").read_text().splitlines())) for d in (reference, killed)]
     untimed = [[{k: v for k, v in r.items() if k != "steps_per_s"} for r in rs] for rs in rows]
     assert untimed[0] == untimed[1]
     assert any(int(r["env_step"]) > meta["resumed_at_env_step"] for r in rows[1]), "a train.csv row after the resume"
@@ -219,9 +219,10 @@ def test_other_dm_control_task_by_name(tmp_path, tiny_cfg):
 def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, tiny_cfg):
     run_dir = tmp_path / "corrupt"
     cfg = tiny_cfg(run_dir)
+    from omegaconf import OmegaConf
+
     from ccfdm.harness.provenance import config_fingerprint
     from ccfdm.harness.records import RunRecord
-    from omegaconf import OmegaConf
 
     rec = RunRecord(run_dir)
     rec.write_meta(status="running", config_fingerprint=config_fingerprint(OmegaConf.to_container(cfg, resolve=True)))
@@ -336,8 +337,8 @@ def test_truncated_checkpoint_is_one_line_and_meta_keeps_the_last_good_step(tmp_
 
 
 def test_a_fault_during_training_keeps_its_traceback_and_marks_the_run_failed(tmp_path, tiny_cfg, monkeypatch):
-    from ccfdm.harness.validation import ConfigError
     from ccfdm.harness.sac import SACAgent
+    from ccfdm.harness.validation import ConfigError
 
     def broken(self, replay, env_step):
         raise ValueError("a bug inside the update")

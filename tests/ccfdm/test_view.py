@@ -1,5 +1,6 @@
 """ccfdm.view: Rerun recordings of evaluation rollouts (a real tiny CCFDM run, then short recordings)."""
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -114,9 +115,9 @@ def finished_copy(run_dir: Path, dest: Path) -> Path:
 
 def test_the_final_recording_replays_the_last_evaluations_first_episode_small_and_with_its_provenance(
         ccfdm_run, tmp_path, monkeypatch, capsys):
+    from ccfdm.harness.provenance import git_state
     from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE, final_recording_problems, read_properties
     from ccfdm.harness.run_layout import FINAL_RECORDING, FINAL_RECORDING_MAX_BYTES
-    from ccfdm.harness.provenance import git_state
 
     run_dir = finished_copy(ccfdm_run, tmp_path / "run")
     monkeypatch.delenv("RERUN", raising=False)
@@ -289,10 +290,8 @@ def kill_session(proc) -> None:
     except psutil.NoSuchProcess:
         members = []
     for member in members:
-        try:
+        with contextlib.suppress(psutil.NoSuchProcess):
             member.send_signal(signal.SIGKILL)
-        except psutil.NoSuchProcess:
-            pass
     proc.wait(timeout=30)
     _, alive = psutil.wait_procs(members, timeout=30)
     assert not alive, f"still running after SIGKILL: {alive}"

@@ -57,7 +57,7 @@ def test_random_batch_draws_obs_action_reward_next_obs_in_that_order_from_its_se
     assert all(a.dtype == b.dtype and torch.equal(a, b) for a, b in zip(batch, by_hand, strict=True))
     state = random_batch(6, (5,), seed=4, pixels=False, action_range=(0.0, 1.0), reward_high=3.0)
     assert state.obs.dtype == state.next_obs.dtype == torch.float32 and state.obs.shape == (6, 5)
-    assert 0 <= state.action.min() and state.action.max() < 1 and 0 <= state.reward.min() and state.reward.max() < 3
+    assert state.action.min() >= 0 and state.action.max() < 1 and state.reward.min() >= 0 and state.reward.max() < 3
     g = torch.Generator().manual_seed(4)
     first, second = random_batch(6, (9, 8, 8), 2, generator=g), random_batch(6, (9, 8, 8), 2, generator=g)
     assert torch.equal(first.obs, batch.obs) and not torch.equal(second.obs, first.obs), "one stream, drawn on"

@@ -8,10 +8,10 @@ import torch
 from ccfdm.agent import FDM_SETTINGS
 from ccfdm.harness.ablations import ablation_overrides
 from ccfdm.harness.augment import CROP_OFFSETS, random_crop
-from ccfdm.harness.validation import instantiate_agent, validate
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.method_labels import preset_agent
 from ccfdm.harness.replay import FixedBatchReplay
+from ccfdm.harness.validation import instantiate_agent, validate
 
 # What CCFDM's no-FDM config holds that CURL's lacks: the two switches and the similarity of the contrast (W or
 # a dot product), each with an effect; the settings only the FDM reads are left out (FDM_SETTINGS).

@@ -6,9 +6,9 @@ import pytest
 from omegaconf import OmegaConf
 
 from ccfdm.agent import CCFDMConfig
+from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.agent_schema import AgentConfig, typed_agent_config
 from ccfdm.harness.hydra_config import compose
-from ccfdm.harness.agent_registry import agent_names
 
 
 @pytest.mark.parametrize("name", agent_names())

@@ -47,8 +47,8 @@ def test_orthogonal_init_spans_the_whole_kernel():
 
 
 def test_drq_uses_the_orthogonal_conv_init_and_the_exact_log_det():
-    from ccfdm.harness.validation import instantiate_agent
     from ccfdm.harness.hydra_config import compose
+    from ccfdm.harness.validation import instantiate_agent
 
     cfg = compose(["agent=drq", "agent.hidden_dim=32"])
     torch.manual_seed(0)

@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from ccfdm.harness import tensorboard_sink
 
 pytest.importorskip("tensorboard")
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 REPO = Path(__file__).resolve().parents[3]
 COMMITTED = REPO / "results/runs/cartpole_swingup/curl/100k/seed1"

@@ -15,8 +15,8 @@ from omegaconf import OmegaConf
 from ccfdm.harness.recordings import final_recording_problems
 from ccfdm.harness.run_meta import check_finished_digests
 from ccfdm.harness.runtime import cpu_platform
-from sweeps.operations import campaign
 from sweeps.common import flock, lock_holder_pid
+from sweeps.operations import campaign
 
 TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]
 CARTPOLE = "cartpole_swingup"  # the queue's task of the tests that train or stand in for runs

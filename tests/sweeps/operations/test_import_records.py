@@ -13,8 +13,8 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness.provenance import config_fingerprint
 from sweeps.common import compose_run
-from sweeps.operations.gpu_window import pack
 from sweeps.grid import expand, load_spec
+from sweeps.operations.gpu_window import pack
 from sweeps.operations.import_records import RefusedImport, import_archives
 
 ROOT = Path(__file__).resolve().parents[3]
