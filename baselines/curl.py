@@ -14,18 +14,18 @@ from typing import ClassVar
 import torch
 import torch.nn as nn
 
-from ccfdm.harness.agent_schema import SACConfig
+from ccfdm.harness.agent_schema import RepresentationConfig
 from ccfdm.harness.losses import info_nce
-from ccfdm.harness.sac import SACAgent
+from ccfdm.harness.representation import RepresentationAgent
 
 
 @dataclass
-class CURLConfig(SACConfig):
+class CURLConfig(RepresentationConfig):
     pinned: ClassVar[dict[str, tuple[object, str]]] = {
         "update_schedule": ("code", "curl's update is its code's order (critic, actor, target EMA, contrastive step)")}
 
 
-class CURLAgent(SACAgent):
+class CURLAgent(RepresentationAgent):
     Config = CURLConfig
 
     def __init__(self, obs_shape, action_shape, device, config: CURLConfig):

@@ -10,8 +10,9 @@ The five modules of the paper (Section IV, Fig. 2, Algorithm 1):
 Relative to the SAC core: an auxiliary InfoNCE loss (Eq. 6) between q' = g(q, h(a)) and the keys
 k' = f_k(o'), and a curiosity reward (Eq. 9) added to the reward of the TD target only
 (evaluation and logged returns stay extrinsic). Two presets (docs/presets.md):
-`ccfdm` follows the paper, `ccfdm_code` the official code (thanhkaist/CCFDM1). `CCFDMAgent.update`
-writes out the update in each order of `update_schedule`, its lines commented with Algorithm 1's.
+`ccfdm` follows the paper, `ccfdm_code` the official code (thanhkaist/CCFDM1). Each order of `update_schedule`
+is one update function, top to bottom, its lines commented with Algorithm 1's (or the official code's):
+`update_algorithm_1`, `update_official_code`, `update_merged`, chosen once at construction.
 
 The no-FDM ablation (`fdm=false`) has no h and g at all, hence no prediction error and no curiosity (the
 config refuses curiosity without an FDM): what is left is CURL's contrast of q with the key of o itself,
@@ -23,16 +24,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ccfdm.harness.agent_schema import SACConfig, at_least, one_of, within
+from ccfdm.harness.agent_schema import RepresentationConfig, at_least, one_of, within
 from ccfdm.harness.losses import info_nce, similarity_logits
 from ccfdm.harness.nets import mlp, weight_init
-from ccfdm.harness.sac import SACAgent
+from ccfdm.harness.replay import Batch
+from ccfdm.harness.representation import RepresentationAgent
 
 SIMILARITIES = ("bilinear", "dot")
 FDM_INITS = ("orthogonal", "torch_default")
@@ -71,7 +74,7 @@ class ForwardDynamics(nn.Module):
 
 
 @dataclass
-class CCFDMConfig(SACConfig):
+class CCFDMConfig(RepresentationConfig):
     """CCFDM's settings on top of the SAC core's (values and sources: ccfdm/config/agent/ccfdm.yaml)."""
 
     similarity: str = one_of(*SIMILARITIES)
@@ -103,7 +106,21 @@ class CCFDMConfig(SACConfig):
                                  f"(~agent.{name}), as the no-FDM ablation does")
 
 
-class CCFDMAgent(SACAgent):
+class EncodedBatch(NamedTuple):
+    """What Algorithm 1's lines 3-6 leave for the steps of an update: the batch, the views of o and o' (and CURL's
+    positive crop of o), the conv of o, the keys f_k(o'), the TD target's reward, the metrics so far."""
+
+    batch: Batch
+    obs: list[torch.Tensor]
+    next_obs: list[torch.Tensor]
+    obs_pos: torch.Tensor | None
+    conv: list[torch.Tensor]
+    key_next: list[torch.Tensor]
+    reward: torch.Tensor
+    metrics: dict[str, torch.Tensor]
+
+
+class CCFDMAgent(RepresentationAgent):
     Config = CCFDMConfig
 
     def __init__(self, obs_shape, action_shape, device, config: CCFDMConfig):
@@ -128,17 +145,90 @@ class CCFDMAgent(SACAgent):
         # Running maxima of Eq. 9, on the device (no host sync): r_i^max init 1e-6, r_e^max init 1.
         self.max_error = torch.tensor(1e-6, device=self.device)
         self.max_extrinsic = torch.tensor(1.0, device=self.device)
+        self._update_in_order = {"aux_first": self.update_algorithm_1, "code": self.update_official_code,
+                                 "merged": self.update_merged}[c.update_schedule]
 
-    # ---- the update ----------------------------------------------------------------------------
+    # ---- the update: one function per order, chosen at construction -----------------------------
     def update(self, replay, env_step: int) -> dict[str, torch.Tensor]:
-        """One CCFDM update in the order of `update_schedule` (docs/presets.md "The update schedule"):
+        """One CCFDM update in the order of the preset's `update_schedule` (docs/presets.md "The update schedule"),
+        chosen once at construction: `update_algorithm_1` (aux_first, `ccfdm`), `update_official_code` (code,
+        `ccfdm_code`), `update_merged` (merged, an ablation)."""
+        return self._update_in_order(replay, env_step)
 
-            aux_first  Algorithm 1, lines 3-11: r_i and the contrastive step from the features before any
-                       step, then the RL step at the new weights (`ccfdm`)
-            code       the official code's order (`CurlSacAgentE2E_RI.update`, ccfdm/reference_update.py):
-                       r_i, critic, actor and temperature, target EMA, contrastive step (`ccfdm_code`)
-            merged     the critic and contrastive losses in one backward through one conv pass (an ablation)
-        """
+    def update_algorithm_1(self, replay, env_step: int) -> dict[str, torch.Tensor]:
+        """Algorithm 1, lines 3-11: r_i and the contrastive step from the features before any step, then the RL step
+        at the new weights."""
+        s = self._sample_and_encode(replay, env_step)  # lines 3-6
+        metrics, conv = s.metrics, s.conv
+        if self._due(self.aux_update_every):  # line 7: f_q, h and g (and W) by the contrastive loss (Eq. 6)
+            aux_loss, aux_metrics = self.contrastive_loss(conv[0], s.batch.action, s.key_next[0], s.obs_pos)
+            metrics.update(aux_metrics)
+            self._step(aux_loss, self.aux_opts)
+            conv = [self.critic.encoder.trunk(o) for o in s.obs]  # f_q moved: the critic reads a new pass
+        # line 8: f_q and the critic by SAC with the intrinsic reward (the actor and temperature with it)
+        target_q = self.td_target_mean(s.reward, s.batch.discount, s.next_obs, s.key_next)
+        metrics.update(self.update_critic(conv, s.batch.action, target_q))
+        if self._due(self.actor_update_every):
+            metrics.update(self.update_actor_and_alpha(self.conv_pass(s.obs[0], grad=False)))
+        if self._due(self.target_update_every):  # lines 9-11: the momentum (key) encoder
+            self.update_target()
+        metrics["batch_reward"] = s.batch.reward.mean()
+        return metrics
+
+    def update_official_code(self, replay, env_step: int) -> dict[str, torch.Tensor]:
+        """The official code's order (`CurlSacAgentE2E_RI.update`, ccfdm/reference_update.py): r_i, critic, actor
+        and temperature, target EMA, contrastive step."""
+        s = self._sample_and_encode(replay, env_step)  # sample_cpc, conpute_intrinsic_reward
+        metrics = s.metrics
+        aux_due, actor_due = self._due(self.aux_update_every), self._due(self.actor_update_every)
+        target_due = self._due(self.target_update_every)
+        # update_critic with the intrinsic reward
+        target_q = self.td_target_mean(s.reward, s.batch.discount, s.next_obs, s.key_next)
+        metrics.update(self.update_critic(s.conv, s.batch.action, target_q))
+        # one conv pass of o at the critic's new weights: the actor's input (detached), the query (with grad)
+        if actor_due or aux_due:
+            conv_after = self.conv_pass(s.obs[0], grad=aux_due)
+        if actor_due:  # update_actor_and_alpha
+            metrics.update(self.update_actor_and_alpha(conv_after))
+        if target_due:  # soft_update_params of the Q heads and the encoder (= the key encoder)
+            self.update_target()
+        if aux_due:  # update_cpc_v1, its keys k' = f_k(o') anew where the EMA step has moved f_k
+            key = s.key_next[0]
+            if target_due and self.fdm:
+                with torch.no_grad():
+                    key = self.critic_target.encoder(s.next_obs[0])
+            aux_loss, aux_metrics = self.contrastive_loss(conv_after, s.batch.action, key, s.obs_pos)
+            metrics.update(aux_metrics)
+            self._step(aux_loss, self.aux_opts)
+        metrics["batch_reward"] = s.batch.reward.mean()
+        return metrics
+
+    def update_merged(self, replay, env_step: int) -> dict[str, torch.Tensor]:
+        """Algorithm 1's lines 7 and 8 in one backward through the conv of line 5, the actor on it, detached (an
+        ablation: one conv pass of o per update)."""
+        s = self._sample_and_encode(replay, env_step)  # lines 3-6
+        metrics = s.metrics
+        aux_due = self._due(self.aux_update_every)
+        if aux_due:
+            aux_loss, aux_metrics = self.contrastive_loss(s.conv[0], s.batch.action, s.key_next[0], s.obs_pos)
+            metrics.update(aux_metrics)
+        target_q = self.td_target_mean(s.reward, s.batch.discount, s.next_obs, s.key_next)
+        critic_loss, critic_metrics = self.critic_loss(s.conv, s.batch.action, target_q)
+        metrics.update(critic_metrics)
+        if aux_due:
+            self._step(critic_loss + aux_loss, [self.critic_opt, *self.aux_opts])
+        else:
+            self._step(critic_loss, [self.critic_opt])
+        if self._due(self.actor_update_every):
+            metrics.update(self.update_actor_and_alpha(s.conv[0]))
+        if self._due(self.target_update_every):  # lines 9-11
+            self.update_target()
+        metrics["batch_reward"] = s.batch.reward.mean()
+        return metrics
+
+    def _sample_and_encode(self, replay, env_step: int) -> EncodedBatch:
+        """Algorithm 1, lines 3-6, shared by every order: the batch, its views, the conv of o, the keys of o' and
+        the TD target's reward with r_i (Eq. 9) from the features before any step."""
         self.num_updates += 1
         batch = replay.sample(self.batch_size, self.device)  # line 3: sample B from D
         # line 4: augment B (one view of o and of o': DrQ's M and K are 1 in every preset); CURL's positive, an
@@ -147,7 +237,6 @@ class CCFDMAgent(SACAgent):
         next_obs = [self.augment(batch.next_obs) for _ in range(self.num_target_augs)]
         obs_pos = self.augment(batch.obs) if self.contrasts_positive else None
         metrics = {}
-
         # line 5: q = f_q(o) from the conv of o (the critic's input too) and k' = f_k(o') (the TD target's too)
         conv = [self.critic.encoder.trunk(o) for o in obs]
         with torch.no_grad():
@@ -159,61 +248,7 @@ class CCFDMAgent(SACAgent):
                                                    env_step)
                 metrics.update(fdm_error=error.mean(), intrinsic_reward=r_i.mean())
                 reward = batch.reward + r_i
-        aux_due, actor_due = self._due(self.aux_update_every), self._due(self.actor_update_every)
-        target_due = self._due(self.target_update_every)
-
-        if self.update_schedule == "aux_first":
-            if aux_due:  # line 7: f_q, h and g (and W) by the contrastive loss (Eq. 6)
-                aux_loss, aux_metrics = self.contrastive_loss(conv[0], batch.action, key_next[0], obs_pos)
-                metrics.update(aux_metrics)
-                self._step(aux_loss, self.aux_opts)
-                conv = [self.critic.encoder.trunk(o) for o in obs]  # f_q moved: the critic reads a new pass
-            # line 8: f_q and the critic by SAC with the intrinsic reward (the actor and temperature with it)
-            target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
-            metrics.update(self.update_critic(conv, batch.action, target_q))
-            if actor_due:
-                metrics.update(self.update_actor_and_alpha(self.conv_pass(obs[0], grad=False)))
-            if target_due:  # lines 9-11: the momentum (key) encoder, theta_k <- tau theta_q + (1 - tau) theta_k
-                self.update_target()
-
-        elif self.update_schedule == "code":
-            # update_critic with the intrinsic reward
-            target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
-            metrics.update(self.update_critic(conv, batch.action, target_q))
-            # one conv pass of o at the critic's new weights: the actor's input (detached), the query (with grad)
-            if actor_due or aux_due:
-                conv_after = self.conv_pass(obs[0], grad=aux_due)
-            if actor_due:  # update_actor_and_alpha
-                metrics.update(self.update_actor_and_alpha(conv_after))
-            if target_due:  # soft_update_params of the Q heads and the encoder (= the key encoder)
-                self.update_target()
-            if aux_due:  # update_cpc_v1, its keys k' = f_k(o') anew where the EMA step has moved f_k
-                key = key_next[0]
-                if target_due and self.fdm:
-                    with torch.no_grad():
-                        key = self.critic_target.encoder(next_obs[0])
-                aux_loss, aux_metrics = self.contrastive_loss(conv_after, batch.action, key, obs_pos)
-                metrics.update(aux_metrics)
-                self._step(aux_loss, self.aux_opts)
-
-        else:  # merged: lines 7 and 8 in one backward through the conv of line 5, the actor on it, detached
-            if aux_due:
-                aux_loss, aux_metrics = self.contrastive_loss(conv[0], batch.action, key_next[0], obs_pos)
-                metrics.update(aux_metrics)
-            target_q = self.td_target_mean(reward, batch.discount, next_obs, key_next)
-            critic_loss, critic_metrics = self.critic_loss(conv, batch.action, target_q)
-            metrics.update(critic_metrics)
-            if aux_due:
-                self._step(critic_loss + aux_loss, [self.critic_opt, *self.aux_opts])
-            else:
-                self._step(critic_loss, [self.critic_opt])
-            if actor_due:
-                metrics.update(self.update_actor_and_alpha(conv[0]))
-            if target_due:  # lines 9-11
-                self.update_target()
-
-        metrics["batch_reward"] = batch.reward.mean()
-        return metrics
+        return EncodedBatch(batch, obs, next_obs, obs_pos, conv, key_next, reward, metrics)
 
     @property
     def contrasts_positive(self) -> bool:

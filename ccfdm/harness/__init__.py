@@ -1,8 +1,9 @@
 """The harness every method runs on; it imports no method. Its rooms, one module each:
 
 The algorithm's parts
-    sac             the SAC core the SAC agents build on (the four named steps of an update, the schedules);
+    sac             the SAC core the SAC agents build on (the four named steps of an update), SAC alone;
                     DrQ-v2 (DDPG-style) meets agent_protocol without it
+    representation  what the SAC agents with a representation loss share (its optimizers, its schedule)
     nets            the CURL / RAD / CCFDM networks (SAC-AE lineage)
     losses          losses more than one method uses (contrastive logits, InfoNCE)
     augment         batched image augmentations on the device

@@ -7,7 +7,8 @@ the combinations; the agent is built from that object, so no constructor checks 
 `config.yaml` (and its fingerprint) stays the composed YAML: the typed object is what the agent reads.
 
 An agent class names its dataclass in `Config`; a method that adds fields subclasses `SACConfig` next to its agent
-(`ccfdm/agent.py`), a baseline that fixes a field names it in `pinned`. A method that is not SAC subclasses
+(`RepresentationConfig` where it trains its encoder by a loss of its own: `ccfdm/agent.py`, `baselines/curl.py`), a
+baseline that fixes a field names it in `pinned`. A method that is not SAC subclasses
 `AgentConfig`, the fields every agent has, with fields of its own (DrQ-v2: `baselines/drqv2.py`).
 """
 
@@ -24,8 +25,8 @@ from omegaconf.errors import OmegaConfBaseException
 from ccfdm.harness.augment import AUGMENTATIONS, CROP_OFFSETS
 from ccfdm.harness.nets import CONV_INITS, TANH_LOG_DETS
 
-# The order of the steps of one update: CCFDMAgent.update (ccfdm/agent.py) writes out each, CURL pins `code`, and
-# SACAgent.update reads `merged` as the actor on the critic's conv pass; the conv passes each costs: docs/presets.md.
+# The order of the steps of an update with a representation loss: CCFDM (ccfdm/agent.py) has one update function
+# for each, CURL pins `code`; the conv passes each costs: docs/presets.md.
 SCHEDULES = ("code", "aux_first", "merged")
 
 
@@ -124,10 +125,6 @@ class SACConfig(AgentConfig):
     encoder_tau: float = within(0, 1)
     num_target_augs: int = at_least(1)  # DrQ's K
     num_q_augs: int = at_least(1)  # DrQ's M
-    aux_update_every: int = at_least(1)
-    aux_lr: float = above(0)
-    update_schedule: str = one_of(*SCHEDULES)
-    double_encoder_step: bool = field()
 
     def check(self) -> None:
         """Every field's range, what the agent pins, then the combinations; the first problem raises ValueError
@@ -140,14 +137,28 @@ class SACConfig(AgentConfig):
         if not self.actor_log_std_min < self.actor_log_std_max:
             raise ValueError(f"agent.actor_log_std_min: {self.actor_log_std_min} must be below "
                              f"agent.actor_log_std_max {self.actor_log_std_max}")
-        if self.double_encoder_step and self.update_schedule == "merged":
-            raise ValueError("agent.double_encoder_step: needs a sequential update_schedule (code or aux_first); "
-                             "under merged the critic's optimizer steps the encoder")
         if self.obs_type == "pixels" and self.augmentation != "crop" and self.render_size != self.crop_size:
             raise ValueError(f"agent.crop_size: {self.crop_size} must equal agent.render_size {self.render_size} "
                              f"without random crops (augmentation {self.augmentation})")
         if self.obs_type == "pixels" and self.augmentation == "crop" and self.render_size < self.crop_size:
             raise ValueError(f"agent.render_size: {self.render_size} is smaller than agent.crop_size {self.crop_size}")
+
+
+@dataclass
+class RepresentationConfig(SACConfig):
+    """The SAC core's settings and those of an auxiliary representation loss on its encoder (CURL, CCFDM; values
+    and sources: ccfdm/config/agent/_representation.yaml): its optimizers, how often it steps and in what order."""
+
+    aux_update_every: int = at_least(1)
+    aux_lr: float = above(0)
+    update_schedule: str = one_of(*SCHEDULES)
+    double_encoder_step: bool = field()
+
+    def check(self) -> None:
+        super().check()
+        if self.double_encoder_step and self.update_schedule == "merged":
+            raise ValueError("agent.double_encoder_step: needs a sequential update_schedule (code or aux_first); "
+                             "under merged the critic's optimizer steps the encoder")
 
 
 def config_class(agent_node) -> type[AgentConfig]:

@@ -10,8 +10,9 @@
                                                                     encoder tau 0.05 in CURL's code)
 
 Each equation is one method taking tensors. The agents with a representation loss, CURL (baselines/curl.py)
-and CCFDM (ccfdm/agent.py), write their own update from these methods, top to bottom in their papers' order;
-the others differ from the core in settings only (the augmentation, the observations, DrQ's K and M).
+and CCFDM (ccfdm/agent.py), write their own update from these methods, top to bottom in their papers' order, on
+`ccfdm.harness.representation.RepresentationAgent` (the loss's optimizers and schedule: the core holds SAC
+alone); the others differ from the core in settings only (the augmentation, the observations, DrQ's K and M).
 
 Passes are shared where the weights have not changed in between: the target encoder on next_obs is computed
 once per update (for the TD target and, in CCFDM, the keys), and the conv of obs after the critic step once
@@ -78,8 +79,6 @@ class SACAgent:
         self.batch_size = c.batch_size
         self.discount = c.discount
         self.actor_update_every, self.target_update_every = c.actor_update_every, c.target_update_every
-        self.aux_update_every, self.update_schedule = c.aux_update_every, c.update_schedule
-        self.double_encoder_step = c.double_encoder_step
         self.critic_tau, self.encoder_tau = c.critic_tau, c.encoder_tau
         self.num_target_augs, self.num_q_augs = c.num_target_augs, c.num_q_augs
         self.target_entropy = -float(np.prod(action_shape))
@@ -112,8 +111,6 @@ class SACAgent:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, betas=c.actor_betas)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.critic_lr, betas=c.critic_betas)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.alpha_lr, betas=c.alpha_betas)
-        self.aux_lr = c.aux_lr
-        self.aux_opts: list[torch.optim.Optimizer] = []
 
     def conv_trunks(self) -> list[torch.nn.Module]:
         """The online conv trunk (the critic's, the actor's too: tied), then the target's; none for states."""
@@ -129,17 +126,6 @@ class SACAgent:
     def augment(self, obs: torch.Tensor) -> torch.Tensor:
         """The training augmentation of the agent's config (random crop, shift, none)."""
         return AUGMENTATIONS[self.augmentation](obs, self.crop_size, self.crop_offsets)
-
-    def build_aux_optimizer(self, aux_params) -> None:
-        """Optimizers of a representation loss (CURL, CCFDM). Sequential schedules step the encoder with them (as
-        CURL's code); `double_encoder_step` adds CURL's second Adam on the encoder (faithful mode). Under `merged`
-        the critic's optimizer steps the encoder once for both losses."""
-        encoder_params = list(self.critic.encoder.parameters())
-        merged = self.update_schedule == "merged"
-        params = list(aux_params) + ([] if merged else encoder_params)
-        self.aux_opts = [torch.optim.Adam(params, lr=self.aux_lr)]
-        if self.double_encoder_step and not merged:
-            self.aux_opts.append(torch.optim.Adam(encoder_params, lr=self.aux_lr))
 
     def extra_state(self) -> dict:
         """Agent state beyond networks and optimizers (e.g. running maxima), for checkpoints."""
@@ -197,11 +183,9 @@ class SACAgent:
         target_q = self.td_target_mean(batch.reward, batch.discount, next_obs, target_z_next)
         metrics.update(self.update_critic(conv, batch.action, target_q))
 
-        # actor and temperature (Eq. 5) on the conv of o at the critic's new weights; `merged` (one conv pass
-        # an update) reads the critic's own pass
+        # actor and temperature (Eq. 5) on the conv of o at the critic's new weights
         if self._due(self.actor_update_every):
-            actor_conv = conv[0] if self.update_schedule == "merged" else self.conv_pass(obs[0], grad=False)
-            metrics.update(self.update_actor_and_alpha(actor_conv))
+            metrics.update(self.update_actor_and_alpha(self.conv_pass(obs[0], grad=False)))
 
         if self._due(self.target_update_every):
             self.update_target()
@@ -290,9 +274,7 @@ class SACAgent:
         return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"actor": self.actor_opt, "critic": self.critic_opt, "alpha": self.alpha_opt}
-        opts.update({f"aux{i}": opt for i, opt in enumerate(self.aux_opts)})
-        return opts
+        return {"actor": self.actor_opt, "critic": self.critic_opt, "alpha": self.alpha_opt}
 
     def state_dict(self) -> dict:
         return {

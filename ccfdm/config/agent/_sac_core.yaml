@@ -30,7 +30,3 @@ critic_tau: 0.01             # Q heads
 encoder_tau: 0.05            # encoder (also the contrastive key encoder where there is one)
 num_target_augs: 1           # DrQ's K
 num_q_augs: 1                # DrQ's M
-aux_update_every: 1
-aux_lr: 1e-3
-update_schedule: code        # code: critic, actor, target, aux | aux_first: Algorithm 1 of CCFDM | merged: critic + aux in one backward
-double_encoder_step: false

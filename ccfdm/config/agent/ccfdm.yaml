@@ -1,6 +1,6 @@
 # CCFDM as the paper describes it (Nguyen et al. 2021, Sec. IV-V): docs/presets.md.
 defaults:
-  - _sac_core
+  - _representation
   - _self_
 _target_: ccfdm.agent.CCFDMAgent
 name: ccfdm

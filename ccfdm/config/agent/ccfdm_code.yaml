@@ -1,7 +1,7 @@
 # CCFDM as the official code runs it (thanhkaist/CCFDM1, curl_sac_e2e_curiosity.py and its
 # scripts): docs/presets.md. Sequential optimizer steps in the code's order.
 defaults:
-  - _sac_core
+  - _representation
   - _self_
 _target_: ccfdm.agent.CCFDMAgent
 name: ccfdm_code

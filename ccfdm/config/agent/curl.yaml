@@ -1,7 +1,7 @@
 # CURL (Srinivas et al. 2020): SAC + random crop + InfoNCE (bilinear W) against the momentum
 # encoder, every update; lr 2e-4 on cheetah (CURL paper); batch 128 as the public scripts (paper: 512).
 defaults:
-  - _sac_core
+  - _representation
   - _self_
 _target_: baselines.curl.CURLAgent
 name: curl

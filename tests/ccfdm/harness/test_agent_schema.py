@@ -46,3 +46,40 @@ def test_a_baseline_pins_what_its_paper_fixes():
         typed_agent_config(compose(["agent=rad", "agent.augmentation=shift", "agent.crop_size=100"]).agent)
     with pytest.raises(ValueError, match=r"agent\.obs_type: sac_state needs state observations"):
         typed_agent_config(compose(["agent=sac_state", "agent.obs_type=pixels", "agent.crop_size=100"]).agent)
+
+
+# Settings the suite reads from the run's config for every agent, rather than the agent from its typed config:
+# the class and name (instantiation, records), the observations and their frame size (the environment), the crop
+# and the augmentation (the viewer's run facts, profile=tiny's frame size), the batch size (the conv compute's
+# measurement), an own protocol's action repeat and seed steps (the loop).
+READ_BY_THE_HARNESS = {"_target_", "name", "obs_type", "render_size", "crop_size", "augmentation", "batch_size",
+                       "action_repeat", "num_expl_steps"}
+
+
+def settings_read_building(name: str) -> tuple[set[str], set[str]]:
+    """(the fields of the agent's typed config, those its constructor reads), on cartpole_swingup's shapes."""
+    import hydra
+
+    config = typed_agent_config(compose([f"agent={name}", "profile=tiny"]).agent)  # checked first: check() reads all
+    names = {f.name for f in dataclasses.fields(config)}
+    read: set[str] = set()
+
+    class Reading(type(config)):
+        def __getattribute__(self, attribute):
+            if attribute in names:
+                read.add(attribute)
+            return object.__getattribute__(self, attribute)
+
+    config.__class__ = Reading
+    obs_shape = (9, config.render_size, config.render_size) if config.obs_type == "pixels" else (5,)
+    read.clear()  # the shapes above are the harness's reads
+    hydra.utils.get_class(config._target_)(obs_shape, (1,), "cpu", config)
+    return names, read
+
+
+@pytest.mark.parametrize("name", agent_names())
+def test_no_agent_carries_a_setting_it_does_not_read(name):
+    """Every field of an agent's typed config is read, by its constructor (a setting of another method's, such as
+    a representation loss's schedule on plain SAC, would not be) or by the harness for every agent."""
+    names, read = settings_read_building(name)
+    assert names - read - READ_BY_THE_HARNESS == set(), "settings the agent carries and nothing reads"
