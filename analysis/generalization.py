@@ -11,8 +11,8 @@ The figure (results/figures/generalization.png), one row per task and suite vers
            definition, is left out), since under a colour change every method falls to 100-200 and the
            ratios alone would hide how low
 Methods run down the y axis with their seed counts, plain methods first, then ablations (`<base>+<ablation>`)
-under a dashed line. Following the pages' rule (analysis.stats.MIN_SEEDS) the figure draws no interval: with
-fewer than 5 seeds a bootstrap interval is only the seeds' envelope, and the seeds are drawn instead.
+under a dashed line. Following the pages' rule (analysis.stats.MIN_SEEDS) the figure draws no interval below
+MIN_SEEDS seeds, and the seeds are drawn instead.
 
 Writes results/generalization.md, results/generalization.csv and results/figures/generalization.png.
 """
@@ -25,8 +25,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.runs import run_label
-from ccfdm.harness.run_layout import GENERALIZATION_CSV, META_NAME
-from ccfdm.harness.run_meta import read_meta
+from ccfdm.harness.run_record.layout import GENERALIZATION_CSV, META_NAME
+from ccfdm.harness.run_record.record import read_meta
 
 COLUMNS = ["task", "method", "setting", "mean", "std", "n_seeds", "ratio_to_clean", "checkpoint_env_step",
            "suite_version"]

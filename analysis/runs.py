@@ -20,9 +20,9 @@ from omegaconf import OmegaConf
 from ccfdm.harness.method_labels import config_label
 from ccfdm.harness.protocol import EPISODE_ENV_STEPS
 from ccfdm.harness.provenance import run_threads, training_commits, training_platforms
-from ccfdm.harness.record_csv import EVAL_FIELDS, EvalFormatError, read_eval
-from ccfdm.harness.run_layout import CONFIG_NAME, EVAL_NAME, META_NAME, find_runs
-from ccfdm.harness.run_meta import check_finished_digests, check_meta, read_meta
+from ccfdm.harness.run_record.layout import CONFIG_NAME, EVAL_NAME, META_NAME, find_runs
+from ccfdm.harness.run_record.logs import EVAL_FIELDS, EvalFormatError, read_eval
+from ccfdm.harness.run_record.record import check_finished_digests, check_meta, read_meta
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [

@@ -34,12 +34,12 @@ import torch
 
 from ccfdm.harness import validation
 from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run, run_like_training
-from ccfdm.harness.disk import atomic_write_text
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, SUITE_VERSION, Perturber, episode_rng
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.provenance import now_iso
-from ccfdm.harness.run_layout import GENERALIZATION_CSV, GENERALIZATION_JSON
+from ccfdm.harness.run_record.disk import atomic_write_text
+from ccfdm.harness.run_record.layout import GENERALIZATION_CSV, GENERALIZATION_JSON
 from ccfdm.harness.runtime import base_meta, resolve_device
 
 CSV_FIELDS = ["setting", "episodes", "mean_return", "std_return", "episode_returns", "checkpoint_env_step",

@@ -60,10 +60,10 @@ from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET
 from ccfdm.harness.provenance import git_state
-from ccfdm.harness.record_csv import read_rows
 from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE
-from ccfdm.harness.records import RunRecord
-from ccfdm.harness.run_layout import EVAL_NAME, FINAL_AGENT_NAME, FINAL_RECORDING, RERUN_DIR
+from ccfdm.harness.run_record.layout import EVAL_NAME, FINAL_AGENT_NAME, FINAL_RECORDING, RERUN_DIR
+from ccfdm.harness.run_record.logs import read_rows
+from ccfdm.harness.run_record.record import RunRecord
 from ccfdm.harness.runtime import resolve_device
 
 RERUN_PIN = "rerun-sdk==0.41.*"

@@ -17,9 +17,9 @@ from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
 from ccfdm.harness.hydra_config import compose
-from ccfdm.harness.record_csv import EvalFormatError, eval_returns
-from ccfdm.harness.run_layout import META_NAME, find_runs
-from ccfdm.harness.run_meta import read_meta
+from ccfdm.harness.run_record.layout import META_NAME, find_runs
+from ccfdm.harness.run_record.logs import EvalFormatError, eval_returns
+from ccfdm.harness.run_record.record import read_meta
 
 SWEEPS_DIR = Path(__file__).resolve().parent
 LOCK_NAME = "checkpoints/.sweep.lock"  # inside the run dir; checkpoints/ is git-ignored

@@ -22,7 +22,7 @@ from ccfdm.harness import validation
 from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.method_labels import split_label
 from ccfdm.harness.provenance import config_fingerprint
-from ccfdm.harness.run_layout import run_dir_for
+from ccfdm.harness.run_record.layout import run_dir_for
 from sweeps.common import (
     SWEEPS_DIR,
     ExistingRun,

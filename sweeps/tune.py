@@ -42,8 +42,8 @@ from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, RunPruned, run
 from ccfdm.harness.protocol import budget_label
-from ccfdm.harness.record_csv import eval_returns
-from ccfdm.harness.records import RunRecord
+from ccfdm.harness.run_record.logs import eval_returns
+from ccfdm.harness.run_record.record import RunRecord
 from sweeps.common import compose_run, flock, lock_held, parse_budget, parse_list, parse_seeds, run_lock
 
 # The search space: name -> (config key, default low, default high); both log-uniform.

@@ -1,4 +1,4 @@
-"""The harness every method runs on; it imports no method. Its rooms, one module each:
+"""The harness every method runs on; it imports no method. Its rooms, one module (or package) each:
 
 The algorithm's parts
     sac             the SAC core the SAC agents build on (the four named steps of an update), SAC alone;
@@ -23,12 +23,9 @@ Configs, one room per question
 The training loop and a run's records
     loop            the one training loop
     checkpoints     atomic checkpoints of the training state; a trained run loaded for its tools
-    run_layout      a run directory's file names and finding runs
-    disk            the one atomic write; what counts as a full disk
-    record_csv      the CSV logs (eval.csv, train.csv)
-    run_meta        meta.json, sealed by a digest, and the digests of the record files
+    run_record      a run's records, a package: their layout, the atomic write, the CSV logs' readers, and
+                    `RunRecord`, their one writer, with meta.json's seal and the record digests
     provenance      git state, fingerprints, thread counts and CPU platforms of a run
-    records         a run directory's files as one object (the trainer's writer)
     recordings      a finished run's final Rerun recording read back, and its checks
     tensorboard_sink, wandb_sink  the scalars beside the CSVs, in TensorBoard and in W&B
 Compute and the process

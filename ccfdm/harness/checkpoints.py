@@ -11,11 +11,11 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness import faults
 from ccfdm.harness.agent_registry import agent_names
-from ccfdm.harness.disk import atomic_write
 from ccfdm.harness.nets import ConvCompute
 from ccfdm.harness.provenance import config_fingerprint, run_threads
-from ccfdm.harness.records import RunRecord
-from ccfdm.harness.run_layout import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME
+from ccfdm.harness.run_record.disk import atomic_write
+from ccfdm.harness.run_record.layout import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME
+from ccfdm.harness.run_record.record import RunRecord
 
 
 def save_checkpoint(record: RunRecord, state: dict) -> None:

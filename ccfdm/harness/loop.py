@@ -27,14 +27,13 @@ from tqdm import tqdm
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness import faults, interrupts, tensorboard_sink, validation, wandb_sink
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
-from ccfdm.harness.disk import DISK_FULL_ERRNOS, atomic_write_text
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
 from ccfdm.harness.hydra_config import method_label
 from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
-from ccfdm.harness.provenance import config_fingerprint, now_iso, run_threads
-from ccfdm.harness.records import RunRecord
+from ccfdm.harness.provenance import config_fingerprint, run_threads
 from ccfdm.harness.replay import FrameReplay
-from ccfdm.harness.run_meta import check_record_digests, record_digests
+from ccfdm.harness.run_record.disk import DISK_FULL_ERRNOS
+from ccfdm.harness.run_record.record import RunRecord
 from ccfdm.harness.runtime import (
     base_meta,
     global_rng_state,
@@ -187,7 +186,6 @@ class Trainer:
         self.wall_offset = 0.0  # wall time of earlier segments of a resumed run
         self.last_checkpoint_step = -1
         self.last_checkpoint_clock = self.episode_start_clock = time.monotonic()  # wall-time checkpoints' clocks
-        self.segments: list[dict] = []  # meta.json "segments": commit, host and env-step span of each launch
         self.board = tensorboard_sink.Board(self.record.dir, self.resolved, enabled=False)  # train() opens the real one
 
     # ---- run directory -------------------------------------------------------------------------
@@ -223,7 +221,7 @@ class Trainer:
             "wall_time_s": f"{self.wall_time():.1f}",
         }
         faults.hit("evaluation.row")  # make soak kills here: the evaluation played, its row not yet written
-        self.record.eval.write(row)
+        self.record.log_eval(row)
         self.board.eval_row(row)
         if self.on_eval is not None:
             self.on_eval(self.env_step, self.last_eval)
@@ -249,15 +247,13 @@ class Trainer:
             "action_rng": self.action_rng.bit_generator.state,
             "env_rng": [e.rng_state() for e in (self.env, self.eval_env)],
             "last_eval_rng": self.last_eval_rng,
-            "records": record_digests(self.record.dir),  # what a resume checks its record files against
+            "records": self.record.digests(),  # what a resume checks its record files against
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
         self.last_checkpoint_step = self.env_step
         self.last_checkpoint_clock = time.monotonic()
         self.board.flush()
-        if self.segments:
-            self.segments[-1].update(end=now_iso(), env_steps=[self.segments[-1]["env_steps"][0], self.env_step])
-            self.record.write_meta(segments=self.segments)
+        self.record.end_segment_at(self.env_step)
 
     def restore(self) -> bool:
         if not self.record.checkpoint_path.exists():
@@ -269,7 +265,7 @@ class Trainer:
             raise ValueError(f"checkpoint: {self.record.checkpoint_path} was written by an earlier suite, without the "
                              "record digests or the metric window that an exact resume needs; move the run dir "
                              "aside to train it again")
-        check_record_digests(self.record.dir, state["records"], state["counters"]["env_step"])
+        self.record.check_against(state["records"], state["counters"]["env_step"])
         self.agent.load_state_dict(state["agent"])
         self.replay.load_snapshots(self.record.replay_dir, state["replay"])
         c = state["counters"]
@@ -282,8 +278,7 @@ class Trainer:
         for env, s in zip((self.env, self.eval_env), state["env_rng"]):
             env.set_rng_state(s)
         self.last_eval_rng = state.get("last_eval_rng")  # None in a checkpoint of an earlier suite
-        for log in (self.record.eval, self.record.train):  # rows written after the checkpoint are recomputed
-            log.truncate_to(state["records"][log.path.name]["bytes"])
+        self.record.rewind_to(state["records"])  # rows written after the checkpoint are recomputed
         self.last_checkpoint_step = self.env_step
         return True
 
@@ -295,11 +290,8 @@ class Trainer:
         if not found and action is not None and not np.isfinite(action).all():
             found = [("action", float(action[~np.isfinite(action)][0]))]
         for name, v in found[:1]:
-            self.record.write_meta(
-                status="failed", end_time=now_iso(),
-                failure={"env_step": self.env_step, "update": self.agent.num_updates, "loss": name, "value": v,
-                         "last_good_checkpoint_env_step": self.last_checkpoint_step},
-            )
+            self.record.fail({"env_step": self.env_step, "update": self.agent.num_updates, "loss": name, "value": v,
+                              "last_good_checkpoint_env_step": self.last_checkpoint_step})
             raise RunFailed(f"non-finite {name}={v} at env_step {self.env_step} (update {self.agent.num_updates}); "
                             f"last good checkpoint (env step {self.last_checkpoint_step}) kept")
 
@@ -309,9 +301,10 @@ class Trainer:
         if resumed is None:
             resumed = self.restore()
         interrupts.check()  # a signal while the process started: nothing written yet
+        identity, process, settings = self._identity(), base_meta(self.device), self._launch_settings()
         if not resumed:
-            self._start_records()
-        self._start_segment(resumed)
+            self.record.start(OmegaConf.to_yaml(self.resolved), identity)
+        self.record.begin_segment(self.env_step, resumed, process, settings)
         self._open_board()
         self.t_start = time.time()
         self.last_checkpoint_clock = time.monotonic()  # a resumed run's wall-time interval counts from its launch
@@ -323,37 +316,22 @@ class Trainer:
         self._finish()
         return self.record
 
-    # ---- starting a run, and each launch of it -------------------------------------------------
-    def _start_records(self) -> None:
-        """A new run's directory, its resolved config and its first meta.json: what the run is, status "running"."""
+    # ---- what the record is told of a run, and of each launch of it ----------------------------
+    def _identity(self) -> dict:
+        """What the run is (meta.json's first fields)."""
         cfg = self.cfg
-        self.record.dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(self.record.config_path, OmegaConf.to_yaml(self.resolved))
-        self.record.write_meta(
-            task=cfg.task, agent=cfg.agent.name,
-            method=method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
-            ablation=cfg.ablation, seed=cfg.seed, env_steps=cfg.env_steps, action_repeat=cfg.action_repeat,
-            batch_size=cfg.agent.batch_size, config_fingerprint=self.fingerprint,
-            status="running", start_time=now_iso(), end_time=None, failure=None,
-        )
+        return {"task": cfg.task, "agent": cfg.agent.name,
+                "method": method_label(cfg.agent.name, cfg.ablation, cfg.compute.precision),
+                "ablation": cfg.ablation, "seed": cfg.seed, "env_steps": cfg.env_steps,
+                "action_repeat": cfg.action_repeat, "batch_size": cfg.agent.batch_size,
+                "config_fingerprint": self.fingerprint}
 
-    def _start_segment(self, resumed: bool) -> None:
-        """This launch's segment (the commit, host and span it trains; a resumed run lists several) after those
-        whose work the checkpoint kept, and the process's facts, in meta.json."""
-        process = base_meta(self.device)
-        if resumed:
-            self.segments = [s for s in self.record.meta.get("segments", []) if s["env_steps"][0] < self.env_step]
-        self.segments.append({"commit": process["commit"], "dirty": process["dirty"], "host": process["host"],
-                              "cpu_platform": process["cpu_platform"], "threads": self.threads,
-                              "start": now_iso(), "end": None, "env_steps": [self.env_step, self.env_step]})
-        self.record.write_meta(
-            **process, status="running", failure=None, segments=self.segments,
-            gl_backend=self.gl_backend, gl_renderer=self._gl_renderer(), shadow_size=self.env.shadow_size,
-            flush_denormal=self.flush_denormal, threads=self.threads,
-            conv_compute=asdict(self.conv_compute), conv_compute_source=self.conv_compute_source,
-            speed_levers=self.speed_levers,
-            replay_bytes=self.replay.nbytes, resumed_at_env_step=self.env_step if resumed else None,
-        )
+    def _launch_settings(self) -> dict:
+        """How this launch computes: what a result may depend on beyond the config."""
+        return {"gl_backend": self.gl_backend, "gl_renderer": self._gl_renderer(), "shadow_size": self.env.shadow_size,
+                "flush_denormal": self.flush_denormal, "threads": self.threads,
+                "conv_compute": asdict(self.conv_compute), "conv_compute_source": self.conv_compute_source,
+                "speed_levers": self.speed_levers, "replay_bytes": self.replay.nbytes}
 
     def _open_board(self) -> None:
         """TensorBoard events rebuilt from the CSVs as the checkpoint left them, then written live; W&B fed the
@@ -413,7 +391,7 @@ class Trainer:
         row = {"env_step": self.env_step, "agent_step": self.agent_step, "update": self.agent.num_updates,
                "episode": self.episode, "episode_return": self.last_train_return, "steps_per_s": round(steps_per_s, 2)}
         row.update(means)  # the means over the updates since the previous row
-        self.record.train.write(row)
+        self.record.log_train(row)
         self.board.train_row(row)
 
     def _env_step(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -441,11 +419,11 @@ class Trainer:
 
     def _stop_if_asked(self) -> None:
         """<run_dir>/STOP (campaign-stop) before the budget: checkpoint here, remove the file, raise RunStopped."""
-        if not self.record.stop_path.exists() or self.env_step >= self.cfg.env_steps:
+        if not self.record.stop_asked() or self.env_step >= self.cfg.env_steps:
             return
         if self.last_checkpoint_step != self.env_step:
             self.checkpoint()
-        self.record.stop_path.unlink(missing_ok=True)
+        self.record.clear_stop()
         raise RunStopped(f"stopped as asked at env step {self.env_step}, checkpointed: run the same command to resume")
 
     # ---- finishing -----------------------------------------------------------------------------
@@ -453,8 +431,7 @@ class Trainer:
         """The last checkpoint (unless the last episode end wrote it), meta.json's final fields, the board closed."""
         if self.last_checkpoint_step != self.env_step:
             self.checkpoint()
-        self.record.write_meta(status="finished", end_time=now_iso(), wall_time_s=round(self.wall_time(), 1),
-                               final_eval=self.last_eval, records=record_digests(self.record.dir))
+        self.record.finish(self.wall_time(), self.last_eval)
         self.board.close()
 
     def _gl_renderer(self) -> str | None:
@@ -515,15 +492,15 @@ def _out_of_space(exc: BaseException) -> bool:
 
 
 def _record_unfinished(trainer: Trainer, exc: BaseException) -> None:
-    """meta.json of a running run that `exc` ended: "interrupted" (a signal, a stop asked for, a full disk), "pruned"
+    """The record of a running run that `exc` ended: "interrupted" (a signal, a stop asked for, a full disk), "pruned"
     (RunPruned) or "failed", with the error and the last good checkpoint."""
+    failure = {"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}",
+               "last_good_checkpoint_env_step": trainer.last_checkpoint_step}
     stopped = isinstance(exc, (KeyboardInterrupt, SystemExit, RunStopped)) or _out_of_space(exc)
-    if trainer.record.exists() and trainer.record.meta.get("status") == "running":
-        status = "pruned" if isinstance(exc, RunPruned) else "interrupted" if stopped else "failed"
-        failure = {"env_step": trainer.env_step, "error": f"{type(exc).__name__}: {exc}",
-                   "last_good_checkpoint_env_step": trainer.last_checkpoint_step}
-        with contextlib.suppress(OSError):  # no room for meta.json either: it keeps its last state (atomic writes)
-            trainer.record.write_meta(status=status, end_time=now_iso(), failure=failure)
+    end = trainer.record.prune if isinstance(exc, RunPruned) else trainer.record.interrupt if stopped else \
+        trainer.record.fail
+    with contextlib.suppress(OSError):  # no room for meta.json either: it keeps its last state (atomic writes)
+        end(failure)
 
 
 def _unfinished_error(trainer: Trainer, exc: BaseException) -> Exception | None:

@@ -11,7 +11,7 @@ import os
 import re
 import subprocess
 
-from ccfdm.harness.run_layout import PROJECT_ROOT
+from ccfdm.harness.run_record.layout import PROJECT_ROOT
 
 # Keys that may differ between two launches of the same run without changing what it computes.
 BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device",

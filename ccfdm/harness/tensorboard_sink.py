@@ -16,8 +16,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from ccfdm.harness.record_csv import read_rows
-from ccfdm.harness.run_layout import EVAL_NAME, TRAIN_NAME
+from ccfdm.harness.run_record.layout import EVAL_NAME, TRAIN_NAME
+from ccfdm.harness.run_record.logs import read_rows
 
 BOARD_DIR = "tensorboard"  # <run_dir>/tensorboard/: the events of one run
 METRIC_TAG = "eval/mean_return"  # the HParams view's metric: its last value is the final evaluation

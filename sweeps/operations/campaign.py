@@ -43,9 +43,7 @@ from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.provenance import now_iso, run_threads, same_settings_where_both_have_them, training_platforms
-from ccfdm.harness.record_csv import eval_returns, read_rows
-from ccfdm.harness.records import RunRecord
-from ccfdm.harness.run_layout import (
+from ccfdm.harness.run_record.layout import (
     CHECKPOINT_DIR,
     CONFIG_NAME,
     FINAL_AGENT_NAME,
@@ -56,7 +54,8 @@ from ccfdm.harness.run_layout import (
     STOP_NAME,
     TRAIN_NAME,
 )
-from ccfdm.harness.run_meta import read_meta
+from ccfdm.harness.run_record.logs import eval_returns, read_rows
+from ccfdm.harness.run_record.record import RunRecord, read_meta
 from sweeps.common import (
     flock,
     is_locked,

@@ -15,8 +15,14 @@ import json
 from pathlib import Path
 
 from ccfdm.harness.compute import cache_dir
-from ccfdm.harness.run_layout import BINARY_RECORDS, META_NAME, PROJECT_ROOT, SMALL_RECORDS
-from ccfdm.harness.run_meta import DIGESTED_RECORDS, META_SEAL, check_finished_digests, read_meta, sealed_meta_text
+from ccfdm.harness.run_record.layout import BINARY_RECORDS, META_NAME, PROJECT_ROOT, SMALL_RECORDS
+from ccfdm.harness.run_record.record import (
+    DIGESTED_RECORDS,
+    META_SEAL,
+    check_finished_digests,
+    read_meta,
+    sealed_meta_text,
+)
 
 RESULTS_RUNS = PROJECT_ROOT / "results" / "runs"  # where finished runs' records are committed
 SCRATCH_PLACEHOLDER = "<window scratch>"

@@ -57,12 +57,11 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
-from ccfdm.harness.disk import atomic_write_text
 from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.provenance import git_state, now_iso
-from ccfdm.harness.record_csv import read_rows
-from ccfdm.harness.run_layout import (
+from ccfdm.harness.run_record.disk import atomic_write_text
+from ccfdm.harness.run_record.layout import (
     CHECKPOINT_DIR,
     CHECKPOINT_NAME,
     CONFIG_NAME,
@@ -72,7 +71,8 @@ from ccfdm.harness.run_layout import (
     STOP_NAME,
     TRAIN_NAME,
 )
-from ccfdm.harness.run_meta import check_finished_digests, read_meta
+from ccfdm.harness.run_record.logs import read_rows
+from ccfdm.harness.run_record.record import check_finished_digests, read_meta
 from ccfdm.harness.runtime import cpu_platform, library_versions
 from sweeps.common import lock_holder_pid
 

@@ -83,9 +83,9 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
 STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.agent_registry", "ccfdm.harness.faults",
-                  "ccfdm.harness.interrupts", "ccfdm.harness.run_layout", "ccfdm.harness.disk",
-                  "ccfdm.harness.provenance", "ccfdm.harness.record_csv", "ccfdm.harness.run_meta",
-                  "ccfdm.harness.records"}
+                  "ccfdm.harness.interrupts", "ccfdm.harness.provenance", "ccfdm.harness.run_record",
+                  "ccfdm.harness.run_record.layout", "ccfdm.harness.run_record.disk",
+                  "ccfdm.harness.run_record.logs", "ccfdm.harness.run_record.record"}
 # The harness modules that read the suite's config (OmegaConf and Hydra, no torch): the analysis composes a
 # run's preset with them to tell which label its recorded config earns.
 CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.hydra_config", "ccfdm.harness.method_labels"}
@@ -132,12 +132,13 @@ def test_no_tool_imports_another_tool():
 
 
 def test_the_harness_names_each_of_its_rooms():
-    """Every module of ccfdm/harness has its line in the package's room map (its docstring), and the map names no
-    module that is gone."""
+    """Every module and sub-package of ccfdm/harness has its line in the package's room map (its docstring), and the
+    map names none that is gone."""
     import ccfdm.harness
 
     harness = ROOT / "ccfdm" / "harness"
     modules = {p.stem for p in harness.glob("*.py") if p.stem != "__init__"}
+    modules |= {p.parent.name for p in harness.glob("*/__init__.py")}
     listed = set(re.findall(r"^ {4}(\w+(?:, \w+)*) {2,}", ccfdm.harness.__doc__, re.M))
     listed = {name for entry in listed for name in entry.split(", ")}
     assert modules - listed == set(), f"harness modules missing from ccfdm/harness/__init__.py: {modules - listed}"

@@ -4,7 +4,7 @@ import errno
 
 import pytest
 
-from ccfdm.harness import disk
+from ccfdm.harness.run_record import disk
 
 
 def test_a_failed_atomic_write_leaves_the_old_file_and_no_part(tmp_path):

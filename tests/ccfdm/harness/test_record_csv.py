@@ -4,11 +4,12 @@ import errno
 
 import pytest
 
-from ccfdm.harness import disk, record_csv
+from ccfdm.harness.run_record import disk
+from ccfdm.harness.run_record.record import CSVLog
 
 
 def test_a_csv_row_that_does_not_fit_leaves_no_part_behind(tmp_path, monkeypatch):
-    log = record_csv.CSVLog(tmp_path / "eval.csv", ["env_step", "mean_return"])
+    log = CSVLog(tmp_path / "eval.csv", ["env_step", "mean_return"])
     log.write({"env_step": 0, "mean_return": 1.0})
     before = (tmp_path / "eval.csv").read_bytes()
     real_open = open

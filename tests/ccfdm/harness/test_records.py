@@ -2,28 +2,29 @@
 
 import pytest
 
-from ccfdm.harness import records, run_layout, run_meta
+from ccfdm.harness.run_record import layout
+from ccfdm.harness.run_record.record import META_SEAL, RunRecord, read_meta
 
 
 def test_a_run_record_writes_its_meta_sealed_and_refuses_a_damaged_one_naming_the_file(tmp_path):
-    record = records.RunRecord(tmp_path / "run")
-    assert not record.exists() and record.stop_path == tmp_path / "run" / run_layout.STOP_NAME
+    record = RunRecord(tmp_path / "run")
+    assert not record.exists() and record.stop_path == tmp_path / "run" / layout.STOP_NAME
     record.write_meta(status="running", seed=1)
     record.write_meta(status="finished")
-    assert run_meta.read_meta(record.meta_path) == {"status": "finished", "seed": 1,
-                                                    run_meta.META_SEAL: run_meta.read_meta(record.meta_path)[
-                                                        run_meta.META_SEAL]}
-    assert records.RunRecord(tmp_path / "run").meta["status"] == "finished", "a second record reads it back"
+    assert read_meta(record.meta_path) == {"status": "finished", "seed": 1,
+                                                    META_SEAL: read_meta(record.meta_path)[
+                                                        META_SEAL]}
+    assert RunRecord(tmp_path / "run").meta["status"] == "finished", "a second record reads it back"
     record.meta_path.write_text(record.meta_path.read_text().replace('"finished"', '"finishes"'))
     with pytest.raises(ValueError, match=r"meta\.json: damaged: .*nothing was changed: repair or remove the run dir"):
-        records.RunRecord(tmp_path / "run")
+        RunRecord(tmp_path / "run")
 
 
 def test_one_layout_of_run_directories_and_runs_found_outside_checkpoint_folders(tmp_path):
-    path = run_layout.run_dir_for(tmp_path, "cartpole_swingup", "ccfdm_code+no_fdm", 100_000, 3)
+    path = layout.run_dir_for(tmp_path, "cartpole_swingup", "ccfdm_code+no_fdm", 100_000, 3)
     assert path == str(tmp_path / "cartpole_swingup" / "ccfdm_code+no_fdm" / "100k" / "seed3")
-    for run in ("a/seed1", "b/seed2", f"b/seed2/{run_layout.CHECKPOINT_DIR}/old"):
+    for run in ("a/seed1", "b/seed2", f"b/seed2/{layout.CHECKPOINT_DIR}/old"):
         (tmp_path / run).mkdir(parents=True)
-        (tmp_path / run / run_layout.META_NAME).write_text("{}")
-    assert run_layout.find_runs(tmp_path) == [tmp_path / "a/seed1", tmp_path / "b/seed2"]
-    assert run_layout.find_runs(tmp_path / "missing") == []
+        (tmp_path / run / layout.META_NAME).write_text("{}")
+    assert layout.find_runs(tmp_path) == [tmp_path / "a/seed1", tmp_path / "b/seed2"]
+    assert layout.find_runs(tmp_path / "missing") == []

@@ -13,7 +13,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from ccfdm.harness.recordings import final_recording_problems
-from ccfdm.harness.run_meta import check_finished_digests
+from ccfdm.harness.run_record.record import check_finished_digests
 from ccfdm.harness.runtime import cpu_platform
 from sweeps.common import flock, lock_holder_pid
 from sweeps.operations import campaign

@@ -1,58 +1,18 @@
-"""The CSV records of a run: the append-only log the trainer writes (eval.csv, train.csv), cut back to a
-checkpoint on resume, and their readers (eval.csv validated, any record CSV as text). Standard library only."""
+"""The CSV records of a run (eval.csv, train.csv; their writer: ccfdm.harness.run_record.record.CSVLog) and their
+readers: eval.csv validated, any record CSV as text. Standard library only."""
 
 from __future__ import annotations
 
 import csv
 import math
-import os
 from pathlib import Path
 
-from ccfdm.harness.disk import DISK_FULL_ERRNOS, DiskFull
-from ccfdm.harness.run_layout import EVAL_NAME
+from ccfdm.harness.run_record.layout import EVAL_NAME
 
 EVAL_FIELDS = ["env_step", "agent_step", "mean_return", "std_return", "episode_returns", "wall_time_s"]
 
 
 NUMERIC_EVAL_FIELDS = ("env_step", "agent_step", "mean_return", "std_return", "wall_time_s")
-
-
-class CSVLog:
-    """Append-only CSV with a fixed header; on resume, rows past the checkpoint are dropped
-    (the resumed run recomputes them), so each step appears exactly once."""
-
-    def __init__(self, path: Path, fields: list[str] | None = None):
-        self.path = path
-        self.fields = fields
-
-    def truncate_to(self, nbytes: int) -> None:
-        """Keep the first `nbytes`, what the checkpoint resumed from recorded (`record_digests`): every row written
-        after it goes, including a row of the checkpoint's own env step logged by the update that followed it."""
-        if not self.path.exists():
-            return
-        if self.path.stat().st_size > nbytes:
-            os.truncate(self.path, nbytes)
-        with open(self.path, newline="") as f:
-            self.fields = next(csv.reader(f), None) or self.fields  # empty now: the header comes with the next row
-
-    def write(self, row: dict) -> None:
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        if self.fields is None:
-            self.fields = list(row)
-        size = 0 if new else self.path.stat().st_size
-        try:
-            with open(self.path, "a", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
-                if new:
-                    writer.writeheader()
-                writer.writerow(row)
-                f.flush()
-        except OSError as exc:  # no part of a row stays behind (a full disk, a quota)
-            if self.path.exists():
-                os.truncate(self.path, size)
-            if exc.errno in DISK_FULL_ERRNOS:
-                raise DiskFull(self.path) from exc
-            raise
 
 
 class EvalFormatError(ValueError):

@@ -4,9 +4,9 @@ Standard library only, so that the trainer, the sweeps and the analysis share it
 
     <run_dir>/config.yaml          the resolved config (Hydra/OmegaConf)
     <run_dir>/meta.json            provenance and status (running / finished / failed / pruned / interrupted;
-                                   ccfdm.harness.run_meta)
+                                   ccfdm.harness.run_record.record)
     <run_dir>/eval.csv             env_step, agent_step, mean_return, std_return, episode_returns, wall_time_s
-                                   (ccfdm.harness.record_csv)
+                                   (ccfdm.harness.run_record.logs)
     <run_dir>/train.csv            losses, temperature, entropy, steps/s, and what an agent adds
     <run_dir>/checkpoints/         latest.pt + replay chunks (git-ignored; large; ccfdm.harness.checkpoints)
     <run_dir>/tensorboard/         TensorBoard events, a view of the CSVs (git-ignored; ccfdm.harness.tensorboard_sink)
@@ -22,7 +22,7 @@ from pathlib import Path
 from ccfdm.harness.protocol import budget_label
 
 # The project root (the checkout): git provenance and the portable form of recorded paths.
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
+PROJECT_ROOT = Path(__file__).resolve().parents[3]
 
 
 # The files of a run directory (see the module docstring) and what they hold.
