@@ -135,7 +135,7 @@ curves: $(STAMP)
 
 # The committed tables and figures are exactly what `make table` and `make curves` make of the committed runs.
 RESULT_FILES := table.md table.tex table.csv table_intervals.csv generalization.md generalization.csv ablations.md \
-	ablations.csv claims.md claims.csv table_published.csv
+	ablations.csv claims.md claims.csv table_published.csv coverage.csv
 .PHONY: check-results
 check-results: $(STAMP)
 	@tmp=$$(mktemp -d) && $(PY) -m analysis.table --out $$tmp >/dev/null && $(PY) -m analysis.curves --out $$tmp >/dev/null \

@@ -40,6 +40,12 @@ def is_focus_label(label: str) -> bool:
 # Columns of the paper's own numbers (results/reference/paper_table1.csv), in the paper's order.
 PAPER_METHODS = ("CCFDM", "DrQ", "SAC-CURL", "PlaNet", "SAC-AE", "SLAC", "SAC-Pixel", "SAC-State")
 
+# Said under Table 1 and under the paper's Fig. 3.
+SAC_PIXEL_CAVEAT = ("SAC-Pixel (paper): the CCFDM paper's SAC-pixel column copies CURL's Table 1, whose pixel-SAC "
+                    "means are the same at 100k and 500k on all six tasks and come with no stated protocol (network, "
+                    "batch, augmentation, evaluation); our `sac_pixel` follows this suite's protocol, so a gap to "
+                    "that column is not a measured shortfall of either.")
+
 # DMC returns are in [0, 1000]; normalised scores divide by this.
 MAX_RETURN = 1000.0
 

@@ -3,13 +3,13 @@
 A label `<base>+<ablation>` of our finished runs, whose last part is an ablation of
 `ccfdm/config/ablations.yaml`, is compared with `<base>` like with like: on the same task, budget and seeds (the
 seeds both have). Per row: each side's mean over those seeds, the base's full spread beside it (mean ± sd over all
-its seeds, n), and the difference (ablation - base on the common seeds). A 95% percentile bootstrap interval of
-the difference (each side's seeds resampled on their own) is given only under the pages' interval rule
+its seeds, n), and the difference (base - ablation on the common seeds, analysis.stats.DIFFERENCE_SIGN). Its
+95% paired t-interval (of the per-seed differences) is given only under the pages' interval rule
 (analysis.stats.MIN_SEEDS seeds per side); below it the row says why, and a row whose |difference| is within the
-base's seed sd says so: the base's own seeds differ by as much. Scores are read as in Table 1 (the finished run's
-evaluation at exactly the budget). What each ablation removes: docs/presets.md. Rows whose two sides trained at
-different CPU thread counts or on different CPU platforms (meta.json `threads`, `cpu_platform`) are listed under
-the table.
+base's seed sd says so: the base's own seeds differ by as much (NA where the base has one seed: no sd). Scores
+are read as in Table 1 (the finished run's evaluation at exactly the budget). What each ablation removes:
+docs/presets.md. Rows whose two sides trained at different CPU thread counts or on different CPU platforms
+(meta.json `threads`, `cpu_platform`) are listed under the table.
 
 Writes results/ablations.md and results/ablations.csv.
 """
@@ -20,11 +20,17 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats as scipy_stats
 
 from analysis import BUDGETS, TASKS
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
-from analysis.stats import CONFIDENCE, MIN_SEEDS, N_RESAMPLES, SEED, no_interval_why, supports_interval
+from analysis.stats import (
+    DIFFERENCE_SIGN,
+    MIN_SEEDS,
+    PAIRED_METHOD,
+    difference_interval,
+    no_interval_why,
+    supports_interval,
+)
 from ccfdm.harness.ablations import ablation_overrides, ablations, split_label
 from ccfdm.harness.protocol import budget_label
 
@@ -42,16 +48,6 @@ def split_ablation(label: str) -> tuple[str, str] | None:
     """'ccfdm_code+no_fdm' -> ('ccfdm_code', 'no_fdm'); a label whose last part is no ablation -> None."""
     base, _, last = label.rpartition("+")
     return (base, last) if base and last in ablations() and split_label(last) == [last] else None
-
-
-def difference_ci(x, y, confidence: float = CONFIDENCE, n_resamples: int = N_RESAMPLES,
-                  seed: int = SEED) -> tuple[float, float]:
-    """Percentile bootstrap CI of mean(x) - mean(y), each sample resampled on its own (independent seeds)."""
-    res = scipy_stats.bootstrap((np.asarray(x, float), np.asarray(y, float)),
-                                lambda a, b, axis=-1: a.mean(axis=axis) - b.mean(axis=axis), vectorized=True,
-                                paired=False, n_resamples=n_resamples, confidence_level=confidence,
-                                method="percentile", rng=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def compute_differences(sides: list[tuple[str, pd.Series]], runs: pd.DataFrame) -> dict[str, str]:
@@ -97,16 +93,18 @@ def ablation_rows(scores: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.
                        "difference": np.nan, "ci_low": np.nan, "ci_high": np.nan,
                        "base_all_mean": ref.mean() if len(ref) else np.nan,
                        "base_all_sd": ref.std(ddof=1) if len(ref) > 1 else np.nan, "base_all_n": len(ref),
-                       "within_base_sd": False, "note": "", "threads_note": "", "platforms_note": ""}
+                       "within_base_sd": pd.NA, "note": "", "threads_note": "", "platforms_note": ""}
                 if not seeds:
                     row["note"] = (f"no {base} run" if ref.empty else
                                    f"no common seed ({label}: {', '.join(map(str, abl.index))}; "
                                    f"{base}: {', '.join(map(str, ref.index))})")
                 else:
-                    row["difference"] = row["ablation_mean"] - row["base_mean"]
-                    row["within_base_sd"] = bool(abs(row["difference"]) <= row["base_all_sd"])
+                    row["difference"] = row["base_mean"] - row["ablation_mean"]
+                    if len(ref) > 1:
+                        row["within_base_sd"] = bool(abs(row["difference"]) <= row["base_all_sd"])
                     if supports_interval(len(seeds)):
-                        row["ci_low"], row["ci_high"] = difference_ci(abl.loc[seeds], ref.loc[seeds])
+                        row["ci_low"], row["ci_high"] = difference_interval(ref.loc[seeds], abl.loc[seeds],
+                                                                            paired=True)
                     else:
                         row["note"] = no_interval_why(len(seeds))
                     if runs is not None:
@@ -141,11 +139,12 @@ def render_md(rows: pd.DataFrame) -> str:
           "Generated by `python -m analysis.table` from the run records; do not edit by hand.", "",
           "Each ablation run beside its base method like with like: on the same task, budget and seeds. "
           "'Base, same seeds' is the base's mean over the seeds the ablation has; 'Base, all seeds' is its mean ± "
-          "sd over all its seeds, the spread any difference must be read against. The difference is ablation - "
-          "base on the common seeds. The rule of every results page: an interval is shown only where each side "
-          f"has at least {MIN_SEEDS} seeds (a 95% percentile bootstrap, each side's seeds resampled on their own, "
-          f"{N_RESAMPLES} resamples, seed {SEED}); below that, no interval. A difference no larger than the base's "
-          "own seed sd is marked: the base's seeds differ among themselves by as much. Scores as in Table 1. "
+          "sd over all its seeds, the spread any difference must be read against. The difference is base - "
+          f"ablation on the common seeds ({DIFFERENCE_SIGN}). The rule of every results page: an interval is shown "
+          f"only where each side has at least {MIN_SEEDS} seeds (here the 95% {PAIRED_METHOD} of the per-seed "
+          "differences: both sides ran the same seeds; its measured coverage: `results/claims.md`); below that, no "
+          "interval. A difference no larger than the base's own seed sd is marked: the base's seeds differ among "
+          "themselves by as much. Scores as in Table 1. "
           "'Sets': the agent settings the ablation overrides on its base; what each therefore removes (the no-FDM "
           "ablation removes three things at once: the FDM term, curiosity, and the official code's 0.2 CURL weight, "
           "its contrast becoming CURL's at weight 1): `docs/presets.md` (the ablations).", ""]
@@ -159,7 +158,7 @@ def render_md(rows: pd.DataFrame) -> str:
         if not pd.isna(r.ci_low):
             diff += f" [{r.ci_low:.0f}, {r.ci_high:.0f}]"
         note = [r.note] if r.note else []
-        if r.within_base_sd:
+        if not pd.isna(r.within_base_sd) and r.within_base_sd:
             note.append(f"difference within the base's seed sd ({r.base_all_sd:.0f})")
         sets = overrides_text(ablation_overrides(split_ablation(r.ablation)[1]))
         md.append(f"| {budget_label(r.env_steps)} | {r.task} | {r.ablation} | {sets} | {r.base} | {r.seeds or '-'} | "

@@ -6,8 +6,9 @@ and 500k env steps. CCFDM is each of this suite's presets of it that has runs (`
 Algorithm 1; `ccfdm_code`: the official code, which produced the paper's numbers); each evidence row names
 its preset. Against an ablation of the preset, both sides are read on the seeds both have (like with like).
 Per task and budget where a side has finished runs, a row gives each side's seeds, the
-difference of means X - Y, and, under the pages' interval rule (analysis.stats.MIN_SEEDS seeds per side), its
-95% percentile bootstrap interval and P(X > Y).
+difference of means X - Y (analysis.stats.DIFFERENCE_SIGN), and, under the pages' interval rule
+(analysis.stats.MIN_SEEDS seeds per side), its 95% interval (Welch's t; against an ablation, on the same seeds, the
+paired t-interval of the per-seed differences; coverage measured by analysis.coverage) and P(X > Y).
 
 The verdict of one row, by the rule stated at the top of the page:
     untested      a side has no finished run
@@ -21,7 +22,8 @@ supported (contradicted) when some row is and none says the opposite; else undec
 Seeds per side that would decide a row: n = (z_{1-alpha/2} + z_{1-beta})^2 (s_x^2 + s_y^2) / delta^2, a plain
 two-sample normal power estimate at alpha = 0.05 (two-sided), power 0.8, with s_x, s_y the observed seed sds
 (for a side with one seed: the paper's sd, else the other side's) and delta the gap to detect: the paper's own
-gap over the threshold where the paper gives both numbers, else the observed one.
+gap over the threshold where the paper gives both numbers, else the observed one; never below MIN_SEEDS, the
+fewest the rule decides on.
 
 Writes results/claims.md and results/claims.csv.
 """
@@ -36,8 +38,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as scipy_stats
 
-from analysis import BUDGETS, FOCUS_AGENTS, TASKS, stats
-from analysis.ablation_table import difference_ci
+from analysis import BUDGETS, FOCUS_AGENTS, TASKS, coverage, stats
 from analysis.collect import paper_cell
 from ccfdm.harness.protocol import budget_label
 
@@ -95,8 +96,10 @@ CLAIMS = (
 VERDICT_RULE = (
     f"The rule: a row compares CCFDM (X, each preset with runs) with the claim's other side (Y) on one task and "
     f"budget. It is **untested** where a side has no finished run; **undecided** where a side has fewer than "
-    f"{stats.MIN_SEEDS} seeds (the pages' interval rule: below it a bootstrap interval is the seeds' own range) or "
-    f"where the 95% percentile bootstrap interval of the difference of means X - Y holds the claim's threshold; "
+    f"{stats.MIN_SEEDS} seeds (the pages' interval rule: the fewest seeds at which the interval's coverage was "
+    f"measured near nominal) or where the 95% interval of the difference of means X - Y holds the claim's "
+    f"threshold: {stats.DIFFERENCE_METHOD} for independent seeds, the {stats.PAIRED_METHOD} of the per-seed "
+    f"differences against an ablation on the same seeds. {stats.DIFFERENCE_SIGN}. "
     f"**supported** where that interval lies above the threshold, **contradicted** where it lies below. The "
     f"threshold is 0 for 'beats' and -{MATCH_MARGIN:.0f} (a tenth of DMC's return range) for 'matches' and "
     f"'nearly reaches'. A claim made of every task is supported when each of the paper's six tasks is, "
@@ -107,7 +110,7 @@ POWER_RULE = (
     "power estimate: alpha 0.05 two-sided, power 0.8), s_x and s_y the observed seed sds over all of each side's "
     "seeds (for a side with one seed: the paper's sd, else the other side's), delta the gap to detect: the paper's "
     "own gap over the threshold where the paper has both "
-    "numbers ('paper gap'), else the observed difference ('observed gap').")
+    f"numbers ('paper gap'), else the observed difference ('observed gap'); never below the rule's {stats.MIN_SEEDS}.")
 
 
 def seeds_needed(sd_x: float, sd_y: float, delta: float) -> float:
@@ -115,16 +118,18 @@ def seeds_needed(sd_x: float, sd_y: float, delta: float) -> float:
     if not (delta > 0) or pd.isna(sd_x) or pd.isna(sd_y):
         return np.nan
     z = scipy_stats.norm.ppf(1 - ALPHA / 2) + scipy_stats.norm.ppf(POWER)
-    return float(math.ceil(z ** 2 * (sd_x ** 2 + sd_y ** 2) / delta ** 2))
+    return float(max(stats.MIN_SEEDS, math.ceil(z ** 2 * (sd_x ** 2 + sd_y ** 2) / delta ** 2)))
 
 
-def row_verdict(x: np.ndarray, y: np.ndarray, threshold: float) -> tuple[str, float, float, float]:
-    """(verdict, ci_low, ci_high, P(X > Y)) of one task and budget, by the page's rule."""
+def row_verdict(x: np.ndarray, y: np.ndarray, threshold: float,
+                paired: bool = False) -> tuple[str, float, float, float]:
+    """(verdict, ci_low, ci_high, P(X > Y)) of one task and budget, by the page's rule; `paired`: x[i] and y[i]
+    ran the same seed."""
     if not len(x) or not len(y):
         return "untested", np.nan, np.nan, np.nan
     if not stats.supports_interval(len(x), len(y)):
         return "undecided", np.nan, np.nan, np.nan
-    low, high = difference_ci(x, y)
+    low, high = stats.difference_interval(x, y, paired=paired)
     prob = stats.probability_of_improvement([x], [y])
     verdict = "supported" if low > threshold else "contradicted" if high < threshold else "undecided"
     return verdict, low, high, prob
@@ -193,7 +198,8 @@ def evidence_rows(claim: Claim, scores: pd.DataFrame, paper: pd.DataFrame) -> li
                 if claim.is_ablation and len(x) and len(y):
                     common = x.index.intersection(y.index)
                     x, y = x.loc[common], y.loc[common]
-                verdict, low, high, prob = row_verdict(x.to_numpy(float), y.to_numpy(float), threshold)
+                verdict, low, high, prob = row_verdict(x.to_numpy(float), y.to_numpy(float), threshold,
+                                                       paired=claim.is_ablation)
                 difference = x.mean() - y.mean() if len(x) and len(y) else np.nan
                 if not pd.isna(paper_x[0]) and not pd.isna(paper_y[0]):
                     delta, source = paper_x[0] - paper_y[0] - threshold, "paper gap"
@@ -243,20 +249,28 @@ def _seeds(text: str, digits: int) -> str:
     return stats.seeds_text([float(v) for v in text.split(";")], digits) if text else "no run"
 
 
-def render_md(claims: list[tuple[Claim, str, pd.DataFrame]], agreement: list[dict]) -> str:
+def tested_cells(rows: pd.DataFrame) -> int:
+    """The task x budget cells of a claim where some row (any preset) is tested."""
+    tested = rows[rows["verdict"] != "untested"]
+    return len(set(zip(tested["env_steps"], tested["task"])))
+
+
+def render_md(claims: list[tuple[Claim, str, pd.DataFrame]], agreement: list[dict], coverage_text: str) -> str:
     md = ["# The paper's claims, and what this suite's runs say of them", "",
           "Generated by `python -m analysis.table` from the run records; do not edit by hand.", "",
-          VERDICT_RULE, "", POWER_RULE, "",
+          VERDICT_RULE, "", coverage_text + " ([figure](figures/coverage.png))", "", POWER_RULE, "",
           "Returns are the evaluation return at exactly the budget, as in Table 1; the generalization claim reads "
           "each run's mean ratio of its return under the visual perturbations of `make generalize` to its clean "
           "return (`results/generalization.md`). Seeds are listed in seed order; against an ablation of the preset, "
           "both sides are read on the seeds both have, like with like (`results/ablations.md` gives the base's "
           "full spread).", "",
-          "## Summary", "", "| Claim | Where | Versus | Verdict | Rows (tested / all) |", "|---|---|---|---|---|"]
+          "## Summary", "", f"'Cells tested': the claim's task x budget cells ({len(TASKS)} tasks at "
+          f"{len(BUDGETS)} budgets) where both sides have a finished run.", "",
+          "| Claim | Where | Versus | Verdict | Cells tested / all |", "|---|---|---|---|---|"]
     for claim, verdict, rows in claims:
         versus = f"CCFDM{claim.versus}" if claim.versus.startswith("+") else claim.versus
-        tested = int((rows["verdict"] != "untested").sum()) if len(rows) else 0
-        md.append(f"| {claim.words} | {claim.where} | {versus} | **{verdict}** | {tested} / {len(rows)} |")
+        md.append(f"| {claim.words} | {claim.where} | {versus} | **{verdict}** | {tested_cells(rows)} / "
+                  f"{len(TASKS) * len(BUDGETS)} |")
     md.append("")
     for claim, verdict, rows in claims:
         md += [f"## {claim.key}: {verdict}", "", f"> {claim.words}", ">", f"> ({claim.where})", ""]
@@ -279,7 +293,8 @@ def render_md(claims: list[tuple[Claim, str, pd.DataFrame]], agreement: list[dic
             md += ["", f"No run of either side (untested): {', '.join(untested)}."]
         md.append("")
     md += ["## Our CCFDM beside the paper's number", "",
-           f"Per cell: our mean with its 95% bootstrap interval under the rule (at least {stats.MIN_SEEDS} seeds), the "
+           f"Per cell: our mean with its 95% percentile bootstrap interval under the rule (at least {stats.MIN_SEEDS} "
+           "seeds; an interval of one mean, whose coverage is not measured here), the "
            "paper's CCFDM mean ± sd (5 seeds), and whether our interval holds the paper's mean (agrees / differs); "
            "undecided below the rule.", ""]
     if not agreement:
@@ -307,11 +322,13 @@ def ledger(scores: pd.DataFrame, paper: pd.DataFrame, generalization: pd.DataFra
     return claims, agreement_rows(scores, paper)
 
 
-def report(scores: pd.DataFrame, paper: pd.DataFrame, generalization_per_run: pd.DataFrame, out: Path) -> list[Path]:
-    """results/claims.md and claims.csv from our per-run scores, the paper's Table 1 and the generalization runs."""
+def report(scores: pd.DataFrame, paper: pd.DataFrame, generalization_per_run: pd.DataFrame,
+           coverage_record: pd.DataFrame, out: Path) -> list[Path]:
+    """results/claims.md and claims.csv from our per-run scores, the paper's Table 1, the generalization runs and
+    the coverage record (analysis.coverage)."""
     claims, agreement = ledger(scores, paper, generalization_scores(generalization_per_run))
     paths = [out / "claims.md", out / "claims.csv"]
-    paths[0].write_text(render_md(claims, agreement))
+    paths[0].write_text(render_md(claims, agreement, coverage.summary_text(coverage_record)))
     table = pd.concat([rows.assign(claim_verdict=verdict) for _, verdict, rows in claims], ignore_index=True)
     table.to_csv(paths[1], index=False, float_format="%.4f")
     return paths

@@ -1,8 +1,8 @@
 """`python -m analysis.curves` (`make curves`): learning curves and the paper's Fig. 3.
 
 Intervals follow the pages' one rule (analysis.stats.MIN_SEEDS, stats.supports_interval): a 95% bootstrap
-interval is drawn only where every side has at least MIN_SEEDS = 5 seeds. Below that a percentile bootstrap
-of a mean is just the seeds' min-max envelope, so the figures show the seeds themselves instead.
+interval is drawn only where every side has at least MIN_SEEDS seeds. Below that the figures show the seeds
+themselves instead (with 3 seeds a percentile bootstrap of a mean is just their min-max envelope).
 
 Writes under --out/figures (default results/figures/):
     curves_<task>.png/.pdf   evaluation return vs environment steps: the first 100k env steps and the whole
@@ -40,7 +40,16 @@ import matplotlib.ticker
 import numpy as np
 import pandas as pd
 
-from analysis import BUDGETS, MAX_RETURN, PAPER_METHODS, TASKS, add_input_options, check_input_options, stats
+from analysis import (
+    BUDGETS,
+    MAX_RETURN,
+    PAPER_METHODS,
+    SAC_PIXEL_CAVEAT,
+    TASKS,
+    add_input_options,
+    check_input_options,
+    stats,
+)
 from analysis.collect import collect_and_report
 from analysis.external import DRQV2, against_published, describe_placement, ours_label, published_label
 from analysis.runs import curve_points
@@ -98,13 +107,14 @@ def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
 
 
 # One colour per method in every figure, whatever runs exist: the suite's methods, the shipped DrQ-v2
-# curves and the paper's columns each keep theirs (labels not listed take the leftover colours in order).
+# curves and the paper's columns each keep theirs (labels not listed take the leftover colours in order). Fig. 3
+# draws them all in one panel, so every two are at least MIN_COLOR_DISTANCE apart.
 FIXED_COLORS = {
     "ccfdm": "#d62728", "ccfdm_code": "#ff7f0e", "curl": "#1f77b4", "rad": "#2ca02c", "drq": "#9467bd",
     "sac_pixel": "#8c564b", "sac_state": "#7f7f7f", published_label(DRQV2): "#17becf", ours_label("drqv2"): "#004d40",
     "CCFDM (paper)": "#000000", "DrQ (paper)": "#e377c2", "SAC-CURL (paper)": "#393b79",
-    "PlaNet (paper)": "#637939", "SAC-AE (paper)": "#8c6d31", "SLAC (paper)": "#843c39",
-    "SAC-Pixel (paper)": "#bcbd22", "SAC-State (paper)": "#5254a3",
+    "PlaNet (paper)": "#6c7a0e", "SAC-AE (paper)": "#b59410", "SLAC (paper)": "#7f2b0a",
+    "SAC-Pixel (paper)": "#ddd618", "SAC-State (paper)": "#533cc6",
 }
 SPARE_COLORS = ("#aec7e8", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5")
 # Ablations share a panel with their bases only: strong, mutually distinct colours (Dark2 and a few more), in
@@ -276,8 +286,10 @@ def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -
     if labels:
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     notes = ["Left out, fewer than six tasks: " + "; ".join(left_out)] if left_out else []
-    for i, note in enumerate(notes):
-        ax.text(0, -0.16 - 0.06 * i, note, transform=ax.transAxes, fontsize=7, va="top", wrap=True)
+    if "SAC-Pixel (paper)" in labels:
+        notes.append(SAC_PIXEL_CAVEAT.replace("`", ""))
+    text = "\n".join(textwrap.fill(note, 150) for note in notes)
+    ax.text(0, -0.16, text, transform=ax.transAxes, fontsize=7, va="top")
     return notes
 
 

@@ -17,12 +17,19 @@ CONFIDENCE = 0.95
 N_RESAMPLES = 10_000
 SEED = 0  # fixed, so regenerated tables are identical
 
-# The pages' one rule for intervals: a bootstrap interval, a probability of improvement or a verdict is shown
-# only where every side has at least this many seeds on every task it covers. Below it a percentile bootstrap
-# is no interval: with n seeds, n copies of the most extreme seed are resampled with probability n^-n (1/27 at
-# n = 3, above the 2.5% tail), so the "95% interval" of a mean is the seeds' own min and max; at 5 seeds that
-# chance is 1/3125. Below the rule the pages list the seeds themselves and say why no interval is given.
-MIN_SEEDS = 5
+# The pages' one rule for intervals: an interval, a probability of improvement or a verdict is shown only where
+# every side has at least this many seeds on every task it covers. An interval of a difference of means is
+# Welch's t-interval (independent seeds) or the paired t-interval of per-seed differences (the same seeds on both
+# sides). The minimum is where their coverage was measured within COVERAGE_TOLERANCE of CONFIDENCE on normal and
+# on bimodal (cartpole-like) seeds (analysis.coverage, results/coverage.csv): at 5 v 5 bimodal seeds Welch's
+# interval covers about 98%, and the percentile bootstrap the pages used before covers below 90% at 5 v 5.
+MIN_SEEDS = 7
+COVERAGE_TOLERANCE = 0.02
+DIFFERENCE_METHOD = "Welch's t-interval"
+PAIRED_METHOD = "paired t-interval"
+# The one sign of a difference on every page.
+DIFFERENCE_SIGN = ("X - Y is the side under study minus the side it is compared with: a CCFDM preset minus the "
+                   "other method, a base minus its ablation (positive where the base scores higher)")
 
 
 def supports_interval(*seed_counts: int) -> bool:
@@ -30,8 +37,35 @@ def supports_interval(*seed_counts: int) -> bool:
     return bool(seed_counts) and min(seed_counts) >= MIN_SEEDS
 
 
+def welch_interval(x, y, confidence: float = CONFIDENCE):
+    """Welch's t-interval of mean(x) - mean(y) for independent samples, along the last axis (vectorised)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    nx, ny = x.shape[-1], y.shape[-1]
+    vx, vy = x.var(axis=-1, ddof=1) / nx, y.var(axis=-1, ddof=1) / ny
+    se2 = vx + vy
+    with np.errstate(invalid="ignore", divide="ignore"):  # equal seeds on both sides: a zero-width interval
+        df = se2 ** 2 / (vx ** 2 / (nx - 1) + vy ** 2 / (ny - 1))
+    half = stats.t.ppf(0.5 + confidence / 2, np.where(se2 > 0, df, 1.0)) * np.sqrt(se2)
+    diff = x.mean(axis=-1) - y.mean(axis=-1)
+    return diff - half, diff + half
+
+
+def paired_interval(x, y, confidence: float = CONFIDENCE):
+    """Paired t-interval of the mean per-seed difference x - y (x[i], y[i]: one seed), along the last axis."""
+    d = np.asarray(x, float) - np.asarray(y, float)
+    n = d.shape[-1]
+    half = stats.t.ppf(0.5 + confidence / 2, n - 1) * d.std(axis=-1, ddof=1) / np.sqrt(n)
+    return d.mean(axis=-1) - half, d.mean(axis=-1) + half
+
+
+def difference_interval(x, y, paired: bool = False) -> tuple[float, float]:
+    """The pages' 95% interval of mean(x) - mean(y): paired on the same seeds, else Welch's."""
+    low, high = (paired_interval if paired else welch_interval)(x, y)
+    return float(low), float(high)
+
+
 def no_interval_why(*seed_counts: int, what: str = "interval") -> str:
-    """Why a page gives no interval (or no `what`), e.g. 'n = 3 vs 2 < 5 seeds: no interval'."""
+    """Why a page gives no interval (or no `what`), e.g. 'n = 3 vs 2 < 7 seeds: no interval'."""
     shown = " vs ".join(str(n) for n in seed_counts)
     return f"n = {shown} < {MIN_SEEDS} seeds: no {what}"
 

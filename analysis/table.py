@@ -16,6 +16,8 @@ Writes, under --out (default results/):
                                      full spread (analysis/ablation_table.py)
     claims.md, .csv                  the paper's claims, the runs' evidence and a verdict by one rule
                                      (analysis/claims.py)
+    coverage.csv                     the measured coverage of the pages' interval of a difference of means,
+    figures/coverage.png             by seed count and distribution (analysis/coverage.py)
 
     python -m analysis.table
     python -m analysis.table --runs results/runs other/runs --out /tmp/t --no-external
@@ -36,11 +38,13 @@ from analysis import (
     DEFAULT_METHODS,
     FOCUS_AGENTS,
     MAX_RETURN,
+    SAC_PIXEL_CAVEAT,
     TASKS,
     ablation_table,
     add_input_options,
     check_input_options,
     claims,
+    coverage,
     generalization,
     is_focus_label,
     stats,
@@ -138,7 +142,7 @@ def returns_text(per_task: dict[str, np.ndarray]) -> str:
 def rule_note(sides: dict[str, dict[str, np.ndarray]], what: str = "interval") -> str:
     """'' where the interval rule (stats.MIN_SEEDS) allows an interval over these sides (name -> per-task
     normalised scores); else why not, with each side's seeds, e.g.
-    'n = 3 < 5 seeds: no interval (cartpole_swingup: 427, 733, 736)'."""
+    'n = 3 < 7 seeds: no interval (cartpole_swingup: 427, 733, 736)'."""
     if stats.supports_interval(*(len(s) for side in sides.values() for s in side.values())):
         return ""
     fewest = [min(len(s) for s in side.values()) for side in sides.values()]
@@ -273,10 +277,7 @@ def rules(focus: list[str], external: Mapping[str, str]) -> list[str]:
         "'no run': no finished run of that method at that budget. '-': the source does not report that cell "
         "(a '-' in the paper's Table 1, or no published curve for that task).",
         "'(paper)' columns: numbers as printed in the paper's Table 1 (results/reference/paper_table1.csv).",
-        "SAC-Pixel (paper): the CCFDM paper's SAC-pixel column copies CURL's Table 1, whose pixel-SAC means are the "
-        "same at 100k and 500k on all six tasks and come with no stated protocol (network, batch, augmentation, "
-        "evaluation); our `sac_pixel` follows this suite's protocol, so a gap to that column is not a measured "
-        "shortfall of either.",
+        SAC_PIXEL_CAVEAT,
         "External columns (published curves in the DrQ-v2 format; the shipped DrQ-v2 curves are included by "
         "default, `--no-external` leaves them out): per seed, the last evaluation at or before the row's env "
         "step (frames, action repeat included); seeds whose curve ends before that step are left out; † marks "
@@ -314,10 +315,13 @@ def table_rows(columns: list[Column], cells: pd.DataFrame):
 
 IV_HEADER = ["Env steps", "Method", "Tasks", "Runs", "IQM [95% CI]", "Mean [95% CI]", "Note"]
 INTERVAL_RULE = (f"The rule of every results page: an interval, a probability of improvement or a verdict is "
-                 f"shown only where each side has at least {stats.MIN_SEEDS} seeds on every task it covers; below "
-                 f"that a percentile bootstrap is no interval (with 3 seeds, three copies of the most extreme seed "
-                 f"are drawn with probability 1/27, above the 2.5% tail, so the '95% interval' is the seeds' min "
-                 f"and max), and the row lists the seeds instead.")
+                 f"shown only where each side has at least {stats.MIN_SEEDS} seeds on every task it covers, the "
+                 f"fewest at which the pages' interval of a difference of means ({stats.DIFFERENCE_METHOD}) was "
+                 f"measured to cover within {100 * stats.COVERAGE_TOLERANCE:.0f} points of "
+                 f"{100 * stats.CONFIDENCE:.0f}% on normal and on bimodal seeds (`results/claims.md`, "
+                 f"`results/coverage.csv`); below it the row lists the seeds instead. The across-task aggregates "
+                 f"below keep the stratified percentile bootstrap of Agarwal et al. 2021, whose coverage is not "
+                 f"measured here.")
 
 
 def interval_rows(intervals: pd.DataFrame, external: Mapping[str, str]):
@@ -416,11 +420,15 @@ def render_md(columns, cells, intervals, interval_notes, runset, notes, missing,
     several = runset.runs[commits.str.contains(";") | commits.str.contains(DIRTY_MARK, regex=False)]
     if len(several):
         md += ["## Runs trained across more than one commit or from a changed tree", "",
-               "Each resumed under another commit of the suite (meta.json `segments`); the agents' math was "
-               "unchanged between them (`tests/ccfdm/test_determinism.py`). '(dirty)': a segment ran from a tree "
-               "whose code differed from that commit (records, docs and Markdown files do not count; meta.json "
-               "keeps no diff).", ""]
-        md += [f"- `{r.path}`: {r.commits.replace(';', ', ')}" for r in several.itertuples()] + [""]
+               "Each resumed under another commit of the suite (meta.json `segments`). Between clean commits, "
+               "`tests/ccfdm/test_determinism.py` pins what each agent computes: a resume across commits is valid "
+               "while an agent's pinned values are unchanged, and this page does not check that. '(dirty)': a "
+               "segment ran from a tree whose code differed from that commit (records, docs and Markdown files do "
+               "not count) and no record holds the diff, so nothing shows what that segment's agent computed.",
+               ""]
+        md += [f"- `{r.path}`: {r.commits.replace(';', ', ')}"
+               + ("; nothing shows the math of its dirty segments" if DIRTY_MARK in r.commits else "")
+               for r in several.itertuples()] + [""]
     threads, platforms = thread_notes(runset.runs), platform_notes(runset.runs)
     if threads or platforms:
         md += ["## Cells whose seeds trained at different CPU thread counts or on different CPU platforms", "",
@@ -517,7 +525,9 @@ def main(argv=None) -> int:
 
     gen_paths = generalization.report(args.runs, args.out, args.out / "figures")
     gen_paths += ablation_table.report(ours, runset.runs, args.out)
-    gen_paths += claims.report(ours, data["paper"], generalization.load(args.runs)[0], args.out)
+    coverage_record, coverage_paths = coverage.report(args.out, args.out / "figures")
+    gen_paths += coverage_paths
+    gen_paths += claims.report(ours, data["paper"], generalization.load(args.runs)[0], coverage_record, args.out)
     used = ours["origin"].nunique()
     print(f"wrote {', '.join(str(p) for p in [*paths.values(), *gen_paths])}")
     print(f"runs: {used} averaged in, {len(data['notes'])} not averaged in (see notes), "

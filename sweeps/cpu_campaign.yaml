@@ -21,16 +21,20 @@ queue:                       # the queue of a tool, not a sweep: `make campaign`
   workers: 2
   threads: 1
   # Single runs beside the grid of sweep.methods (<task>/<method>/<seed>): DrQ-v2 on its own protocol, one seed, to
-  # set beside its published curves (not a Table 1 column).
-  extra: [cartpole_swingup/drqv2/1]
+  # set beside its published curves (not a Table 1 column); reacher_easy's headline pair to the seeds the pages'
+  # interval rule needs (analysis.stats.MIN_SEEDS, 7 a side).
+  extra: [cartpole_swingup/drqv2/1, reacher_easy/ccfdm_code/6, reacher_easy/curl/6, reacher_easy/ccfdm_code/7,
+          reacher_easy/curl/7]
   # The queue's head, in this order (<task>/<method>/<seed>); the other cells follow seed by seed in the order of
   # tasks and methods. Runs committed in results/runs already are skipped.
   order: [reacher_easy/ccfdm_code/1, reacher_easy/curl/1,      # the headline claim where the fewest CPU hours
           cartpole_swingup/drqv2/1,                            # decide it (811 vs 517 in the paper, 5 seeds)
           reacher_easy/ccfdm_code/2, reacher_easy/curl/2,      # DrQ-v2 beside its published curves, then
-          reacher_easy/ccfdm_code/3, reacher_easy/curl/3,      # reacher_easy to 5 seeds a side, seed by seed
+          reacher_easy/ccfdm_code/3, reacher_easy/curl/3,      # reacher_easy to 7 seeds a side, seed by seed
           reacher_easy/ccfdm_code/4, reacher_easy/curl/4,
           reacher_easy/ccfdm_code/5, reacher_easy/curl/5,
+          reacher_easy/ccfdm_code/6, reacher_easy/curl/6,
+          reacher_easy/ccfdm_code/7, reacher_easy/curl/7,
           cartpole_swingup/ccfdm_code/4, cartpole_swingup/curl/4,   # cartpole's headline comparison at 4, 5 seeds
           cartpole_swingup/ccfdm_code/5, cartpole_swingup/curl/5,
           cartpole_swingup/rad/2, cartpole_swingup/sac_pixel/3,     # the rest of cartpole's 3-seed round

@@ -27,31 +27,44 @@ def test_each_ablation_is_compared_on_the_seeds_both_sides_have(tmp_path, make_r
     rows = ablation_rows(scores).set_index("ablation")
     two = rows.loc["ccfdm_code+no_curiosity"]
     assert two.seeds == "1;2" and two.base_mean == pytest.approx(710.0), "seed 3 has no ablation run"
-    assert two.difference == pytest.approx(-90.0)
+    assert two.difference == pytest.approx(90.0), "base minus ablation"
     one = rows.loc["ccfdm_code+no_fdm"]
-    assert one.difference == pytest.approx(-200.0) and one.note == "n = 1 < 5 seeds: no interval"
+    assert one.difference == pytest.approx(200.0) and one.note == "n = 1 < 7 seeds: no interval"
     assert one.base_all_mean == pytest.approx(720.0) and one.base_all_sd == pytest.approx(20.0)
-    assert one.base_all_n == 3 and not one.within_base_sd, "|-200| is ten of the base's seed sds"
+    assert one.base_all_n == 3 and not bool(one.within_base_sd), "200 is ten of the base's seed sds"
     assert pd.isna(two.ci_low), "two seeds a side: below the rule, no interval"
     assert rows.loc["curl+similarity_dot"].note == "no curl run"
     md = render_md(ablation_rows(scores))
     assert ("| `agent.fdm=false`, `agent.curiosity=false`; leaves out intrinsic_weight, intrinsic_decay, "
             "curiosity_error, curiosity_query, curl_weight, fdm_hidden_dim, fdm_hidden_layers, fdm_init | ccfdm_code "
-            "| 1 | 500 | 700 | 720 ± 20 (n=3) | -200 | n = 1 < 5 seeds: no interval |") in md
+            "| 1 | 500 | 700 | 720 ± 20 (n=3) | 200 | n = 1 < 7 seeds: no interval |") in md
     assert "no curl run |" in md
 
 
-def test_a_difference_within_the_bases_seed_spread_says_so_and_five_seeds_a_side_get_an_interval(
+def test_a_difference_within_the_bases_seed_spread_says_so_and_seven_seeds_a_side_get_a_paired_interval(
         tmp_path, make_run):
     root = tmp_path / "runs"
-    for seed in range(1, 6):
+    shift = {1: 38.0, 2: 42.0, 3: 39.0, 4: 41.0, 5: 40.0, 6: 37.0, 7: 43.0}  # the ablation's gain on each seed
+    for seed in range(1, 8):
         make_run(root, "cartpole_swingup", "ccfdm_code", seed, 100_000, {100_000: 600.0 + 50 * seed})
-        make_run(root, "cartpole_swingup", "ccfdm_code+similarity_dot", seed, 100_000, {100_000: 640.0 + 50 * seed})
+        make_run(root, "cartpole_swingup", "ccfdm_code+similarity_dot", seed, 100_000,
+                 {100_000: 600.0 + 50 * seed + shift[seed]})
     scores, _ = scores_at_budget(load_runs([root]), 100_000)
     row = ablation_rows(scores).iloc[0]
-    assert row.difference == pytest.approx(40.0) and row.within_base_sd, "the base's seeds: sd 79"
-    assert row.ci_low <= 40.0 <= row.ci_high and row.note == ""
-    assert "difference within the base's seed sd (79)" in render_md(ablation_rows(scores))
+    assert row.difference == pytest.approx(-40.0) and bool(row.within_base_sd), "the base's seeds: sd 108"
+    assert row.note == ""
+    # paired on the seeds: the per-seed gains vary by 2, so the interval is tight, where Welch's would hold 0
+    assert -43.0 < row.ci_low < -40.0 < row.ci_high < -37.0
+    assert "difference within the base's seed sd (108)" in render_md(ablation_rows(scores))
+
+
+def test_a_base_with_one_seed_has_no_sd_to_be_within(tmp_path, make_run):
+    root = tmp_path / "runs"
+    make_run(root, "cartpole_swingup", "ccfdm_code", 1, 100_000, {100_000: 700.0})
+    make_run(root, "cartpole_swingup", "ccfdm_code+no_fdm", 1, 100_000, {100_000: 690.0})
+    scores, _ = scores_at_budget(load_runs([root]), 100_000)
+    rows = ablation_rows(scores)
+    assert pd.isna(rows.iloc[0].within_base_sd) and "within the base's seed sd" not in render_md(rows)
 
 
 def test_rows_whose_sides_trained_at_other_thread_counts_or_platforms_are_listed(tmp_path, make_run):

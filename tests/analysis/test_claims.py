@@ -4,30 +4,41 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import claims
+from analysis import claims, stats
 from analysis.table import main
 
 
 def test_seeds_needed_at_cartpoles_spread_for_a_gap_of_the_papers_size():
     # ccfdm_code's and curl's seed sds on cartpole_swingup (177, 216), the paper's CCFDM 785 against CURL 592
     assert claims.seeds_needed(177.0, 216.0, 785.0 - 592.0) == 17  # (1.96 + 0.84)^2 (177^2 + 216^2) / 193^2 = 16.4
+    # a gap the power estimate would decide at 2 seeds still needs the rule's minimum
+    assert claims.seeds_needed(20.0, 20.0, 369.0) == stats.MIN_SEEDS
     assert np.isnan(claims.seeds_needed(177.0, np.nan, 193.0)) and np.isnan(claims.seeds_needed(1.0, 1.0, -5.0))
 
 
 @pytest.mark.parametrize("x, y, threshold, verdict", [
-    ([700, 710, 720, 730, 740], [500, 510, 520, 530, 540], 0.0, "supported"),
-    ([500, 510, 520, 530, 540], [700, 710, 720, 730, 740], 0.0, "contradicted"),
-    ([500, 710, 520, 730, 540], [700, 510, 720, 530, 740], 0.0, "undecided"),   # the interval holds 0
-    ([700, 710, 720], [500, 510, 520], 0.0, "undecided"),                       # three seeds decide nothing
-    ([650, 660, 670, 680, 690], [700, 710, 720, 730, 740], -100.0, "supported"),  # "matches": 50 below, within 100
+    ([700, 710, 720, 730, 740, 750, 760], [500, 510, 520, 530, 540, 550, 560], 0.0, "supported"),
+    ([500, 510, 520, 530, 540, 550, 560], [700, 710, 720, 730, 740, 750, 760], 0.0, "contradicted"),
+    ([500, 710, 520, 730, 540, 750, 560], [700, 510, 720, 530, 740, 550, 760], 0.0, "undecided"),  # holds 0
+    ([700, 710, 720, 730, 740], [500, 510, 520, 530, 540], 0.0, "undecided"),  # five seeds: below the rule
+    ([650, 660, 670, 680, 690, 700, 710], [700, 710, 720, 730, 740, 750, 760], -100.0, "supported"),  # "matches"
     ([700], [], 0.0, "untested"),
 ])
 def test_one_rows_verdict_follows_the_rule(x, y, threshold, verdict):
     got, low, high, prob = claims.row_verdict(np.array(x, float), np.array(y, float), threshold)
     assert got == verdict
-    assert np.isnan(low) == (verdict in ("undecided", "untested") and len(x) < 5 or not len(y))
-    if len(x) >= 5:
-        assert low <= np.mean(x) - np.mean(y) <= high and 0.0 <= prob <= 1.0
+    assert np.isnan(low) == (len(x) < stats.MIN_SEEDS or not len(y))
+    if len(x) >= stats.MIN_SEEDS:
+        assert (low, high) == pytest.approx(stats.welch_interval(x, y)) and 0.0 <= prob <= 1.0
+
+
+def test_against_an_ablation_on_the_same_seeds_the_row_is_paired():
+    base = np.array([300.0, 450, 600, 750, 900, 500, 650])
+    ablation = base - np.array([30.0, 33, 28, 31, 29, 32, 27])  # each seed loses about 30 without the part
+    independent = claims.row_verdict(base, ablation, 0.0)
+    paired = claims.row_verdict(base, ablation, 0.0, paired=True)
+    assert independent[0] == "undecided" and paired[0] == "supported", "the seeds' spread hides the gap unpaired"
+    assert (paired[1], paired[2]) == pytest.approx(stats.paired_interval(base, ablation))
 
 
 def test_a_claim_of_every_task_needs_every_task_and_falls_with_any():
@@ -53,11 +64,13 @@ def test_the_ledger_reads_the_runs_like_with_like_and_sets_our_cells_beside_the_
     md = (out / "claims.md").read_text()
     assert claims.VERDICT_RULE in md and claims.POWER_RULE in md
     assert "| 100k | cartpole_swingup | ccfdm_code | curl | n = 3: 733, 427, 736 | n = 3: 453, 774, 363 | 102 | " \
-           "n = 3 vs 3 < 5 seeds: no interval | - | undecided | 17 (paper gap) |" in md
+           "n = 3 vs 3 < 7 seeds: no interval | - | undecided | 17 (paper gap) |" in md
+    # one tested cell of the claim's twelve (six tasks at two budgets)
+    assert "| curl | **undecided** | 1 / 12 |" in md and "| drq | **untested** | 0 / 12 |" in md
     # against its own ablation the preset is read on the seeds both have: seed 1 only
     assert "| ccfdm_code | ccfdm_code+no_fdm | n = 1: 733 | n = 1: 826 | -93 |" in md
     assert "## matches_drq: untested" in md and "## beats_curl: undecided" in md
-    assert "| ccfdm_code | 100k | cartpole_swingup | n = 3: 733, 427, 736 (mean 632) | n = 3 < 5 seeds: no " \
+    assert "| ccfdm_code | 100k | cartpole_swingup | n = 3: 733, 427, 736 (mean 632) | n = 3 < 7 seeds: no " \
            "interval | 785 ± 87 | -153 | undecided |" in md
     csv = pd.read_csv(out / "claims.csv")
     row = csv[(csv["claim"] == "beats_curl")].iloc[0]

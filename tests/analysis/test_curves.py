@@ -125,41 +125,41 @@ def test_three_seeds_draw_one_line_per_seed_and_no_band():
     plt.close(fig)
 
 
-def test_five_seeds_draw_the_mean_with_its_bootstrap_band():
+def test_seven_seeds_draw_the_mean_with_its_bootstrap_band():
     import matplotlib.pyplot as plt
 
     from analysis.curves import plot_task
 
     fig, ax = plt.subplots()
-    plot_task(ax, "cartpole_swingup", _seed_curves("DrQ-v2", 5), {"DrQ-v2": "#17becf"}, _empty_paper(), 100_000)
+    plot_task(ax, "cartpole_swingup", _seed_curves("DrQ-v2", 7), {"DrQ-v2": "#17becf"}, _empty_paper(), 100_000)
     assert len(_bands(ax)) == 1 and [ln for ln in ax.lines if ln.get_label() == "_seed"] == []
-    assert ax.get_legend_handles_labels()[1] == ["DrQ-v2 (n=5, mean, 95% bootstrap band)"]
+    assert ax.get_legend_handles_labels()[1] == ["DrQ-v2 (n=7, mean, 95% bootstrap band)"]
     plt.close(fig)
 
 
-def test_band_only_at_steps_with_five_seeds_and_seed_lines_elsewhere():
+def test_band_only_at_steps_with_seven_seeds_and_seed_lines_elsewhere():
     import matplotlib.pyplot as plt
     import numpy as np
     import pandas as pd
 
     from analysis.curves import plot_task
 
-    curves = pd.concat([_seed_curves("curl", 5, steps=(10_000, 20_000)),
+    curves = pd.concat([_seed_curves("curl", 7, steps=(10_000, 20_000)),
                         _seed_curves("curl", 3, steps=(30_000, 40_000))], ignore_index=True)
     fig, ax = plt.subplots()
     plot_task(ax, "cartpole_swingup", curves, {"curl": "#1f77b4"}, _empty_paper(), 100_000, ours_labels={"curl"})
     (band,) = _bands(ax)
     assert band.get_paths()[0].vertices[:, 0].max() <= 20_000  # the band stops where n falls to 3
     seed_lines = [ln for ln in ax.lines if ln.get_label() == "_seed"]
-    assert len(seed_lines) == 5  # five seeds exist, but each is drawn only where fewer than five are
+    assert len(seed_lines) == 7  # seven seeds exist, but each is drawn only where fewer than seven are
     for ln in seed_lines:
         x, y = np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)
         assert set(x[~np.isnan(y)]) <= {30_000, 40_000}
-    assert "band where n ≥ 5, else one line per seed" in ax.get_legend_handles_labels()[1][0]
+    assert "band where n ≥ 7, else one line per seed" in ax.get_legend_handles_labels()[1][0]
     plt.close(fig)
 
 
-def test_fig3_interval_only_where_every_task_has_five_runs():
+def test_fig3_interval_only_where_every_task_has_seven_runs():
     import matplotlib.pyplot as plt
     import pandas as pd
     from matplotlib.container import ErrorbarContainer
@@ -171,14 +171,14 @@ def test_fig3_interval_only_where_every_task_has_five_runs():
         return [{"column": label, "task": t, "env_steps": b, "score": 400.0 + 50 * s + 10 * i}
                 for i, t in enumerate(TASKS) for b in BUDGETS for s in range(seeds)]
 
-    rows = scores("curl", 5) + scores("rad", 5)
+    rows = scores("curl", 7) + scores("rad", 7)
     rows = [r for r in rows if not (r["column"] == "rad" and r["task"] == TASKS[0] and r["score"] >= 550)]  # 3 runs
     fig, ax = plt.subplots()
     plot_fig3(ax, pd.DataFrame(rows), _empty_paper(), {})
     bars = {c.get_label(): c for c in ax.containers if isinstance(c, ErrorbarContainer)}
     assert list(bars) == ["curl [95% CI]"] and bars["curl [95% CI]"].has_yerr
     legend = ax.get_legend_handles_labels()[1]
-    assert "rad [no interval: a task has n = 3 < 5 runs]" in legend
+    assert "rad [no interval: a task has n = 3 < 7 runs]" in legend
     plt.close(fig)
 
 
@@ -245,3 +245,28 @@ def test_ablation_colours_are_fixed_distinct_and_away_from_their_bases():
     for i, k in enumerate(labels):
         for other in labels[:i]:
             assert sum((x - y) ** 2 for x, y in zip(rgb[k], rgb[other])) ** 0.5 > 0.25, (k, other)
+
+
+def test_every_two_colours_fig3_draws_are_apart():
+    import itertools
+
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from analysis import BUDGETS, PAPER_METHODS
+    from analysis.curves import FIXED_COLORS, MIN_COLOR_DISTANCE, _distance, method_colors, plot_fig3
+
+    labels = [lab for lab in FIXED_COLORS if not lab.endswith("(paper)")]
+    runs = pd.DataFrame([{"column": lab, "task": t, "env_steps": b, "score": 500.0 + s}
+                         for lab in labels for t in TASKS for b in BUDGETS for s in range(3)])
+    paper = pd.DataFrame([{"task": t, "method": m, "env_steps": b, "mean": 500.0, "std": 50.0}
+                          for m in PAPER_METHODS for t in TASKS for b in BUDGETS])
+    fig, ax = plt.subplots()
+    plot_fig3(ax, runs, paper, method_colors(labels + [f"{m} (paper)" for m in PAPER_METHODS]))
+    used = {h.get_color() for h in ax.get_legend_handles_labels()[0]}
+    assert len(used) == len(labels) + len(PAPER_METHODS)
+    close = [(a, b) for a, b in itertools.combinations(sorted(used), 2) if _distance(a, b) < MIN_COLOR_DISTANCE]
+    assert close == []
+    notes = " ".join(t.get_text() for t in ax.texts)
+    assert "copies CURL's Table 1" in notes and "no stated protocol" in notes
+    plt.close(fig)

@@ -57,14 +57,22 @@ def test_mean_ci_over_seeds():
     assert np.isnan(stats.mean_ci_over_seeds([3.0])[0])
 
 
-def test_the_interval_rule_wants_five_seeds_on_every_side_because_below_that_the_bootstrap_is_the_range():
-    assert stats.MIN_SEEDS == 5
-    assert stats.supports_interval(5, 7) and not stats.supports_interval(5, 4) and not stats.supports_interval()
+def test_the_interval_rule_wants_seven_seeds_on_every_side():
+    assert stats.supports_interval(7, 10) and not stats.supports_interval(7, 6) and not stats.supports_interval()
     # Three seeds: the percentile bootstrap's "95% interval" of the mean is the seeds' own min and max, since a
     # resample of three copies of an extreme seed has probability 1/27 > 2.5%.
     seeds = [427.4, 733.3, 735.7]
     low, high = stats.mean_ci_over_seeds(seeds)
     assert (low, high) == pytest.approx((min(seeds), max(seeds)))
-    assert stats.no_interval_why(3, 2) == "n = 3 vs 2 < 5 seeds: no interval"
-    assert stats.no_interval_why(1, what="P(X > Y)") == "n = 1 < 5 seeds: no P(X > Y)"
+    assert stats.no_interval_why(3, 2) == "n = 3 vs 2 < 7 seeds: no interval"
+    assert stats.no_interval_why(1, what="P(X > Y)") == "n = 1 < 7 seeds: no P(X > Y)"
     assert stats.seeds_text([733.3, 427.4, 735.7]) == "n = 3: 733, 427, 736"
+
+
+def test_welch_and_paired_intervals_match_scipys_t_tests():
+    x = np.array([733.3, 427.4, 735.7, 610.0, 690.0, 702.0, 655.0])
+    y = np.array([452.9, 773.6, 362.6, 500.0, 480.0, 700.0, 455.0, 610.0])
+    welch = sps.ttest_ind(x, y, equal_var=False).confidence_interval(0.95)
+    assert stats.difference_interval(x, y) == pytest.approx((welch.low, welch.high))
+    paired = sps.ttest_rel(x, y[:7]).confidence_interval(0.95)
+    assert stats.difference_interval(x, y[:7], paired=True) == pytest.approx((paired.low, paired.high))

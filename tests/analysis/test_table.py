@@ -93,14 +93,14 @@ def test_intervals_follow_the_rule_and_published_curves_of_another_protocol_stay
     assert ccfdm["value"] == pytest.approx(pd.Series([0.7, 0.8, 0.9, 0.1, 0.15]).pipe(
         lambda s: s.sort_values().iloc[1:4].mean()))
     assert pd.isna(ccfdm["ci_low"]), "3 and 2 seeds: below the rule, no interval"
-    assert "n = 2 < 5 seeds: no interval (cartpole_swingup: 700, 800, 900; walker_walk: 100, 150)" in ccfdm["note"]
+    assert "n = 2 < 7 seeds: no interval (cartpole_swingup: 700, 800, 900; walker_walk: 100, 150)" in ccfdm["note"]
     drq = iv[(iv["method"] == published_label(DRQV2)) & (iv["statistic"] == "iqm") & (iv["env_steps"] == 500_000)
              ].iloc[0]
     assert drq["n_tasks"] == 4 and drq["n_runs"] == 40 and drq["ci_low"] < drq["value"] < drq["ci_high"]
     poi = iv[iv["statistic"] == "prob_improvement"]
     vs_curl = poi[(poi["versus"] == "curl") & (poi["env_steps"] == 100_000)].iloc[0]
     assert pd.isna(vs_curl["value"]), "700, 800, 900 all beat 600, yet 3 seeds against 1 decide nothing"
-    assert vs_curl["note"] == ("n = 3 vs 1 < 5 seeds: no P(X > Y) (X cartpole_swingup: 700, 800, 900; "
+    assert vs_curl["note"] == ("n = 3 vs 1 < 7 seeds: no P(X > Y) (X cartpole_swingup: 700, 800, 900; "
                                "Y cartpole_swingup: 600)")
     assert set(poi["versus"]) == {"curl"}, "DrQ-v2 ran another protocol: not compared"
     md = (out / "table.md").read_text()
@@ -111,23 +111,23 @@ def test_intervals_follow_the_rule_and_published_curves_of_another_protocol_stay
 
 def test_probability_of_improvement_of_each_ccfdm_label_over_each_other_method(tmp_path, make_run, eval_grid):
     """Both presets of the method under study, and their ablations, against every other method: never against
-    one another (the ablation table compares those); a P(X > Y) and its interval only at 5 seeds a side."""
+    one another (the ablation table compares those); a P(X > Y) and its interval only at 7 seeds a side."""
     root = tmp_path / "runs"
-    for seed, final in enumerate((700.0, 400.0, 650.0, 720.0, 690.0), 1):
+    for seed, final in enumerate((700.0, 400.0, 650.0, 720.0, 690.0, 710.0, 730.0), 1):
         make_run(root, "cartpole_swingup", "ccfdm_code", seed, 100_000, eval_grid(final, 100_000))
     make_run(root, "cartpole_swingup", "ccfdm+batch_size_128", 1, 100_000, eval_grid(650.0, 100_000))
-    for seed, final in enumerate((450.0, 500.0, 480.0, 800.0, 300.0), 1):
+    for seed, final in enumerate((450.0, 500.0, 480.0, 800.0, 300.0, 460.0, 470.0), 1):
         make_run(root, "cartpole_swingup", "curl", seed, 100_000, eval_grid(final, 100_000))
     out = run_table(tmp_path, root, "--no-external")
     poi = pd.read_csv(out / "table_intervals.csv").query("statistic == 'prob_improvement'")
     poi = poi.set_index(["method", "versus"])
     assert set(poi.index) == {("ccfdm_code", "curl"), ("ccfdm+batch_size_128", "curl")}
-    assert poi.loc[("ccfdm_code", "curl"), "value"] == pytest.approx(17 / 25)  # 400 beats 300 only, the rest 4 of 5
+    assert poi.loc[("ccfdm_code", "curl"), "value"] == pytest.approx(37 / 49)  # 400 beats 300 only, the rest 6 of 7
     low, high = poi.loc[("ccfdm_code", "curl"), ["ci_low", "ci_high"]]
-    assert low <= 0.68 <= high and low < high  # five seeds on each side: an interval
+    assert low <= 37 / 49 <= high and low < high  # seven seeds on each side: an interval
     assert pd.isna(poi.loc[("ccfdm+batch_size_128", "curl"), "value"]), "one seed: no P(X > Y)"
     md = (out / "table.md").read_text()
-    assert "| 100k | ccfdm_code | curl | 0.680 [" in md
+    assert "| 100k | ccfdm_code | curl | 0.755 [" in md
     assert "500k: no finished run of ccfdm or ccfdm_code" in md
 
 

@@ -34,8 +34,10 @@ def test_queue_runs_the_specs_order_first_then_seed_by_seed_in_its_task_and_meth
     assert rest == sorted(rest, key=lambda stm: (stm[0], tasks.index(stm[1]), methods.index(stm[2]))), \
         "then seed by seed, in tasks' and methods' order"
     extra = list(spec.queue.extra)
-    assert extra == ["cartpole_swingup/drqv2/1"] and "drqv2" not in methods
-    assert [o for o in order if "/drqv2/" in o] == extra, "queue.extra adds that one run, no other drqv2 cell"
+    assert extra[0] == "cartpole_swingup/drqv2/1" and "drqv2" not in methods
+    assert [o for o in order if "/drqv2/" in o] == extra[:1], "queue.extra adds that one run, no other drqv2 cell"
+    seeds = {int(o.rsplit("/", 1)[1]) for o in extra[1:]}
+    assert min(seeds) > max(spec.sweep.seeds) and set(extra[1:]) <= set(head), "seeds beyond the grid's, queued"
     assert len(order) == len(set(order)) == len(tasks) * len(methods) * len(spec.sweep.seeds) + len(extra)
     ablated = next(c for c in cells if c.method == "ccfdm_code+no_fdm")
     assert "agent.fdm=false" in ablated.overrides and "agent.curiosity=false" in ablated.overrides

@@ -1,0 +1,79 @@
+"""The measured coverage of the pages' interval of a difference of means, and the pages that state it."""
+
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from analysis import claims, coverage, stats
+
+ROOT = Path(__file__).resolve().parents[2]
+RULE_COUNTS = [(stats.MIN_SEEDS, stats.MIN_SEEDS), (stats.MIN_SEEDS, coverage.LARGEST),
+               (coverage.LARGEST, coverage.LARGEST)]
+
+
+@pytest.fixture(scope="module")
+def measured():
+    """The cells the pages rest on, simulated afresh (each cell seeds its own generator)."""
+    cells = [(stats.DIFFERENCE_METHOD, nx, ny) for nx, ny in RULE_COUNTS + [(5, 5), (5, coverage.LARGEST)]]
+    cells += [(stats.PAIRED_METHOD, n, n) for n in (stats.MIN_SEEDS, coverage.LARGEST)]
+    cells += [("percentile bootstrap", 5, 5)]
+    return pd.DataFrame([coverage.coverage(m, d, nx, ny) for m, nx, ny in cells for d in coverage.DISTRIBUTIONS])
+
+
+def _at(rec, method, distribution, n_x, n_y):
+    return coverage._at(rec, method, distribution, n_x, n_y)
+
+
+@pytest.mark.parametrize("distribution", list(coverage.DISTRIBUTIONS))
+def test_the_pages_intervals_cover_within_two_points_at_the_counts_the_rule_allows(measured, distribution):
+    tol = stats.COVERAGE_TOLERANCE
+    for n_x, n_y in RULE_COUNTS:
+        assert abs(_at(measured, stats.DIFFERENCE_METHOD, distribution, n_x, n_y) - stats.CONFIDENCE) <= tol
+    for n in (stats.MIN_SEEDS, coverage.LARGEST):
+        assert abs(_at(measured, stats.PAIRED_METHOD, distribution, n, n) - stats.CONFIDENCE) <= tol
+    # the percentile bootstrap the pages used before misses nominal at 5 v 5 on both distributions
+    assert _at(measured, "percentile bootstrap", distribution, 5, 5) < stats.CONFIDENCE - tol
+
+
+def test_five_seeds_a_side_is_too_few_on_bimodal_seeds(measured):
+    # why the rule's minimum is above 5: Welch's interval over-covers bimodal seeds at 5 v 5
+    assert _at(measured, stats.DIFFERENCE_METHOD, "bimodal", 5, 5) > stats.CONFIDENCE + stats.COVERAGE_TOLERANCE
+
+
+def test_the_committed_record_is_what_the_simulation_writes(measured):
+    committed = pd.read_csv(ROOT / "results" / "coverage.csv")
+    assert list(committed.columns) == coverage.COLUMNS
+    for r in measured.itertuples():
+        assert _at(committed, r.method, r.distribution, r.n_x, r.n_y) == pytest.approx(r.coverage, abs=5e-5)
+    assert set(committed["seed"]) == {coverage.SEED}
+
+
+def test_the_simulated_bimodal_seeds_look_like_cartpoles():
+    import numpy as np
+
+    seeds = coverage.draw(np.random.default_rng(0), "bimodal", (1, 10_000))[0]
+    low = seeds < 500
+    assert low.mean() == pytest.approx(0.3, abs=0.02) and seeds[~low].mean() == pytest.approx(790, abs=3)
+
+
+def _flat(text: str) -> str:
+    return re.sub(r"\s+", " ", text)
+
+
+def test_docs_state_the_rule_and_the_coverage_as_the_code_applies_them():
+    doc = _flat((ROOT / "docs" / "results.md").read_text())
+    committed = pd.read_csv(ROOT / "results" / "coverage.csv")
+    assert f"at least {stats.MIN_SEEDS} seeds" in doc
+    assert stats.DIFFERENCE_METHOD in doc and stats.PAIRED_METHOD in doc and stats.DIFFERENCE_SIGN in doc
+    assert _flat(coverage.summary_text(committed)) in doc
+    found = {int(n) for n in re.findall(r"at least (\d+) seeds", doc)}
+    assert found == {stats.MIN_SEEDS}, "every minimum the doc states is the code's"
+
+
+def test_the_ledger_states_the_measured_coverage_and_links_its_figure(tmp_path):
+    committed = pd.read_csv(ROOT / "results" / "coverage.csv")
+    md = (ROOT / "results" / "claims.md").read_text()
+    assert coverage.summary_text(committed) in md and "(figures/coverage.png)" in md
+    assert claims.VERDICT_RULE in md
