@@ -17,7 +17,7 @@ Modules:
 from pathlib import Path
 
 from ccfdm.harness.agent_registry import agent_names, focus_agents, own_protocol_agents
-from ccfdm.harness.protocol import PAPER_TASKS, TABLE_BUDGETS
+from ccfdm.harness.benchmark import PAPER_TASKS, TABLE_BUDGETS
 
 # The paper's six tasks in its row order, and the table's budgets: the protocol's facts.
 TASKS = PAPER_TASKS

@@ -32,7 +32,7 @@ from analysis.stats import (
     supports_interval,
 )
 from ccfdm.harness.ablations import ablation_overrides, ablations, split_label
-from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.benchmark import budget_label
 
 COLUMNS = ["env_steps", "task", "ablation", "base", "seeds", "n", "ablation_mean", "base_mean", "difference",
            "ci_low", "ci_high", "base_all_mean", "base_all_sd", "base_all_n", "within_base_sd", "note",

@@ -40,7 +40,7 @@ from scipy import stats as scipy_stats
 
 from analysis import BUDGETS, FOCUS_AGENTS, TASKS, coverage, stats
 from analysis.collect import paper_cell
-from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.benchmark import budget_label
 
 MATCH_MARGIN = 100.0  # return points (a tenth of DMC's 0..1000) by which "matches" / "nearly reaches" may fall short
 ALPHA, POWER = 0.05, 0.8

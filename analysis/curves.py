@@ -53,7 +53,7 @@ from analysis import (
 from analysis.collect import collect_and_report
 from analysis.external import DRQV2, against_published, describe_placement, ours_label, published_label
 from analysis.runs import curve_points
-from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.benchmark import budget_label
 
 PAPER_FOCUS = "CCFDM"  # the paper's own numbers drawn as markers on the curves
 

@@ -16,8 +16,8 @@ import pandas as pd
 
 from analysis import TASKS
 from analysis.runs import SCORE_COLUMNS
+from ccfdm.harness.benchmark import budget_label
 from ccfdm.harness.method_labels import preset_agent
-from ccfdm.harness.protocol import budget_label
 
 REQUIRED_COLUMNS = ("agent", "task", "seed", "frame", "episode_reward")
 

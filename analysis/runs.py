@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
+from ccfdm.harness.benchmark import EPISODE_ENV_STEPS
 from ccfdm.harness.method_labels import config_label
-from ccfdm.harness.protocol import EPISODE_ENV_STEPS
 from ccfdm.harness.provenance import run_threads, training_commits, training_platforms
 from ccfdm.harness.run_record.layout import CONFIG_NAME, EVAL_NAME, META_NAME, find_runs
 from ccfdm.harness.run_record.logs import EVAL_FIELDS, EvalFormatError, read_eval

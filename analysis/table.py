@@ -52,7 +52,7 @@ from analysis import (
 from analysis.collect import Column, collect_and_report, paper_cell
 from analysis.external import PUBLISHED_COUNTERPART, SPREAD_RULE, against_published, describe_placement, ours_method
 from analysis.runs import MIXED_COMPUTE_WHY, describe_platforms, describe_seeds, describe_threads
-from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.benchmark import budget_label
 from ccfdm.harness.provenance import DIRTY_MARK
 
 TABLE_COLUMNS = ["task", "method", "env_steps", "mean", "std", "n_seeds", "source", "read_at_env_step",

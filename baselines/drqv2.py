@@ -207,7 +207,7 @@ def actor_loss(q1, q2) -> torch.Tensor:
 
 
 class DrQV2Agent:
-    """DrQ-v2 (drqv2.py's DrQV2Agent) behind the harness's agent protocol (ccfdm.harness.agent_protocol)."""
+    """DrQ-v2 (drqv2.py's DrQV2Agent) behind the harness's agent protocol (ccfdm.harness.agent_interface)."""
 
     Config = DrQV2Config
     crops = False  # the network sees the whole frame

@@ -32,6 +32,7 @@ import torch
 
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness.agent_registry import agent_names
+from ccfdm.harness.benchmark import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
 from ccfdm.harness.envs import configure_gl
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import Trainer, run
@@ -46,7 +47,6 @@ from ccfdm.harness.measure import (
     time_updates,
 )
 from ccfdm.harness.nets import ConvCompute, ConvTrunk
-from ccfdm.harness.protocol import EPISODE_ENV_STEPS, PAPER_ACTION_REPEAT
 from ccfdm.harness.provenance import now_iso
 from ccfdm.harness.replay import FrameReplay
 from ccfdm.harness.runtime import base_meta, resolve_device, retain_freed_memory

@@ -33,10 +33,10 @@ import numpy as np
 import torch
 
 from ccfdm.harness import validation
+from ccfdm.harness.benchmark import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run, run_like_training
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, SUITE_VERSION, Perturber, episode_rng
-from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.provenance import now_iso
 from ccfdm.harness.run_record.disk import atomic_write_text
 from ccfdm.harness.run_record.layout import GENERALIZATION_CSV, GENERALIZATION_JSON

@@ -55,10 +55,10 @@ import numpy as np
 import torch
 
 from ccfdm.harness import validation
+from ccfdm.harness.benchmark import EVAL_SEED_OFFSET
 from ccfdm.harness.checkpoints import RunLoadError, load_run, run_like_training
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
-from ccfdm.harness.protocol import EVAL_SEED_OFFSET
 from ccfdm.harness.provenance import git_state
 from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE
 from ccfdm.harness.run_record.layout import EVAL_NAME, FINAL_AGENT_NAME, FINAL_RECORDING, RERUN_DIR

@@ -3,7 +3,8 @@
     python -m sweeps.launch <sweep> ...   a Hydra multirun of ccfdm.train runs (sweeps/*.yaml), resumable
     python -m sweeps.tune ...             Optuna study over CCFDM's C and gamma, with pruning
 
-Modules: common (locks, parsing, run scan), grid (sweep specs -> cells -> plan), launch (CLI), job (the Hydra task
-run per cell), tune (Optuna). `sweeps.operations` holds how runs get machines and land in results/: the CPU
+Modules: compose (a cell's config), selection (a command line's lists, seeds, budgets), locks (one process per run
+dir), existing_runs (the runs already there), grid (sweep specs -> cells -> plan), launch (CLI), job (the Hydra
+task run per cell), tune (Optuna). `sweeps.operations` holds how runs get machines and land in results/: the CPU
 campaign, GPU windows, the offline bundle and wheelhouse, the record import.
 """

@@ -8,7 +8,7 @@ defaults:
 
 sweep:
   name: ???
-  tasks: ${paper_tasks:}   # the protocol's six tasks (ccfdm/harness/protocol.py), Table 1 order
+  tasks: ${paper_tasks:}   # the protocol's six tasks (ccfdm/harness/benchmark.py), Table 1 order
   methods: [ccfdm]         # method labels: <agent> or <agent>+<ablation> (an entry of `ablations` below)
   seeds: [1, 2, 3, 4, 5]
   budget: 500000           # env steps; the eval grid (every 10k) also hits 100k, so one run gives both rows

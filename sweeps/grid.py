@@ -23,15 +23,10 @@ from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.method_labels import split_label
 from ccfdm.harness.provenance import config_fingerprint
 from ccfdm.harness.run_record.layout import run_dir_for
-from sweeps.common import (
-    SWEEPS_DIR,
-    ExistingRun,
-    compose_run,
-    is_locked,
-    read_run,
-    scan_runs,
-    split_method,
-)
+from sweeps.compose import SWEEPS_DIR, compose_run
+from sweeps.existing_runs import ExistingRun, read_run, scan_runs
+from sweeps.locks import is_locked
+from sweeps.selection import split_method
 
 
 def spec_names() -> list[str]:

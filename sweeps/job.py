@@ -20,7 +20,9 @@ import hydra
 from omegaconf import DictConfig
 
 from ccfdm.harness.loop import RunFailed, run
-from sweeps.common import compose_run, read_run, run_lock
+from sweeps.compose import compose_run
+from sweeps.existing_runs import read_run
+from sweeps.locks import run_lock
 
 
 def run_cell(plan_file: str, index: int) -> str:

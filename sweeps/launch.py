@@ -30,8 +30,10 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from ccfdm.harness.loop import Trainer
-from sweeps.common import compose_run, ignore_dir, parse_budget, parse_list, parse_seeds
+from sweeps.compose import compose_run
+from sweeps.existing_runs import ignore_dir
 from sweeps.grid import Cell, Plan, expand, load_spec, make_plan, queue_tool, spec_names, sweep_names
+from sweeps.selection import parse_budget, parse_list, parse_seeds
 
 
 def parse_args(argv=None):

@@ -39,12 +39,14 @@ from pathlib import Path
 
 from ccfdm.harness import validation
 from ccfdm.harness.agent_registry import agent_names
+from ccfdm.harness.benchmark import budget_label
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, RunPruned, run
-from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.run_record.logs import eval_returns
 from ccfdm.harness.run_record.record import RunRecord
-from sweeps.common import compose_run, flock, lock_held, parse_budget, parse_list, parse_seeds, run_lock
+from sweeps.compose import compose_run
+from sweeps.locks import flock, lock_held, run_lock
+from sweeps.selection import parse_budget, parse_list, parse_seeds
 
 # The search space: name -> (config key, default low, default high); both log-uniform.
 PARAMS = {

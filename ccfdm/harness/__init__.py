@@ -2,7 +2,7 @@
 
 The algorithm's parts
     sac             the SAC core the SAC agents build on (the four named steps of an update), SAC alone;
-                    DrQ-v2 (DDPG-style) meets agent_protocol without it
+                    DrQ-v2 (DDPG-style) meets agent_interface without it
     representation  what the SAC agents with a representation loss share (its optimizers, its schedule)
     nets            the CURL / RAD / CCFDM networks (SAC-AE lineage)
     losses          losses more than one method uses (contrastive logits, InfoNCE)
@@ -11,13 +11,13 @@ The algorithm's parts
 Environments and the protocol
     envs            dm_control tasks as pixel (or state) environments
     perturb         the versioned visual perturbations of the generalization test
-    protocol        the benchmark protocol (action repeats, budgets, evaluation)
+    benchmark       the benchmark protocol (action repeats, budgets, evaluation)
 Configs, one room per question
     hydra_config    the Hydra config without torch: resolvers and `compose`
     validation      every value checked before compute; the agent built from the config
     agent_schema    the agents' typed fields, their types and ranges
     agent_registry  the one list of agents (one config file each)
-    agent_protocol  what the loop, checkpoints and tools ask of an agent (act, update, state), SAC or not
+    agent_interface  what the loop, checkpoints and tools ask of an agent (act, update, state), SAC or not
     ablations       the one table of ablations (label -> agent overrides)
     method_labels   what a method label stands for, and whether a run's recorded config still is that
 The training loop and a run's records

@@ -26,10 +26,10 @@ from tqdm import tqdm
 
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness import faults, interrupts, tensorboard_sink, validation, wandb_sink
+from ccfdm.harness.benchmark import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
 from ccfdm.harness.hydra_config import method_label
-from ccfdm.harness.protocol import EVAL_SEED_OFFSET, evaluate_policy
 from ccfdm.harness.provenance import config_fingerprint, run_threads
 from ccfdm.harness.replay import FrameReplay
 from ccfdm.harness.run_record.disk import DISK_FULL_ERRNOS

@@ -62,7 +62,7 @@ class SACAgent:
     """SAC on pixels (or states) with the CURL architecture; the core the SAC agents build on (DrQ-v2, DDPG-style,
     meets the agent protocol without it: baselines/drqv2.py)."""
 
-    replay_sample = ONE_STEP  # 1-step batches; the TD target applies gamma (ccfdm.harness.agent_protocol)
+    replay_sample = ONE_STEP  # 1-step batches; the TD target applies gamma (ccfdm.harness.agent_interface)
 
     Config = SACConfig  # the typed settings this agent is built from (ccfdm.harness.agent_schema)
 

@@ -24,8 +24,8 @@ import sys
 import uuid
 from pathlib import Path
 
+from ccfdm.harness.benchmark import budget_label
 from ccfdm.harness.hydra_config import method_label
-from ccfdm.harness.protocol import budget_label
 from ccfdm.harness.run_record.disk import atomic_write_text
 from ccfdm.harness.run_record.layout import EVAL_NAME, TRAIN_NAME
 from ccfdm.harness.run_record.logs import read_rows

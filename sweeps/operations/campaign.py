@@ -56,19 +56,11 @@ from ccfdm.harness.run_record.layout import (
 )
 from ccfdm.harness.run_record.logs import eval_returns, read_rows
 from ccfdm.harness.run_record.record import RunRecord, read_meta
-from sweeps.common import (
-    flock,
-    is_locked,
-    lock_held,
-    lock_holder_pid,
-    parse_budget,
-    parse_list,
-    parse_seeds,
-    read_run,
-    run_lock,
-)
+from sweeps.existing_runs import read_run
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config, single_cells
+from sweeps.locks import flock, is_locked, lock_held, lock_holder_pid, run_lock
 from sweeps.operations.landing import RESULTS_RUNS, land, portable_records, same_run
+from sweeps.selection import parse_budget, parse_list, parse_seeds
 
 RESULTS = RESULTS_RUNS
 

@@ -371,8 +371,8 @@ def verify(manifest_path: Path) -> dict:
                 report["failed"][name] = f"{type(err).__name__}: {err}"
     from importlib.metadata import version
 
+    from ccfdm.harness.benchmark import PAPER_TASKS, action_repeat_for
     from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
-    from ccfdm.harness.protocol import PAPER_TASKS, action_repeat_for
 
     report["gl"] = configure_gl()
     report["dm_control"], report["mujoco"] = version("dm-control"), version("mujoco")

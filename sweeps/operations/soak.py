@@ -74,7 +74,7 @@ from ccfdm.harness.run_record.layout import (
 from ccfdm.harness.run_record.logs import read_rows
 from ccfdm.harness.run_record.record import check_finished_digests, read_meta
 from ccfdm.harness.runtime import cpu_platform, library_versions
-from sweeps.common import lock_holder_pid
+from sweeps.locks import lock_holder_pid
 
 SOAK_DIR = PROJECT_ROOT / "results" / "soak"
 COMMON = ["profile=tiny", "task=cartpole_swingup", "compute.conv_chunk=0", "compute.channels_last=false",

@@ -82,7 +82,7 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
-STDLIB_HARNESS = {"ccfdm.harness.protocol", "ccfdm.harness.agent_registry", "ccfdm.harness.faults",
+STDLIB_HARNESS = {"ccfdm.harness.benchmark", "ccfdm.harness.agent_registry", "ccfdm.harness.faults",
                   "ccfdm.harness.interrupts", "ccfdm.harness.provenance", "ccfdm.harness.run_record",
                   "ccfdm.harness.run_record.layout", "ccfdm.harness.run_record.disk",
                   "ccfdm.harness.run_record.logs", "ccfdm.harness.run_record.record"}
@@ -122,8 +122,9 @@ def test_analysis_reads_files_only():
 
 
 def test_no_tool_imports_another_tool():
-    """The tools stand side by side: each uses the harness, the methods and the sweeps' libraries (grid, common,
-    landing), never another tool (a hook the loop locates by name, as it locates agents, is no import)."""
+    """The tools stand side by side: each uses the harness, the methods and the sweeps' libraries (grid, compose,
+    selection, locks, existing_runs, landing), never another tool (a hook the loop locates by name, as it locates
+    agents, is no import)."""
     graph = import_graph()
     tools = TOOLS | SWEEP_TOOLS
     for module in tools:

@@ -7,7 +7,7 @@ added the failures name exactly the missing agent configs (e.g. `[ccfdm]`, `[cur
 import pytest
 
 from ccfdm.harness.agent_registry import agent_names
-from ccfdm.harness.protocol import PAPER_TASKS
+from ccfdm.harness.benchmark import PAPER_TASKS
 from sweeps.grid import expand, load_spec, load_sweep_config, make_plan, sweep_names
 
 FINAL_AGENTS = agent_names()  # the registry, in its order
@@ -95,7 +95,7 @@ def test_one_compose_per_task_and_method_names_every_seeds_fingerprint(tmp_path)
     from omegaconf import OmegaConf
 
     from ccfdm.harness.provenance import config_fingerprint
-    from sweeps.common import compose_run
+    from sweeps.compose import compose_run
 
     spec = load_spec("all_ablations", tasks=["cartpole_swingup"], seeds=[1, 2], runs_root=str(tmp_path))
     cells = expand(spec)

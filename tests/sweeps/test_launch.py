@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 
 from ccfdm.harness.agent_registry import agent_names
-from sweeps.common import compose_run, run_lock
+from sweeps.compose import compose_run
 from sweeps.grid import expand, load_spec, make_plan
 from sweeps.launch import estimate, main
+from sweeps.locks import run_lock
 from tests.run_checks import assert_finished_run
 
 TINY = ["--set", "profile=tiny", "--set", "train.progress=false"]
@@ -56,7 +57,7 @@ def test_relaunch_of_a_finished_sweep_trains_nothing(tmp_path, capsys):
 @pytest.mark.integration
 def test_interrupted_run_resumes_and_completes(tmp_path, capsys):
     from ccfdm.harness.loop import run
-    from sweeps.common import compose_run
+    from sweeps.compose import compose_run
 
     cell = expand(load_spec("paper_grid", methods=["sac_state"], tasks=["cartpole_swingup"], seeds=[1], budget=2000,
                             runs_root=str(tmp_path / "runs"), extra_overrides=TINY[1::2]))[0]

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ccfdm.harness.protocol import budget_label
+from ccfdm.harness.benchmark import budget_label
 
 # The project root (the checkout): git provenance and the portable form of recorded paths.
 PROJECT_ROOT = Path(__file__).resolve().parents[3]

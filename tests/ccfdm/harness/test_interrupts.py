@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from ccfdm.harness import interrupts
+from ccfdm.harness.benchmark import evaluate_policy
 from ccfdm.harness.envs import DMCEnv
 from ccfdm.harness.loop import RunInterrupted, run
-from ccfdm.harness.protocol import evaluate_policy
 
 
 @pytest.fixture

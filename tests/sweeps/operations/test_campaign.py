@@ -15,7 +15,7 @@ from omegaconf import OmegaConf
 from ccfdm.harness.recordings import final_recording_problems
 from ccfdm.harness.run_record.record import check_finished_digests
 from ccfdm.harness.runtime import cpu_platform
-from sweeps.common import flock, lock_holder_pid
+from sweeps.locks import flock, lock_holder_pid
 from sweeps.operations import campaign
 
 TINY = ["profile=tiny", "compute.conv_chunk=0", "compute.channels_last=false"]

@@ -78,7 +78,7 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     assert bundle.bundle_size(out) <= bundle.MAX_BUNDLE_BYTES
     manifest = json.loads((out / "manifest.json").read_text())
     kept, left_out = manifest["tasks_kept"], manifest["tasks_left_out"]
-    from ccfdm.harness.protocol import PAPER_TASKS
+    from ccfdm.harness.benchmark import PAPER_TASKS
 
     assert set(PAPER_TASKS) <= set(kept) and left_out == [t for t in left_out if t.startswith("dog_")] and left_out
     assert not any(w.startswith(("torch", "numpy")) for w in os.listdir(out / "wheels"))
@@ -96,7 +96,7 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     # The standard-library harness modules and the analysis import anywhere; the rest needs torch, which
     # the GPU image has.
     # (ccfdm.train too: it imports torch only inside main, once it has deferred the signals)
-    assert {"ccfdm.harness.envs", "ccfdm.harness.protocol", "ccfdm.harness.run_record.record",
+    assert {"ccfdm.harness.envs", "ccfdm.harness.benchmark", "ccfdm.harness.run_record.record",
             "ccfdm.harness.agent_registry", "analysis.table", "ccfdm.train"} <= set(report["imported"])
     assert {"ccfdm.harness.validation", "ccfdm.bench", "sweeps.grid"} <= set(report["needs_torch"])
     assert (tmp_path / "gl-root" / "usr" / "lib" / "x86_64-linux-gnu" / "libEGL.so.1").exists()

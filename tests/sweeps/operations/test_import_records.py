@@ -12,7 +12,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from ccfdm.harness.provenance import config_fingerprint
-from sweeps.common import compose_run
+from sweeps.compose import compose_run
 from sweeps.grid import expand, load_spec
 from sweeps.operations.gpu_window import pack
 from sweeps.operations.import_records import RefusedImport, import_archives
