@@ -39,6 +39,7 @@ augmentation: none
 feature_dim: 100
 """
 # The fast tests over the registry's agents (parametrized by agent_names()) and those that count agents or methods.
+FAST_TIER = "not integration and not system"  # the markers of `make test`
 REGISTRY_WIDE = ("tests/ccfdm/harness/test_agent_schema.py", "tests/ccfdm/harness/test_agent_registry.py",
                  "tests/sweeps/test_grid.py", "tests/sweeps/test_launch.py", "tests/sweeps/test_tune.py")
 
@@ -65,10 +66,10 @@ def test_an_agent_added_as_the_readme_says_passes_the_registry_wide_fast_tests(t
                             cwd=copy, capture_output=True, text=True, timeout=120)
     where, names = listed.stdout.splitlines()
     assert where.startswith(str(copy)) and NAME in names.split(), listed.stderr
-    tests = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not integration",
+    tests = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", FAST_TIER,
                             "-n", "0", *REGISTRY_WIDE], cwd=copy, capture_output=True, text=True, timeout=1500)
     assert tests.returncode == 0, tests.stdout[-4000:] + tests.stderr[-2000:]
-    collected = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not integration",
+    collected = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", FAST_TIER,
                                 "--collect-only", *REGISTRY_WIDE], cwd=copy, capture_output=True, text=True,
                                timeout=300).stdout
     assert f"[{NAME}]" in collected, "the tests over every agent ran over it"
