@@ -93,6 +93,12 @@ def import_rerun():
     return rr
 
 
+def blueprint_for(rr, agent, env):
+    """The blueprint of a recording of `agent` in `env`: its FDM panels, its crop, its action dimensions."""
+    return blueprint(rr, has_fdm_diagnostics(agent), env.obs_type == "pixels" and agent.crops,
+                     int(np.prod(env.spec.action_shape)))
+
+
 def blueprint(rr, ccfdm: bool, crop: bool, action_dim: int):
     """Images on top (rendered frame, network crop, run info), scalar series below."""
     rrb = rr.blueprint
@@ -349,9 +355,7 @@ def view(args) -> Path | None:
 
     name = args.name or f"eval-{train_env_step}" + ("" if args.setting == "clean" else f"-{args.setting}")
     path = unique_path(args.run_dir / "rerun", name)
-    ccfdm = has_fdm_diagnostics(agent)
-    bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
-    rec = Recording(rr, path, path.stem, bp)
+    rec = Recording(rr, path, path.stem, blueprint_for(rr, agent, env))
     recorder = RolloutRecorder(rr, rec.stream, agent, env, train_env_step)
     interrupted = False
     try:
@@ -466,9 +470,7 @@ def record_final(run_dir: Path, device: str = "cpu") -> Path | None:
         env.set_rng_state(replay_rng)
     agent = trained_agent(cfg, state, run_dir, env, resolve_device(device))
     last = read_rows(run_dir / EVAL_NAME)[-1]
-    bp = blueprint(rr, has_fdm_diagnostics(agent), env.obs_type == "pixels" and agent.crops,
-                   int(np.prod(env.spec.action_shape)))
-    rec = Recording(rr, path, "final", bp)
+    rec = Recording(rr, path, "final", blueprint_for(rr, agent, env))
     try:
         describe(rr, rec.stream, cfg=cfg, train_env_step=train_env_step, checkpoint=FINAL_AGENT_NAME,
                  fingerprint=state.get("fingerprint"), agent=agent, view_seed=seed)
@@ -511,9 +513,7 @@ def record_training_eval(view) -> Path | None:
     env, agent, cfg, env_step = view.eval_env, view.agent, view.cfg, view.env_step
     after = env.rng_state()
     path = unique_path(Path(cfg.run_dir) / RERUN_DIR, f"train-eval-{env_step}")
-    ccfdm = has_fdm_diagnostics(agent)
-    bp = blueprint(rr, ccfdm, env.obs_type == "pixels" and agent.crops, int(np.prod(env.spec.action_shape)))
-    rec = Recording(rr, path, path.stem, bp)
+    rec = Recording(rr, path, path.stem, blueprint_for(rr, agent, env))
     try:
         env.set_rng_state(view.rng_before)
         describe(rr, rec.stream, cfg=cfg, train_env_step=env_step, checkpoint="(training, live)",
