@@ -42,6 +42,9 @@ feature_dim: 100
 FAST_TIER = "not integration and not system"  # the markers of `make test`
 REGISTRY_WIDE = ("tests/ccfdm/harness/test_agent_schema.py", "tests/ccfdm/harness/test_agent_registry.py",
                  "tests/sweeps/test_grid.py", "tests/sweeps/test_launch.py", "tests/sweeps/test_tune.py")
+# Of those files, the tests that see the new agent: its own parameter, and those over the registry or its counts
+# (the files' other tests do not read the registry, and run in the fast tier of the checkout itself).
+OVER_THE_REGISTRY = f"{NAME} or count or paper_grid or present_agents or dry_run or probed or test_agent_registry"
 
 
 def project_copy(dest: Path) -> Path:
@@ -67,9 +70,10 @@ def test_an_agent_added_as_the_readme_says_passes_the_registry_wide_fast_tests(t
     where, names = listed.stdout.splitlines()
     assert where.startswith(str(copy)) and NAME in names.split(), listed.stderr
     tests = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", FAST_TIER,
-                            "-n", "0", *REGISTRY_WIDE], cwd=copy, capture_output=True, text=True, timeout=1500)
+                            "-n", "0", "-k", OVER_THE_REGISTRY, *REGISTRY_WIDE], cwd=copy, capture_output=True,
+                           text=True, timeout=1500)
     assert tests.returncode == 0, tests.stdout[-4000:] + tests.stderr[-2000:]
     collected = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", FAST_TIER,
-                                "--collect-only", *REGISTRY_WIDE], cwd=copy, capture_output=True, text=True,
-                               timeout=300).stdout
+                                "--collect-only", "-k", OVER_THE_REGISTRY, *REGISTRY_WIDE], cwd=copy,
+                               capture_output=True, text=True, timeout=300).stdout
     assert f"[{NAME}]" in collected, "the tests over every agent ran over it"
