@@ -133,13 +133,21 @@ table: $(STAMP)
 curves: $(STAMP)
 	$(PY) -m analysis.curves $(CURVES_ARGS)
 
+# Any two methods with committed runs under the ledger's rule: results/compare/<X>-vs-<Y>.md (analysis/compare.py).
+# TASKS: comma-separated (default: the paper's six); BUDGET: 100k or 500k (default: both); RELATION: beats|matches.
+.PHONY: compare
+compare: $(STAMP)
+	$(PY) -m analysis.compare "$(X)" "$(Y)" --tasks "$(TASKS)" --budget "$(BUDGET)" --relation "$(or $(RELATION),beats)"
+
 # The committed tables and figures are exactly what `make table` and `make curves` make of the committed runs.
 RESULT_FILES := table.md table.tex table.csv table_intervals.csv generalization.md generalization.csv ablations.md \
 	ablations.csv claims.md claims.csv table_published.csv coverage.csv
 .PHONY: check-results
 check-results: $(STAMP)
-	@tmp=$$(mktemp -d) && $(PY) -m analysis.table --out $$tmp >/dev/null && $(PY) -m analysis.curves --out $$tmp >/dev/null \
+	@tmp=$$(mktemp -d) && mkdir $$tmp/compare && { cp results/compare/*.csv $$tmp/compare/ 2>/dev/null || true; } \
+	&& $(PY) -m analysis.table --out $$tmp >/dev/null && $(PY) -m analysis.curves --out $$tmp >/dev/null \
 	&& for f in $(RESULT_FILES); do cmp results/$$f $$tmp/$$f || { echo "results/$$f is not what make table writes"; exit 1; }; done \
+	&& { [ ! -d results/compare ] || diff -rq results/compare $$tmp/compare; } \
 	&& diff -rq results/figures $$tmp/figures && echo "results/: tables and figures match the committed runs" \
 	&& $(PY) -m analysis.recordings
 

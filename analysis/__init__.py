@@ -39,6 +39,9 @@ def is_focus_label(label: str) -> bool:
 
 # Columns of the paper's own numbers (results/reference/paper_table1.csv), in the paper's order.
 PAPER_METHODS = ("CCFDM", "DrQ", "SAC-CURL", "PlaNet", "SAC-AE", "SLAC", "SAC-Pixel", "SAC-State")
+# Our agents whose method the paper's Table 1 has a column of.
+PAPER_COLUMN_OF = {**{preset: "CCFDM" for preset in FOCUS_AGENTS}, "curl": "SAC-CURL", "drq": "DrQ",
+                   "sac_pixel": "SAC-Pixel", "sac_state": "SAC-State"}
 
 # Said under Table 1 and under the paper's Fig. 3.
 SAC_PIXEL_CAVEAT = ("SAC-Pixel (paper): the CCFDM paper's SAC-pixel column copies CURL's Table 1, whose pixel-SAC "

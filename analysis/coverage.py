@@ -7,8 +7,9 @@ the same distribution, so the true difference is 0 (every method here shifts wit
 difference gives the same coverage). Paired draws are independent per seed: no correlation between the two runs
 of one seed is assumed.
 
-Methods: the percentile bootstrap the pages used before (each side resampled on its own), Welch's t-interval
-and the paired t-interval (analysis.stats, the functions the pages call). Each cell (method, distribution,
+Methods: the percentile bootstrap the pages used before (each side resampled on its own), Welch's t-interval,
+the paired t-interval, and the Welch-Satterthwaite interval of a difference of means over the six tasks, n seeds
+a side on each (analysis.stats, the functions the pages call). Each cell (method, distribution,
 counts) draws from a generator seeded by (SEED, the cell), so any cell can be recomputed alone.
 
 Writes results/coverage.csv and results/figures/coverage.png.
@@ -29,7 +30,9 @@ import pandas as pd
 from analysis import stats
 
 SEED = 0
-SIMULATIONS = {"percentile bootstrap": 2_000, stats.DIFFERENCE_METHOD: 20_000, stats.PAIRED_METHOD: 20_000}
+SIMULATIONS = {"percentile bootstrap": 2_000, stats.DIFFERENCE_METHOD: 20_000, stats.PAIRED_METHOD: 20_000,
+               stats.AGGREGATE_METHOD: 20_000}
+AGGREGATE_TASKS = 6  # the aggregate's interval is of the mean over the paper's six tasks (its Fig. 3)
 BOOTSTRAP_RESAMPLES = 1_000
 # distribution -> (weight, mean, sd) of each normal component
 DISTRIBUTIONS = {
@@ -80,6 +83,9 @@ def coverage(method: str, distribution: str, n_x: int, n_y: int) -> dict:
     x, y = draw(rng, distribution, (runs, n_x)), draw(rng, distribution, (runs, n_y))
     if method == "percentile bootstrap":
         low, high = percentile_bootstrap(x, y, rng)
+    elif method == stats.AGGREGATE_METHOD:  # n seeds a side on each of the six tasks
+        x, y = (np.stack([s, *(draw(rng, distribution, s.shape) for _ in range(AGGREGATE_TASKS - 1))]) for s in (x, y))
+        low, high = stats.aggregate_interval(list(x), list(y))
     else:
         low, high = (stats.paired_interval if method == stats.PAIRED_METHOD else stats.welch_interval)(x, y)
     return {"method": method, "distribution": distribution, "n_x": n_x, "n_y": n_y,
@@ -119,7 +125,9 @@ def summary_text(rec: pd.DataFrame) -> str:
             f"{DISTRIBUTION_WORDS['normal']} and a {DISTRIBUTION_WORDS['bimodal']} distribution, like "
             f"cartpole_swingup's; simulation seed {SEED}): {stats.DIFFERENCE_METHOD} "
             f"({sims[stats.DIFFERENCE_METHOD]} simulations) {welch}; "
-            f"the {stats.PAIRED_METHOD} {_cells(rec, stats.PAIRED_METHOD, [(m, m), (LARGEST, LARGEST)])}. Below "
+            f"the {stats.PAIRED_METHOD} {_cells(rec, stats.PAIRED_METHOD, [(m, m), (LARGEST, LARGEST)])}; the "
+            f"{stats.AGGREGATE_METHOD} of the mean over {AGGREGATE_TASKS} tasks (n seeds a side on each) "
+            f"{_cells(rec, stats.AGGREGATE_METHOD, [(m, m), (LARGEST, LARGEST)])}. Below "
             f"{m} seeds a side Welch's interval strays more than {100 * stats.COVERAGE_TOLERANCE:.0f} points from "
             f"nominal on bimodal seeds ({_cells(rec, stats.DIFFERENCE_METHOD, [(5, 5)])}), and the percentile "
             f"bootstrap used before ({sims['percentile bootstrap']} simulations of {BOOTSTRAP_RESAMPLES} "
@@ -129,7 +137,8 @@ def summary_text(rec: pd.DataFrame) -> str:
 def plot(rec: pd.DataFrame, path: Path) -> Path:
     """Coverage against seeds per side, one panel per distribution."""
     fig, axes = plt.subplots(1, len(DISTRIBUTIONS), figsize=(11, 4), sharey=True, layout="constrained")
-    styles = {"percentile bootstrap": "#d62728", stats.DIFFERENCE_METHOD: "#1f77b4", stats.PAIRED_METHOD: "#2ca02c"}
+    styles = {"percentile bootstrap": "#d62728", stats.DIFFERENCE_METHOD: "#1f77b4", stats.PAIRED_METHOD: "#2ca02c",
+              stats.AGGREGATE_METHOD: "#9467bd"}
     for ax, distribution in zip(axes, DISTRIBUTIONS):
         sel = rec[rec["distribution"] == distribution]
         for method, color in styles.items():

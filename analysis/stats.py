@@ -27,6 +27,7 @@ MIN_SEEDS = 7
 COVERAGE_TOLERANCE = 0.02
 DIFFERENCE_METHOD = "Welch's t-interval"
 PAIRED_METHOD = "paired t-interval"
+AGGREGATE_METHOD = "Welch-Satterthwaite t-interval"  # of a difference of means of task means
 # The one sign of a difference on every page.
 DIFFERENCE_SIGN = ("X - Y is the side under study minus the side it is compared with: a CCFDM preset minus the "
                    "other method, a base minus its ablation (positive where the base scores higher)")
@@ -56,6 +57,40 @@ def paired_interval(x, y, confidence: float = CONFIDENCE):
     n = d.shape[-1]
     half = stats.t.ppf(0.5 + confidence / 2, n - 1) * d.std(axis=-1, ddof=1) / np.sqrt(n)
     return d.mean(axis=-1) - half, d.mean(axis=-1) + half
+
+
+def _satterthwaite_interval(difference, variances, dofs, confidence: float):
+    """difference -/+ t_{df} sqrt(sum variances), df by Satterthwaite's approximation from each independent
+    term's variance and degrees of freedom; a zero-width interval where every term is 0."""
+    se2 = sum(variances)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        df = se2 ** 2 / sum(v ** 2 / d for v, d in zip(variances, dofs))
+    half = stats.t.ppf(0.5 + confidence / 2, np.where(se2 > 0, df, 1.0)) * np.sqrt(se2)
+    return difference - half, difference + half
+
+
+def aggregate_interval(x_per_task, y_per_task, factor: float = 1.0, confidence: float = CONFIDENCE):
+    """The Welch-Satterthwaite t-interval of mean_t mean(x_t) - factor mean_t mean(y_t), the difference of two
+    means of task means (T tasks, every task and side independent): its variance is
+    sum_t (s_xt^2 / n_xt + factor^2 s_yt^2 / n_yt) / T^2, its degrees of freedom Satterthwaite's. One task and
+    factor 1 is Welch's interval. Vectorised along the last axis of each task's array."""
+    tasks = len(x_per_task)
+    sides = [(np.asarray(s, float), 1.0) for s in x_per_task] + [(np.asarray(s, float), factor) for s in y_per_task]
+    variances = [c ** 2 * s.var(axis=-1, ddof=1) / s.shape[-1] / tasks ** 2 for s, c in sides]
+    difference = np.mean([np.asarray(s, float).mean(axis=-1) for s in x_per_task], axis=0) \
+        - factor * np.mean([np.asarray(s, float).mean(axis=-1) for s in y_per_task], axis=0)
+    return _satterthwaite_interval(difference, variances, [s.shape[-1] - 1 for s, _ in sides], confidence)
+
+
+def aggregate_interval_from_summary(x, y, n: int, factor: float = 1.0,
+                                    confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """aggregate_interval from each task's published (mean, sd) of `n` seeds per side (a paper's table)."""
+    tasks = len(x)
+    terms = [(sd, 1.0) for _, sd in x] + [(sd, factor) for _, sd in y]
+    variances = [c ** 2 * sd ** 2 / n / tasks ** 2 for sd, c in terms]
+    difference = np.mean([m for m, _ in x]) - factor * np.mean([m for m, _ in y])
+    low, high = _satterthwaite_interval(difference, variances, [n - 1] * len(terms), confidence)
+    return float(low), float(high)
 
 
 def difference_interval(x, y, paired: bool = False) -> tuple[float, float]:

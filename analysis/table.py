@@ -10,12 +10,14 @@ Writes, under --out (default results/):
     table_published.csv              each seed of our runs on a published protocol (drqv2) placed among
                                      the published seeds of that protocol (analysis.external); also a
                                      section of table.md
-    generalization.md, .csv          returns under the visual perturbations of ccfdm.generalize, with
-    figures/generalization.png       the ratio to clean (analysis/generalization.py)
+    generalization.md, .csv          returns under the visual perturbations of ccfdm.generalize, each run's
+    figures/generalization.png       mean ratio to its clean return, and the methods compared at the same
+                                     clean return (analysis/generalization.py)
     ablations.md, .csv               each ablation beside its base method on the same seeds, with the base's
                                      full spread (analysis/ablation_table.py)
     claims.md, .csv                  the paper's claims, the runs' evidence and a verdict by one rule
                                      (analysis/claims.py)
+    compare/<X>-vs-<Y>.md, .csv      each page `make compare` wrote, again from the runs (analysis/compare.py)
     coverage.csv                     the measured coverage of the pages' interval of a difference of means,
     figures/coverage.png             by seed count and distribution (analysis/coverage.py)
 
@@ -44,6 +46,7 @@ from analysis import (
     add_input_options,
     check_input_options,
     claims,
+    compare,
     coverage,
     generalization,
     is_focus_label,
@@ -528,6 +531,7 @@ def main(argv=None) -> int:
     coverage_record, coverage_paths = coverage.report(args.out, args.out / "figures")
     gen_paths += coverage_paths
     gen_paths += claims.report(ours, data["paper"], generalization.load(args.runs)[0], coverage_record, args.out)
+    gen_paths += compare.rewrite_pages(ours, data["paper"], args.out, coverage.summary_text(coverage_record))
     used = ours["origin"].nunique()
     print(f"wrote {', '.join(str(p) for p in [*paths.values(), *gen_paths])}")
     print(f"runs: {used} averaged in, {len(data['notes'])} not averaged in (see notes), "

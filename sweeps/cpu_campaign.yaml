@@ -37,10 +37,9 @@ queue:                       # the queue of a tool, not a sweep: `make campaign`
           reacher_easy/ccfdm_code/7, reacher_easy/curl/7,
           cartpole_swingup/ccfdm_code/4, cartpole_swingup/curl/4,   # cartpole's headline comparison at 4, 5 seeds
           cartpole_swingup/ccfdm_code/5, cartpole_swingup/curl/5,
+          cartpole_swingup/ccfdm_code+no_curiosity/2, cartpole_swingup/ccfdm_code+no_fdm/2,   # the FDM alone
+          cartpole_swingup/ccfdm_code+no_curiosity/3, cartpole_swingup/ccfdm_code+no_fdm/3,   # (the ledger's pair)
           cartpole_swingup/rad/2, cartpole_swingup/sac_pixel/3,     # the rest of cartpole's 3-seed round
           cartpole_swingup/ccfdm+batch_size_128/2,
           cartpole_swingup/rad/3, cartpole_swingup/ccfdm+batch_size_128/3,
-          cartpole_swingup/ccfdm_code+no_curiosity/2, cartpole_swingup/ccfdm_code+no_fdm/2,   # the ablations'
-          cartpole_swingup/ccfdm_code+similarity_dot/2,                                       # seeds 2 and 3
-          cartpole_swingup/ccfdm_code+no_curiosity/3, cartpole_swingup/ccfdm_code+no_fdm/3,
-          cartpole_swingup/ccfdm_code+similarity_dot/3]
+          cartpole_swingup/ccfdm_code+similarity_dot/2, cartpole_swingup/ccfdm_code+similarity_dot/3]

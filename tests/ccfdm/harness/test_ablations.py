@@ -1,6 +1,7 @@
 """What docs/presets.md ("The ablations, and what each removes") and docs/protocol.md (crop offsets) say about the
-configs stays true: `ccfdm_code+no_fdm` is CURL at half the contrastive frequency, an ablation label alone does not
-change a config, and the crop agents' offsets are 0..15 (CURL's code) or 0..16 (RAD's)."""
+configs stays true: `ccfdm_code+no_fdm` is CURL at half the contrastive frequency, `+no_curiosity` and `+no_fdm`
+differ in the forward model alone, an ablation label alone does not change a config, and the crop agents' offsets
+are 0..15 (CURL's code) or 0..16 (RAD's)."""
 
 import pytest
 import torch
@@ -30,6 +31,17 @@ def test_ccfdm_code_no_fdm_is_curl_but_for_the_contrastive_frequency(task, diffe
     shared = {k for k in curl if k not in ("_target_", "name") and ablated[k] != curl[k]}
     assert shared == differs
     assert (ablated["aux_update_every"], curl["aux_update_every"]) == (2, 1)
+
+
+@pytest.mark.parametrize("preset", ["ccfdm", "ccfdm_code"])
+@pytest.mark.parametrize("task", ["cartpole_swingup", "cheetah_run"])
+def test_no_curiosity_and_no_fdm_differ_in_the_forward_model_alone(preset, task):
+    # the ledger's FDM row: both without curiosity, the same schedule, crops, encoder and contrastive optimizer;
+    # the one switch, and the settings only the FDM reads (present with it, left out without it)
+    with_fdm, without = preset_agent(preset, "no_curiosity", task), preset_agent(preset, "no_fdm", task)
+    assert with_fdm["curiosity"] is False and without["curiosity"] is False
+    assert set(with_fdm) - set(without) == set(FDM_SETTINGS) and not set(without) - set(with_fdm)
+    assert {k for k in without if without[k] != with_fdm[k]} == {"fdm"}
 
 
 def test_an_ablation_label_alone_changes_no_setting():
