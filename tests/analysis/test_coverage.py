@@ -6,7 +6,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from analysis import claims, coverage, stats
+from analysis import claims, coverage, stats, verdict
 
 ROOT = Path(__file__).resolve().parents[2]
 RULE_COUNTS = [(stats.MIN_SEEDS, stats.MIN_SEEDS), (stats.MIN_SEEDS, coverage.LARGEST),
@@ -67,6 +67,8 @@ def test_docs_state_the_rule_and_the_coverage_as_the_code_applies_them():
     committed = pd.read_csv(ROOT / "results" / "coverage.csv")
     assert f"at least {stats.MIN_SEEDS} seeds" in doc
     assert stats.DIFFERENCE_METHOD in doc and stats.PAIRED_METHOD in doc and stats.DIFFERENCE_SIGN in doc
+    assert stats.AGGREGATE_METHOD in doc and f"X - {verdict.MATCH_FRACTION:g} Y" in doc
+    assert f"at least {100 * verdict.MATCH_FRACTION:.0f}% of Y's score" in doc
     assert _flat(coverage.summary_text(committed)) in doc
     found = {int(n) for n in re.findall(r"at least (\d+) seeds", doc)}
     assert found == {stats.MIN_SEEDS}, "every minimum the doc states is the code's"
