@@ -136,7 +136,8 @@ PAPER_RULE = (
     f"seeds a side its own gap and spread would need.")
 
 
-def _side(scores: pd.DataFrame, label: str, task: str, budget: int) -> pd.Series:
+def side_scores(scores: pd.DataFrame, label: str, task: str, budget: int) -> pd.Series:
+    """One side of a comparison: a method's scores on one task at one budget, by seed."""
     sel = scores[(scores["method"] == label) & (scores["task"] == task) & (scores["env_steps"] == budget)]
     return sel.set_index("seed")["score"].sort_index()
 
@@ -214,8 +215,8 @@ def evidence_rows(claim: Claim, scores: pd.DataFrame, paper: pd.DataFrame) -> li
         head = {"claim": claim.key, "preset": preset, "scope": claim.scope, "x": x_label, "y": y_label,
                 "relation": claim.relation, "paired": claim.paired}
         for budget in BUDGETS:
-            xs = [_side(scores, x_label, t, budget) for t in TASKS]
-            ys = [_side(scores, y_label, t, budget) for t in TASKS]
+            xs = [side_scores(scores, x_label, t, budget) for t in TASKS]
+            ys = [side_scores(scores, y_label, t, budget) for t in TASKS]
             if claim.scope == "aggregate":
                 if any(len(s) for s in xs + ys):
                     rows.append({**head, "env_steps": budget, "task": AGGREGATE_TASK,
@@ -321,7 +322,7 @@ def agreement_rows(scores: pd.DataFrame, paper: pd.DataFrame) -> list[dict]:
     for preset in FOCUS_AGENTS:
         for budget in BUDGETS:
             for task in TASKS:
-                ours = _side(scores, preset, task, budget)
+                ours = side_scores(scores, preset, task, budget)
                 paper_mean, paper_sd = paper_cell(paper, "CCFDM", task, budget)
                 if ours.empty:
                     continue

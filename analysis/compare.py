@@ -99,11 +99,6 @@ def check_sides(scores: pd.DataFrame, x: str, y: str, tasks: list[str], budgets:
         raise BadInput(f"Y: {y} is X itself")
 
 
-def _side(scores: pd.DataFrame, label: str, task: str, budget: int) -> pd.Series:
-    sel = scores[(scores["method"] == label) & (scores["task"] == task) & (scores["env_steps"] == budget)]
-    return sel.set_index("seed")["score"].sort_index()
-
-
 def comparison(scores: pd.DataFrame, paper: pd.DataFrame, x: str, y: str, tasks: list[str], budgets: list[int],
                relation: str = "beats") -> pd.DataFrame:
     """The page's rows: per budget, each task, then the six-task mean where all six are selected."""
@@ -115,12 +110,12 @@ def comparison(scores: pd.DataFrame, paper: pd.DataFrame, x: str, y: str, tasks:
         # the paper's (mean, sd) per task of each side, where its Table 1 has both methods
         papers = [[paper_cell(paper, c, t, budget) for t in tasks] if None not in columns else [] for c in columns]
         for i, task in enumerate(tasks):
-            xs, ys = _side(scores, x, task, budget), _side(scores, y, task, budget)
+            xs, ys = claims.side_scores(scores, x, task, budget), claims.side_scores(scores, y, task, budget)
             paper_x, paper_y = (p[i] if p else () for p in papers)
             rows.append({**head, "task": task, **claims.comparison_row(xs, ys, relation, paired, paper_x, paper_y)})
         if list(tasks) == list(TASKS) and not paired:
-            xs = [_side(scores, x, t, budget) for t in TASKS]
-            ys = [_side(scores, y, t, budget) for t in TASKS]
+            xs = [claims.side_scores(scores, x, t, budget) for t in TASKS]
+            ys = [claims.side_scores(scores, y, t, budget) for t in TASKS]
             rows.append({**head, "task": claims.AGGREGATE_TASK, **claims.aggregate_row(xs, ys, relation, *papers)})
     return pd.DataFrame(rows, columns=COLUMNS)
 
