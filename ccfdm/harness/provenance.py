@@ -90,6 +90,22 @@ def run_threads(meta: dict) -> int | None:
     return int(found.group(1)) if found else None
 
 
+def thread_hours(meta: dict) -> float | None:
+    """The CPU thread-hours a run's kept work took: over its segments, the wall time from each launch to its last
+    checkpoint times that launch's threads (work after a last checkpoint, trained again on resume, is not
+    counted; a segment recorded before segments held their threads takes the run's); None without timed
+    segments (a GPU run counts its CPU threads too)."""
+    total, timed = 0.0, False
+    for segment in meta.get("segments") or []:
+        threads = segment.get("threads") or run_threads(meta) if isinstance(segment, dict) else None
+        if not threads or not (segment.get("start") and segment.get("end")):
+            continue
+        start, end = (dt.datetime.fromisoformat(segment[k]) for k in ("start", "end"))
+        total += max((end - start).total_seconds(), 0.0) * int(threads)
+        timed = True
+    return total / 3600 if timed else None
+
+
 DIRTY_MARK = " (dirty)"  # after a commit in `training_commits`: some segment ran from a tree whose code differed
 
 

@@ -42,7 +42,13 @@ from omegaconf import OmegaConf
 from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.loop import RunOutOfSpace
-from ccfdm.harness.provenance import now_iso, run_threads, same_settings_where_both_have_them, training_platforms
+from ccfdm.harness.provenance import (
+    now_iso,
+    run_threads,
+    same_settings_where_both_have_them,
+    thread_hours,
+    training_platforms,
+)
 from ccfdm.harness.run_record.layout import (
     CHECKPOINT_DIR,
     CONFIG_NAME,
@@ -531,22 +537,26 @@ def progress_page(store: Path, results: Path = RESULTS) -> Path | None:
              f"`{state['sweep']}` (`sweeps/{state['sweep']}.yaml`); `make campaign-status` shows the live state. "
              "Finished runs' records are in `results/runs`; the order and the thread counts: `docs/campaign.md`.",
              "", "A run not finished shows its pace over the last training rows of its last segment (env steps/s) and "
-             "the campaign time to its budget at that pace (ETA); wall time is a finished run's.",
+             "the campaign time to its budget at that pace (ETA); wall time is a finished run's. CPU hours: the "
+             "thread-hours of the run's kept work, each launch's time to its last checkpoint times its threads "
+             "(`ccfdm.harness.provenance.thread_hours`).",
              "", f"Harvested {now_iso()}.",
-             "", "| run | status | env step | last eval | env st/s | ETA | wall time | threads | CPU platform | "
-             "segments (commit: env steps) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "", "| run | status | env step | last eval | env st/s | ETA | wall time | CPU hours | threads | "
+             "CPU platform | segments (commit: env steps) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in run_rows(store, state, results):
         meta = row["meta"]
         segments = "; ".join(f"{str(seg.get('commit'))[:10]}: {seg['env_steps'][0]}-{seg['env_steps'][1]}"
                              for seg in meta.get("segments") or [] if isinstance(seg, dict) and "env_steps" in seg)
         wall = meta.get("wall_time_s")
+        cpu_hours = thread_hours(meta) if meta else None
         threads = run_threads(meta) if meta else None
         platforms = training_platforms(meta).replace(";", ", then ") if meta else ""
         last = "-" if row["last_eval"] is None else f"{row['last_eval']:.1f}"
         pace, eta = pace_and_eta(row)
         lines.append(f"| {row['name']} | {row['status']} | {row['env_step'] if row['status'] != 'queued' else '-'} | "
-                     f"{last} | {pace} | {eta} | {_fmt(wall) if wall else '-'} | {threads or '-'} | "
+                     f"{last} | {pace} | {eta} | {_fmt(wall) if wall else '-'} | "
+                     f"{f'{cpu_hours:.1f}' if cpu_hours is not None else '-'} | {threads or '-'} | "
                      f"{platforms or '-'} | {segments or '-'} |")
     path = results.parent / "campaign.md"
     path.write_text("\n".join(lines) + "\n")

@@ -54,3 +54,17 @@ def test_the_fingerprint_ignores_the_seed_and_bookkeeping_but_not_what_a_run_com
     assert provenance.config_fingerprint(cfg) != provenance.config_fingerprint({**cfg, "agent": {"batch_size": 512}})
     assert provenance.portable_argv([f"run_dir={provenance.PROJECT_ROOT}/results/x", "seed=1"]) == \
         ["run_dir=results/x", "seed=1"]
+
+
+def test_thread_hours_count_each_launchs_time_to_its_last_checkpoint_times_its_threads():
+    meta = {"segments": [
+        {"start": "2026-12-19T18:00:00+00:00", "end": "2026-12-19T19:30:00+00:00", "threads": 1},
+        {"start": "2026-12-20T00:00:00+00:00", "end": "2026-12-20T00:15:00+00:00", "threads": 2},
+        {"start": "2026-12-20T01:00:00+00:00", "end": None, "threads": 1},  # stopped before its first checkpoint
+    ]}
+    assert provenance.thread_hours(meta) == 1.5 + 0.25 * 2
+    assert provenance.thread_hours({}) is None and provenance.thread_hours({"segments": meta["segments"][2:]}) is None
+    # a run recorded before segments held their threads: its device string's
+    older = {"device": "cpu (x86_64, 2 cores, 2 threads)", "segments": [{k: v for k, v in meta["segments"][0].items()
+                                                                         if k != "threads"}]}
+    assert provenance.thread_hours(older) == 1.5 * 2
