@@ -404,8 +404,7 @@ class Tuner:
                     for step, value in sorted(eval_returns(run_dir).items()):  # an earlier attempt's evals
                         report(offset + step, value)
                     if trial.should_prune():
-                        if RunRecord(run_dir).exists() and RunRecord(run_dir).meta.get("status") != "finished":
-                            RunRecord(run_dir).write_meta(status="pruned")
+                        RunRecord(run_dir).prune_unfinished()
                         raise optuna.TrialPruned(f"pruned at seed {seed} (from its earlier evaluations)")
 
                     def on_eval(env_step: int, mean_return: float, offset=offset, seed=seed) -> None:

@@ -233,6 +233,12 @@ class RunRecord:
         """The run's caller stopped it early on its own decision (an Optuna pruner)."""
         self._end("pruned", failure)
 
+    def prune_unfinished(self) -> None:
+        """A run its study prunes from the evaluations it has already written (it is not running): "pruned",
+        unless it finished."""
+        if self.exists() and self.meta.get("status") != "finished":
+            self.write_meta(status="pruned")
+
     def _end(self, status: str, failure: dict) -> None:
         if self.exists() and self.meta.get("status") == "running":
             self.write_meta(status=status, end_time=now_iso(), failure=failure)

@@ -28,3 +28,13 @@ def test_one_layout_of_run_directories_and_runs_found_outside_checkpoint_folders
         (tmp_path / run / layout.META_NAME).write_text("{}")
     assert layout.find_runs(tmp_path) == [tmp_path / "a/seed1", tmp_path / "b/seed2"]
     assert layout.find_runs(tmp_path / "missing") == []
+
+
+@pytest.mark.parametrize("status, after", [("interrupted", "pruned"), ("failed", "pruned"), ("finished", "finished")])
+def test_a_study_prunes_an_unfinished_run_from_its_written_evaluations_but_never_a_finished_one(tmp_path, status,
+                                                                                               after):
+    RunRecord(tmp_path / "run").write_meta(status=status)
+    RunRecord(tmp_path / "run").prune_unfinished()
+    assert RunRecord(tmp_path / "run").meta["status"] == after
+    RunRecord(tmp_path / "none").prune_unfinished()
+    assert not RunRecord(tmp_path / "none").exists(), "no record is made for a run that never started"
