@@ -316,8 +316,8 @@ def tested_cells(rows: pd.DataFrame) -> int:
 
 
 def agreement_rows(scores: pd.DataFrame, paper: pd.DataFrame) -> list[dict]:
-    """Each preset's cells beside the paper's CCFDM number: agrees where its mean's 95% bootstrap interval (under
-    the interval rule) holds the paper's mean, differs where it does not, undecided below the rule."""
+    """Each preset's cells beside the paper's CCFDM number: agrees where its mean's 95% one-sample t-interval
+    (from stats.ONE_MEAN_MIN_SEEDS seeds) holds the paper's mean, differs where it does not, undecided below."""
     rows = []
     for preset in FOCUS_AGENTS:
         for budget in BUDGETS:
@@ -328,8 +328,8 @@ def agreement_rows(scores: pd.DataFrame, paper: pd.DataFrame) -> list[dict]:
                     continue
                 low = high = np.nan
                 said = "undecided"
-                if stats.supports_interval(len(ours)):
-                    low, high = stats.mean_ci_over_seeds(ours.to_numpy(float))
+                if stats.supports_mean_interval(len(ours)):
+                    low, high = (float(v) for v in stats.mean_interval(ours.to_numpy(float)))
                     said = "agrees" if low <= paper_mean <= high else "differs"
                 rows.append({"preset": preset, "env_steps": budget, "task": task, "n": len(ours),
                              "seeds": ours.to_numpy(float), "mean": ours.mean(), "ci_low": low, "ci_high": high,
@@ -410,10 +410,10 @@ def render_md(claims: list[tuple[Claim, pd.DataFrame]], paper: pd.DataFrame, agr
                 md += ["", f"No run of either side (untested): {', '.join(untested)}."]
         md.append("")
     md += ["## Our CCFDM beside the paper's number", "",
-           f"Per cell: our mean with its 95% percentile bootstrap interval under the rule (at least {stats.MIN_SEEDS} "
-           "seeds; an interval of one mean, whose coverage is not measured here), the "
-           "paper's CCFDM mean ± sd (5 seeds), and whether our interval holds the paper's mean (agrees / differs); "
-           "undecided below the rule.", ""]
+           f"Per cell: our mean with its 95% {stats.ONE_MEAN_METHOD} (an interval of one mean, shown from "
+           f"{stats.ONE_MEAN_MIN_SEEDS} seeds, where its coverage was measured near nominal: `results/coverage.csv`), "
+           "the paper's CCFDM mean ± sd (5 seeds), and whether our interval holds the paper's mean (agrees / "
+           "differs); undecided below that.", ""]
     if not agreement:
         md += ["No finished run of " + " or ".join(FOCUS_AGENTS) + ".", ""]
     else:
@@ -421,7 +421,7 @@ def render_md(claims: list[tuple[Claim, pd.DataFrame]], paper: pd.DataFrame, agr
                "|---|---|---|---|---|---|---|---|"]
         for r in agreement:
             ci = f"[{r['ci_low']:.0f}, {r['ci_high']:.0f}]" if not pd.isna(r["ci_low"]) else \
-                stats.no_interval_why(r["n"])
+                stats.no_interval_why(r["n"], minimum=stats.ONE_MEAN_MIN_SEEDS)
             md.append(f"| {r['preset']} | {budget_label(r['env_steps'])} | {r['task']} | "
                       f"{stats.seeds_text(r['seeds'])} (mean {r['mean']:.0f}) | {ci} | "
                       f"{_n(r['paper_mean'])} ± {_n(r['paper_sd'])} | {_n(r['difference'])} | {r['verdict']} |")

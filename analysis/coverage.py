@@ -31,7 +31,8 @@ from analysis import stats
 
 SEED = 0
 SIMULATIONS = {"percentile bootstrap": 2_000, stats.DIFFERENCE_METHOD: 20_000, stats.PAIRED_METHOD: 20_000,
-               stats.AGGREGATE_METHOD: 20_000}
+               stats.AGGREGATE_METHOD: 20_000, stats.ONE_MEAN_METHOD: 20_000}
+ONE_MEAN = (stats.ONE_MEAN_METHOD,)  # intervals of one mean: n_y is 0 in their cells
 AGGREGATE_TASKS = 6  # the aggregate's interval is of the mean over the paper's six tasks (its Fig. 3)
 BOOTSTRAP_RESAMPLES = 1_000
 # distribution -> (weight, mean, sd) of each normal component
@@ -48,6 +49,8 @@ COLUMNS = ["method", "distribution", "n_x", "n_y", "coverage", "simulations", "r
 def counts(method: str) -> list[tuple[int, int]]:
     """The seed counts simulated: n v n from 3 to LARGEST, and for Welch's interval n v LARGEST too (the
     bootstrap, far from nominal at every n v n, is spared the slower unequal cells)."""
+    if method in ONE_MEAN:
+        return [(n, 0) for n in range(3, LARGEST + 1)]
     equal = [(n, n) for n in range(3, LARGEST + 1)]
     return equal if method != stats.DIFFERENCE_METHOD else equal + [(n, LARGEST) for n in range(3, LARGEST)]
 
@@ -81,7 +84,11 @@ def coverage(method: str, distribution: str, n_x: int, n_y: int) -> dict:
     rng = np.random.default_rng([SEED, methods.index(method), list(DISTRIBUTIONS).index(distribution), n_x, n_y])
     runs = SIMULATIONS[method]
     x, y = draw(rng, distribution, (runs, n_x)), draw(rng, distribution, (runs, n_y))
-    if method == "percentile bootstrap":
+    truth = 0.0
+    if method in ONE_MEAN:  # the interval of x's mean, against the distribution's own
+        truth = sum(w * m for w, m, _ in DISTRIBUTIONS[distribution])
+        low, high = stats.mean_interval(x)
+    elif method == "percentile bootstrap":
         low, high = percentile_bootstrap(x, y, rng)
     elif method == stats.AGGREGATE_METHOD:  # n seeds a side on each of the six tasks
         x, y = (np.stack([s, *(draw(rng, distribution, s.shape) for _ in range(AGGREGATE_TASKS - 1))]) for s in (x, y))
@@ -89,7 +96,7 @@ def coverage(method: str, distribution: str, n_x: int, n_y: int) -> dict:
     else:
         low, high = (stats.paired_interval if method == stats.PAIRED_METHOD else stats.welch_interval)(x, y)
     return {"method": method, "distribution": distribution, "n_x": n_x, "n_y": n_y,
-            "coverage": float(np.mean((low <= 0) & (high >= 0))), "simulations": runs,
+            "coverage": float(np.mean((low <= truth) & (high >= truth))), "simulations": runs,
             "resamples": BOOTSTRAP_RESAMPLES if method == "percentile bootstrap" else 0, "seed": SEED}
 
 
@@ -131,17 +138,28 @@ def summary_text(rec: pd.DataFrame) -> str:
             f"{m} seeds a side Welch's interval strays more than {100 * stats.COVERAGE_TOLERANCE:.0f} points from "
             f"nominal on bimodal seeds ({_cells(rec, stats.DIFFERENCE_METHOD, [(5, 5)])}), and the percentile "
             f"bootstrap used before ({sims['percentile bootstrap']} simulations of {BOOTSTRAP_RESAMPLES} "
-            f"resamples) covers {_cells(rec, 'percentile bootstrap', [(5, 5), (m, m)])}.")
+            f"resamples) covers {_cells(rec, 'percentile bootstrap', [(5, 5), (m, m)])}. An interval of one mean "
+            f"(our cell beside the paper's number, a curve's band) is the {stats.ONE_MEAN_METHOD}, shown from "
+            f"{stats.ONE_MEAN_MIN_SEEDS} seeds: {_one_mean_cells(rec, [m, stats.ONE_MEAN_MIN_SEEDS])}.")
+
+
+def _one_mean_cells(rec: pd.DataFrame, seeds) -> str:
+    return "; ".join(f"n = {n}: " + ", ".join(f"{100 * _at(rec, stats.ONE_MEAN_METHOD, d, n, 0):.1f}% {d}"
+                                              for d in DISTRIBUTIONS) for n in seeds)
 
 
 def plot(rec: pd.DataFrame, path: Path) -> Path:
     """Coverage against seeds per side, one panel per distribution."""
     fig, axes = plt.subplots(1, len(DISTRIBUTIONS), figsize=(11, 4), sharey=True, layout="constrained")
     styles = {"percentile bootstrap": "#d62728", stats.DIFFERENCE_METHOD: "#1f77b4", stats.PAIRED_METHOD: "#2ca02c",
-              stats.AGGREGATE_METHOD: "#9467bd"}
+              stats.AGGREGATE_METHOD: "#9467bd", stats.ONE_MEAN_METHOD: "#8c564b"}
     for ax, distribution in zip(axes, DISTRIBUTIONS):
         sel = rec[rec["distribution"] == distribution]
         for method, color in styles.items():
+            if method in ONE_MEAN:
+                one = sel[sel["method"] == method]
+                ax.plot(one["n_x"], one["coverage"], "^:", color=color, label=f"{method}, one mean of n")
+                continue
             equal = sel[(sel["method"] == method) & (sel["n_x"] == sel["n_y"])]
             ax.plot(equal["n_x"], equal["coverage"], "o-", color=color, label=f"{method}, n v n")
             other = sel[(sel["method"] == method) & (sel["n_y"] == LARGEST) & (sel["n_x"] < LARGEST)]
@@ -152,13 +170,15 @@ def plot(rec: pd.DataFrame, path: Path) -> Path:
         ax.axhspan(stats.CONFIDENCE - tol, stats.CONFIDENCE + tol, color="0.85", zorder=0,
                    label=f"nominal {100 * stats.CONFIDENCE:.0f}% ± {100 * tol:.0f} points")
         ax.axvline(stats.MIN_SEEDS, color="0.3", ls=":", label=f"the pages' minimum: {stats.MIN_SEEDS} seeds")
+        ax.axvline(stats.ONE_MEAN_MIN_SEEDS, color="#8c564b", ls=":", lw=0.8,
+                   label=f"one mean's minimum: {stats.ONE_MEAN_MIN_SEEDS} seeds")
         ax.set_title(DISTRIBUTION_WORDS[distribution], fontsize=9)
         ax.set_xlabel("seeds per side (n)")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("coverage of the true difference")
+    axes[0].set_ylabel("coverage of the true difference (or mean)")
     axes[0].set_ylim(0.75, 1.0)
     axes[-1].legend(fontsize=7, loc="lower right")
-    fig.suptitle(f"Coverage of the nominal {100 * stats.CONFIDENCE:.0f}% interval of a difference of means "
+    fig.suptitle(f"Coverage of the pages' nominal {100 * stats.CONFIDENCE:.0f}% intervals "
                  f"(simulation seed {SEED}; results/coverage.csv)", fontsize=10)
     fig.savefig(path, dpi=150, metadata={"Software": None})
     plt.close(fig)

@@ -1,8 +1,9 @@
 """`python -m analysis.curves` (`make curves`): learning curves and the paper's Fig. 3.
 
-Intervals follow the pages' one rule (analysis.stats.MIN_SEEDS, stats.supports_interval): a 95% bootstrap
-interval is drawn only where every side has at least MIN_SEEDS seeds. Below that the figures show the seeds
-themselves instead (with 3 seeds a percentile bootstrap of a mean is just their min-max envelope).
+Intervals follow the pages' rule: a curve's band, an interval of one mean, is the 95% one-sample t-interval
+drawn only where the step has at least analysis.stats.ONE_MEAN_MIN_SEEDS seeds (where its coverage was measured
+near nominal, analysis.coverage); Fig. 3's across-task interval only where every task has at least MIN_SEEDS
+runs. Below that the figures show the seeds themselves instead.
 
 Writes under --out/figures (default results/figures/):
     curves_<task>.png/.pdf   evaluation return vs environment steps: the first 100k env steps and the whole
@@ -10,11 +11,11 @@ Writes under --out/figures (default results/figures/):
                              DrQ-v2 curves, the paper's CCFDM numbers as stars). Bottom row, where the task has
                              any: the ablations (labels `<base>+<ablation>`) beside their base methods, in a
                              panel of their own. Per method and env step, with n seeds at that step:
-                             n >= MIN_SEEDS: the mean over seeds (thick line) and its 95% bootstrap band;
-                             n <  MIN_SEEDS: the mean (thick line) and one thin, lighter line per seed, no band.
+                             n >= ONE_MEAN_MIN_SEEDS: the mean over seeds (thick line) and its 95% t band;
+                             n <  ONE_MEAN_MIN_SEEDS: the mean (thick line) and one thin line per seed, no band.
                              Each legend entry says which, e.g. "curl (n=3, one line per seed)" or
-                             "DrQ-v2 (published, DrQ-v2's protocol: action repeat 2, DDPG) (n=10, mean, 95%
-                             bootstrap band)": a label of another protocol names it (analysis.external).
+                             "DrQ-v2 (published, DrQ-v2's protocol: action repeat 2, DDPG) (n=10, mean, 95% t
+                             band)": a label of another protocol names it (analysis.external).
     curves_all.png/.pdf      the six tasks in one grid, the methods only (ablations: curves_<task>), same rule
     fig3_mean_score.png/.pdf mean normalised score over the six tasks at 100k and 500k, per method; a 95%
                              stratified bootstrap CI only where every task has at least MIN_SEEDS runs of the
@@ -74,12 +75,13 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def curve_summary(points: pd.DataFrame) -> pd.DataFrame:
-    """Per env_step: mean over seeds, n, and the 95% bootstrap CI of the mean where n >= stats.MIN_SEEDS
-    (nan below: no interval there, by the pages' rule)."""
+    """Per env_step: mean over seeds, n, and the 95% one-sample t-interval of the mean where
+    n >= stats.ONE_MEAN_MIN_SEEDS (nan below: no interval there, by the pages' rule)."""
     rows = []
     for step, g in points.groupby("env_step"):
         n = g["seed"].nunique() if "seed" in g else len(g)
-        low, high = stats.mean_ci_over_seeds(g["score"]) if stats.supports_interval(n) else (np.nan, np.nan)
+        low, high = stats.mean_interval(g["score"].to_numpy(float)) if stats.supports_mean_interval(n) else \
+            (np.nan, np.nan)
         rows.append({"env_step": step, "mean": g["score"].mean(), "low": low, "high": high, "n": n})
     return pd.DataFrame(rows, columns=["env_step", "mean", "low", "high", "n"])
 
@@ -145,26 +147,26 @@ def method_colors(labels) -> dict:
     return {lab: colors[lab] for lab in labels}
 
 
-SEED_LINE = {"lw": 0.7, "alpha": 0.45}  # the thin per-seed lines below MIN_SEEDS
+SEED_LINE = {"lw": 0.7, "alpha": 0.45}  # the thin per-seed lines below ONE_MEAN_MIN_SEEDS
 MEAN_LINE = {"marker": "o", "markersize": 2.5, "lw": 1.6}
 
 
 def curve_label(label: str, g: pd.DataFrame, s: pd.DataFrame, prefix: str = "") -> str:
-    """E.g. 'curl (n=3, one line per seed)', 'DrQ-v2 (published, ...) (n=10, mean, 95% bootstrap band)'."""
+    """E.g. 'curl (n=3, one line per seed)', 'DrQ-v2 (published, ...) (n=10, mean, 95% t band)'."""
     seeds = g["seed"].nunique()
     banded = s["low"].notna()
     if banded.all():
-        how = "mean, 95% bootstrap band"
+        how = "mean, 95% t band"
     elif not banded.any():
         how = "one seed" if seeds == 1 else "one line per seed"
     else:
-        how = f"band where n ≥ {stats.MIN_SEEDS}, else one line per seed"
+        how = f"band where n ≥ {stats.ONE_MEAN_MIN_SEEDS}, else one line per seed"
     return f"{label} ({prefix}n={seeds}, {how})"
 
 
 def draw_curve(ax, label: str, g: pd.DataFrame, color, prefix: str = "") -> None:
-    """One label's curve under the pages' rule: the mean line; at steps with n >= MIN_SEEDS seeds its 95%
-    bootstrap band, at the other steps one thin line per seed (none with a single seed: the mean is it)."""
+    """One label's curve under the pages' rule: the mean line; at steps with n >= ONE_MEAN_MIN_SEEDS seeds its 95%
+    t band, at the other steps one thin line per seed (none with a single seed: the mean is it)."""
     s = curve_summary(g)
     banded = s["low"].notna().to_numpy()
     if (~banded).any() and g["seed"].nunique() > 1:
@@ -215,8 +217,9 @@ def plot_task(ax, task: str, curves: pd.DataFrame, colors: dict, paper: pd.DataF
     ax.grid(alpha=0.3)
 
 
-RULE_TEXT = (f"thick line: mean over seeds; band: its 95% bootstrap CI where n ≥ {stats.MIN_SEEDS} seeds; "
-             f"below {stats.MIN_SEEDS} seeds no band, thin lines: one per seed")
+RULE_TEXT = (f"thick line: mean over seeds; band: its 95% {stats.ONE_MEAN_METHOD} where n ≥ "
+             f"{stats.ONE_MEAN_MIN_SEEDS} seeds; below {stats.ONE_MEAN_MIN_SEEDS} seeds no band, thin lines: one per "
+             "seed")
 
 
 def plot_fig3(ax, run_scores: pd.DataFrame, paper: pd.DataFrame, colors: dict) -> list[str]:

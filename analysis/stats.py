@@ -25,12 +25,31 @@ SEED = 0  # fixed, so regenerated tables are identical
 # interval covers about 98%, and the percentile bootstrap the pages used before covers below 90% at 5 v 5.
 MIN_SEEDS = 7
 COVERAGE_TOLERANCE = 0.02
+# An interval of one mean over seeds (our cell beside the paper's number, a curve's band) is the one-sample
+# t-interval, shown from this many seeds: the fewest from which its coverage was measured within
+# COVERAGE_TOLERANCE of CONFIDENCE on bimodal seeds too (at 7 it covers about 91% there: one mean of a skewed
+# sample is harder than a difference of two).
+ONE_MEAN_MIN_SEEDS = 8
+ONE_MEAN_METHOD = "one-sample t-interval"
 DIFFERENCE_METHOD = "Welch's t-interval"
 PAIRED_METHOD = "paired t-interval"
 AGGREGATE_METHOD = "Welch-Satterthwaite t-interval"  # of a difference of means of task means
 # The one sign of a difference on every page.
 DIFFERENCE_SIGN = ("X - Y is the side under study minus the side it is compared with: a CCFDM preset minus the "
                    "other method, a base minus its ablation (positive where the base scores higher)")
+
+
+def supports_mean_interval(seed_count: int) -> bool:
+    """The pages' rule for an interval of one mean: at least ONE_MEAN_MIN_SEEDS seeds."""
+    return seed_count >= ONE_MEAN_MIN_SEEDS
+
+
+def mean_interval(values, confidence: float = CONFIDENCE):
+    """The one-sample t-interval of the mean over seeds, along the last axis (vectorised)."""
+    x = np.asarray(values, float)
+    n = x.shape[-1]
+    half = stats.t.ppf(0.5 + confidence / 2, n - 1) * x.std(axis=-1, ddof=1) / np.sqrt(n)
+    return x.mean(axis=-1) - half, x.mean(axis=-1) + half
 
 
 def supports_interval(*seed_counts: int) -> bool:
@@ -99,10 +118,10 @@ def difference_interval(x, y, paired: bool = False) -> tuple[float, float]:
     return float(low), float(high)
 
 
-def no_interval_why(*seed_counts: int, what: str = "interval") -> str:
+def no_interval_why(*seed_counts: int, what: str = "interval", minimum: int = MIN_SEEDS) -> str:
     """Why a page gives no interval (or no `what`), e.g. 'n = 3 vs 2 < 7 seeds: no interval'."""
     shown = " vs ".join(str(n) for n in seed_counts)
-    return f"n = {shown} < {MIN_SEEDS} seeds: no {what}"
+    return f"n = {shown} < {minimum} seeds: no {what}"
 
 
 def scores_text(scores, digits: int = 0) -> str:
@@ -194,18 +213,6 @@ def probability_of_improvement_ci(x_per_task, y_per_task, confidence: float = CO
     if not samples or min(len(s) for s in samples) < 2:
         return float("nan"), float("nan")
     res = stats.bootstrap(samples, _poi_stat, paired=False, vectorized=True, n_resamples=n_resamples,
-                          confidence_level=confidence, method="percentile",
-                          rng=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
-
-
-def mean_ci_over_seeds(values, confidence: float = CONFIDENCE, n_resamples: int = 2_000,
-                       seed: int = SEED) -> tuple[float, float]:
-    """Percentile bootstrap CI of the mean over seeds (for learning-curve bands); nan if < 2 seeds."""
-    x = np.asarray(values, float).ravel()
-    if x.size < 2:
-        return float("nan"), float("nan")
-    res = stats.bootstrap((x,), np.mean, vectorized=True, n_resamples=n_resamples,
                           confidence_level=confidence, method="percentile",
                           rng=np.random.default_rng(seed))
     return float(res.confidence_interval.low), float(res.confidence_interval.high)

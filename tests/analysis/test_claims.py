@@ -85,7 +85,7 @@ def test_the_ledger_reads_the_runs_like_with_like_and_sets_our_cells_beside_the_
     # the base against its ablation on the seeds both have (seed 1), and the FDM alone between two ablations
     assert "| ccfdm_code | ccfdm_code+no_curiosity | n = 1: 733 | n = 1: 678 | 55 |" in md
     assert "| ccfdm_code+no_curiosity | ccfdm_code+no_fdm | n = 1: 678 | n = 1: 826 | -148 |" in md
-    assert "| ccfdm_code | 100k | cartpole_swingup | n = 3: 733, 427, 736 (mean 632) | n = 3 < 7 seeds: no " \
+    assert "| ccfdm_code | 100k | cartpole_swingup | n = 3: 733, 427, 736 (mean 632) | n = 3 < 8 seeds: no " \
            "interval | 785 ± 87 | -153 | undecided |" in md
     csv = pd.read_csv(out / "claims.csv")
     row = csv[(csv["claim"] == "beats_curl")].iloc[0]

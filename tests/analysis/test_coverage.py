@@ -1,4 +1,5 @@
-"""The measured coverage of the pages' interval of a difference of means, and the pages that state it."""
+"""The measured coverage of the pages' intervals (of a difference of means, of a six-task mean, of one mean), and the
+pages that state it."""
 
 import re
 from pathlib import Path
@@ -19,6 +20,8 @@ def measured():
     cells = [(stats.DIFFERENCE_METHOD, nx, ny) for nx, ny in RULE_COUNTS + [(5, 5), (5, coverage.LARGEST)]]
     cells += [(stats.PAIRED_METHOD, n, n) for n in (stats.MIN_SEEDS, coverage.LARGEST)]
     cells += [("percentile bootstrap", 5, 5)]
+    cells += [(stats.AGGREGATE_METHOD, stats.MIN_SEEDS, stats.MIN_SEEDS)]
+    cells += [(stats.ONE_MEAN_METHOD, n, 0) for n in (stats.MIN_SEEDS, stats.ONE_MEAN_MIN_SEEDS)]
     return pd.DataFrame([coverage.coverage(m, d, nx, ny) for m, nx, ny in cells for d in coverage.DISTRIBUTIONS])
 
 
@@ -33,6 +36,10 @@ def test_the_pages_intervals_cover_within_two_points_at_the_counts_the_rule_allo
         assert abs(_at(measured, stats.DIFFERENCE_METHOD, distribution, n_x, n_y) - stats.CONFIDENCE) <= tol
     for n in (stats.MIN_SEEDS, coverage.LARGEST):
         assert abs(_at(measured, stats.PAIRED_METHOD, distribution, n, n) - stats.CONFIDENCE) <= tol
+    assert abs(_at(measured, stats.AGGREGATE_METHOD, distribution, stats.MIN_SEEDS, stats.MIN_SEEDS)
+               - stats.CONFIDENCE) <= tol
+    assert abs(_at(measured, stats.ONE_MEAN_METHOD, distribution, stats.ONE_MEAN_MIN_SEEDS, 0)
+               - stats.CONFIDENCE) <= tol
     # the percentile bootstrap the pages used before misses nominal at 5 v 5 on both distributions
     assert _at(measured, "percentile bootstrap", distribution, 5, 5) < stats.CONFIDENCE - tol
 
@@ -40,6 +47,20 @@ def test_the_pages_intervals_cover_within_two_points_at_the_counts_the_rule_allo
 def test_five_seeds_a_side_is_too_few_on_bimodal_seeds(measured):
     # why the rule's minimum is above 5: Welch's interval over-covers bimodal seeds at 5 v 5
     assert _at(measured, stats.DIFFERENCE_METHOD, "bimodal", 5, 5) > stats.CONFIDENCE + stats.COVERAGE_TOLERANCE
+
+
+def test_one_mean_needs_more_seeds_than_a_difference_on_bimodal_seeds(measured):
+    # why an interval of one mean waits for more seeds: at the rule's seven it under-covers bimodal seeds
+    assert _at(measured, stats.ONE_MEAN_METHOD, "bimodal", stats.MIN_SEEDS, 0) < \
+        stats.CONFIDENCE - stats.COVERAGE_TOLERANCE
+
+
+def test_the_one_mean_minimum_is_the_fewest_seeds_from_which_the_record_covers_within_two_points():
+    committed = pd.read_csv(ROOT / "results" / "coverage.csv")
+    one = committed[committed["method"] == stats.ONE_MEAN_METHOD]
+    within = (one["coverage"] - stats.CONFIDENCE).abs() <= stats.COVERAGE_TOLERANCE
+    fewest = min(n for n in sorted(set(one["n_x"])) if within[one["n_x"] >= n].all())
+    assert fewest == stats.ONE_MEAN_MIN_SEEDS
 
 
 def test_the_committed_record_is_what_the_simulation_writes(measured):
@@ -72,6 +93,7 @@ def test_docs_state_the_rule_and_the_coverage_as_the_code_applies_them():
     assert _flat(coverage.summary_text(committed)) in doc
     found = {int(n) for n in re.findall(r"at least (\d+) seeds", doc)}
     assert found == {stats.MIN_SEEDS}, "every minimum the doc states is the code's"
+    assert f"{stats.ONE_MEAN_METHOD}, shown from {stats.ONE_MEAN_MIN_SEEDS} seeds" in doc
 
 
 def test_the_ledger_states_the_measured_coverage_and_links_its_figure(tmp_path):

@@ -87,8 +87,8 @@ def test_method_colours_are_fixed_and_distinct():
             assert sum((x - y) ** 2 for x, y in zip(rgb[i], rgb[j])) ** 0.5 > 0.25, (list(a)[i], list(a)[j])
 
 
-# The pages' interval rule on the curves: below stats.MIN_SEEDS seeds one thin line per seed and no band, at or
-# above it the mean with its 95% bootstrap band.
+# The pages' interval rule on the curves: below stats.ONE_MEAN_MIN_SEEDS seeds one thin line per seed and no band,
+# at or above it the mean with its 95% t band.
 
 def _seed_curves(label, seeds, steps=(10_000, 20_000, 30_000), task="cartpole_swingup"):
     import pandas as pd
@@ -120,42 +120,51 @@ def test_three_seeds_draw_one_line_per_seed_and_no_band():
     seed_lines = [ln for ln in ax.lines if ln.get_label() == "_seed"]
     assert len(seed_lines) == 3 and all(ln.get_color() == FIXED_COLORS["curl"] for ln in seed_lines)
     assert all(ln.get_linewidth() < 1 and ln.get_alpha() < 1 for ln in seed_lines)  # thin and lighter
-    assert _bands(ax) == [], "no bootstrap band at n = 3: it would be the seeds' min-max envelope"
+    assert _bands(ax) == [], "no band at n = 3"
     assert ax.get_legend_handles_labels()[1] == ["curl (n=3, one line per seed)"]
     plt.close(fig)
 
 
-def test_seven_seeds_draw_the_mean_with_its_bootstrap_band():
+def test_ten_seeds_draw_the_mean_with_its_t_band_and_seven_do_not():
     import matplotlib.pyplot as plt
+    import numpy as np
 
-    from analysis.curves import plot_task
+    from analysis import stats
+    from analysis.curves import curve_summary, plot_task
 
     fig, ax = plt.subplots()
-    plot_task(ax, "cartpole_swingup", _seed_curves("DrQ-v2", 7), {"DrQ-v2": "#17becf"}, _empty_paper(), 100_000)
+    plot_task(ax, "cartpole_swingup", _seed_curves("DrQ-v2", 10), {"DrQ-v2": "#17becf"}, _empty_paper(), 100_000)
     assert len(_bands(ax)) == 1 and [ln for ln in ax.lines if ln.get_label() == "_seed"] == []
-    assert ax.get_legend_handles_labels()[1] == ["DrQ-v2 (n=7, mean, 95% bootstrap band)"]
+    assert ax.get_legend_handles_labels()[1] == ["DrQ-v2 (n=10, mean, 95% t band)"]
+    plt.close(fig)
+    points = _seed_curves("DrQ-v2", 10)
+    first = curve_summary(points).iloc[0]
+    seeds = points[points["env_step"] == 10_000]["score"].to_numpy(float)
+    assert (first["low"], first["high"]) == tuple(stats.mean_interval(seeds))
+    assert np.isnan(curve_summary(_seed_curves("DrQ-v2", 7))["low"]).all(), "one mean: no band at seven seeds"
     plt.close(fig)
 
 
-def test_band_only_at_steps_with_seven_seeds_and_seed_lines_elsewhere():
+def test_band_only_at_steps_with_ten_seeds_and_seed_lines_elsewhere():
     import matplotlib.pyplot as plt
     import numpy as np
     import pandas as pd
 
+    from analysis import stats
     from analysis.curves import plot_task
 
-    curves = pd.concat([_seed_curves("curl", 7, steps=(10_000, 20_000)),
+    curves = pd.concat([_seed_curves("curl", 10, steps=(10_000, 20_000)),
                         _seed_curves("curl", 3, steps=(30_000, 40_000))], ignore_index=True)
     fig, ax = plt.subplots()
     plot_task(ax, "cartpole_swingup", curves, {"curl": "#1f77b4"}, _empty_paper(), 100_000, ours_labels={"curl"})
     (band,) = _bands(ax)
     assert band.get_paths()[0].vertices[:, 0].max() <= 20_000  # the band stops where n falls to 3
     seed_lines = [ln for ln in ax.lines if ln.get_label() == "_seed"]
-    assert len(seed_lines) == 7  # seven seeds exist, but each is drawn only where fewer than seven are
+    assert len(seed_lines) == 10  # ten seeds exist, but each is drawn only where fewer than the minimum are
     for ln in seed_lines:
         x, y = np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)
         assert set(x[~np.isnan(y)]) <= {30_000, 40_000}
-    assert "band where n ≥ 7, else one line per seed" in ax.get_legend_handles_labels()[1][0]
+    assert f"band where n ≥ {stats.ONE_MEAN_MIN_SEEDS}, else one line per seed" in ax.get_legend_handles_labels()[1][0]
     plt.close(fig)
 
 

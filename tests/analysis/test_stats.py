@@ -51,19 +51,16 @@ def test_vectorised_poi_matches_mann_whitney_and_ci_brackets_it():
     assert 0 <= low <= expected <= high <= 1
 
 
-def test_mean_ci_over_seeds():
-    low, high = stats.mean_ci_over_seeds([1.0, 2, 3, 4])
-    assert low < 2.5 < high
-    assert np.isnan(stats.mean_ci_over_seeds([3.0])[0])
+def test_the_one_mean_interval_is_scipys_t_interval_from_its_minimum():
+    seeds = np.array([733.3, 427.4, 735.7, 610.0, 690.0, 702.0, 655.0, 640.0, 720.0, 590.0])
+    want = sps.ttest_1samp(seeds, 0.0).confidence_interval(0.95)
+    assert stats.mean_interval(seeds) == pytest.approx((want.low, want.high))
+    assert stats.supports_mean_interval(8) and not stats.supports_mean_interval(7)
+    assert stats.no_interval_why(7, minimum=stats.ONE_MEAN_MIN_SEEDS) == "n = 7 < 8 seeds: no interval"
 
 
 def test_the_interval_rule_wants_seven_seeds_on_every_side():
     assert stats.supports_interval(7, 10) and not stats.supports_interval(7, 6) and not stats.supports_interval()
-    # Three seeds: the percentile bootstrap's "95% interval" of the mean is the seeds' own min and max, since a
-    # resample of three copies of an extreme seed has probability 1/27 > 2.5%.
-    seeds = [427.4, 733.3, 735.7]
-    low, high = stats.mean_ci_over_seeds(seeds)
-    assert (low, high) == pytest.approx((min(seeds), max(seeds)))
     assert stats.no_interval_why(3, 2) == "n = 3 vs 2 < 7 seeds: no interval"
     assert stats.no_interval_why(1, what="P(X > Y)") == "n = 1 < 7 seeds: no P(X > Y)"
     assert stats.seeds_text([733.3, 427.4, 735.7]) == "n = 3: 733, 427, 736"
