@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis import BUDGETS, FOCUS_AGENTS, PAPER_COLUMN_OF, TASKS, coverage, stats, verdict
+from analysis import BUDGETS, FOCUS_AGENTS, PAPER_COLUMN_OF, SAC_PIXEL_CAVEAT, TASKS, coverage, stats, verdict
 from analysis.collect import paper_cell
 from analysis.generalization import per_run_scores
 from ccfdm.harness.benchmark import budget_label
@@ -82,7 +82,7 @@ CLAIMS = (
           "curl", "beats", "every_task"),
     Claim("beats_sac_pixel", "beats SAC-Pixel in all tasks", "CCFDM significantly improved performance over the "
           "baselines: ... SAC-Pixel in all tasks", "Sec. V-B (Experiment result); Table 1", "sac_pixel",
-          "beats", "every_task"),
+          "beats", "every_task", note=SAC_PIXEL_CAVEAT),
     Claim("nearly_sac_state", "nearly reaches SAC-State (six-task mean)", "CCFDM nearly reaches the performance "
           "of learning from the state indicated by performance of the SAC State", "Sec. V-B (Experiment result); "
           "Fig. 3 (averaged over six tasks)", "sac_state", "matches", "aggregate"),
