@@ -12,6 +12,7 @@ import psutil
 import pytest
 from omegaconf import OmegaConf
 
+from ccfdm.harness.provenance import thread_hours
 from ccfdm.harness.recordings import final_recording_problems
 from ccfdm.harness.run_record.record import check_finished_digests
 from ccfdm.harness.runtime import cpu_platform
@@ -332,11 +333,12 @@ def test_a_tiny_campaign_trains_keeps_the_networks_and_harvests_portable_records
     page = (tmp_path / "campaign.md").read_text()  # beside results_runs/, as results/campaign.md is
     [line] = [ln for ln in page.splitlines() if ln.startswith("| cartpole_swingup/sac_pixel/1k/seed1 ")]
     cells_of = [c.strip() for c in line.strip("|").split("|")]
-    assert cells_of[1:3] == ["committed", "1000"] and cells_of[7] == str(meta["threads"]), \
+    assert cells_of[1:3] == ["committed", "1000"] and cells_of[8] == str(meta["threads"]), \
         "a finished run whose records are in results/runs reads as committed, as one harvested by another store"
     assert cells_of[4:6] == ["-", "-"], "a committed run has no pace or ETA"
-    assert cells_of[8] == meta["cpu_platform"] == cpu_platform()
-    assert cells_of[9] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
+    assert cells_of[7] == f"{thread_hours(meta):.1f}", "its CPU hours, from its record"
+    assert cells_of[9] == meta["cpu_platform"] == cpu_platform()
+    assert cells_of[10] == f"{meta['segments'][0]['commit'][:10]}: 0-1000"
     assert str(tmp_path) not in page and str(campaign.PROJECT_ROOT) not in page, "no paths of this machine"
     # the final networks load into a fresh agent of the same config
     import torch
