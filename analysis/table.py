@@ -18,8 +18,8 @@ Writes, under --out (default results/):
     claims.md, .csv                  the paper's claims, the runs' evidence and a verdict by one rule
                                      (analysis/claims.py)
     compare/<X>-vs-<Y>.md, .csv      each page `make compare` wrote, again from the runs (analysis/compare.py)
-    coverage.csv                     the measured coverage of the pages' interval of a difference of means,
-    figures/coverage.png             by seed count and distribution (analysis/coverage.py)
+    coverage.csv                     the measured coverage of the pages' intervals (a difference of means, a
+    figures/coverage.png             six-task mean, one mean), by seed count and distribution (analysis/coverage.py)
 
     python -m analysis.table
     python -m analysis.table --runs results/runs other/runs --out /tmp/t --no-external
