@@ -20,7 +20,17 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis import BUDGETS, OWN_PROTOCOL_AGENTS, PAPER_COLUMN_OF, TASKS, claims, coverage, stats, verdict
+from analysis import (
+    BUDGETS,
+    OWN_PROTOCOL_AGENTS,
+    PAPER_COLUMN_OF,
+    TASKS,
+    claims,
+    coverage,
+    reference_dir,
+    stats,
+    verdict,
+)
 from analysis.collect import load_paper, paper_cell
 from analysis.runs import load_runs, scores_at_budget
 from ccfdm.harness.benchmark import budget_label
@@ -194,8 +204,6 @@ def main(argv=None) -> int:
                 raise BadInput(f"--runs: no such directory: {root}")
         if args.out.exists() and not args.out.is_dir():
             raise BadInput(f"--out: {args.out} is a file, not a directory")
-        from analysis import reference_dir
-
         paper_path = args.paper or reference_dir() / "paper_table1.csv"
         if not paper_path.is_file():
             raise BadInput(f"--paper: no such file: {paper_path}")

@@ -127,7 +127,7 @@ def paper_words(row) -> str:
     """A row's paper cell as the pages print it, e.g. '-33: undecided (5 v 5 < 7 seeds), its means against'."""
     if pd.isna(row.paper_statistic):
         return "-"
-    why = f" ({stats.no_interval_why(PAPER_SEEDS, PAPER_SEEDS, what='verdict').split(': ')[0]})" \
+    why = f" (n = {PAPER_SEEDS} vs {PAPER_SEEDS} < {stats.MIN_SEEDS} seeds)" \
         if not stats.supports_interval(PAPER_SEEDS, PAPER_SEEDS) else ""
     return f"{row.paper_statistic:.0f}: {row.paper_verdict}{why}, its means {row.paper_direction} the claim"
 
