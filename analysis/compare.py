@@ -36,10 +36,7 @@ from analysis.runs import load_runs, scores_at_budget
 from ccfdm.harness.benchmark import budget_label
 
 PAGES = Path("compare")  # under the results directory
-COLUMNS = ["x", "y", "relation", "paired", "env_steps", "task", "n_x", "n_y", "x_seeds", "y_seeds", "x_mean",
-           "y_mean", "statistic", "ci_low", "ci_high", "prob", "verdict", "seeds_needed", "gap_source",
-           "paper_x_mean", "paper_x_sd", "paper_y_mean", "paper_y_sd", "paper_statistic", "paper_verdict",
-           "paper_direction", "paper_seeds_needed"]
+COLUMNS = [c for c in claims.COLUMNS if c not in ("claim", "preset", "scope")]  # the ledger's row, of one pair
 
 
 class BadInput(ValueError):
