@@ -41,8 +41,7 @@ from scipy import stats
 
 from analysis.runs import display_path, read_eval_csv, run_label
 from analysis.stats import CONFIDENCE, MIN_SEEDS, no_interval_why, supports_interval
-from ccfdm.harness.run_record.layout import EVAL_NAME, GENERALIZATION_CSV, META_NAME
-from ccfdm.harness.run_record.record import read_meta
+from ccfdm.harness.run_record import EVAL_NAME, GENERALIZATION_CSV, META_NAME, read_meta
 
 LOAD_COLUMNS = ["task", "method", "seed", "setting", "mean_return", "episodes", "checkpoint_env_step",
                 "suite_version", "eval_return", "run"]

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from ccfdm.harness.recordings import final_recording_problems
-from ccfdm.harness.run_record.layout import FINAL_RECORDING, find_runs
+from ccfdm.harness.run_record import FINAL_RECORDING, find_runs
 
 
 def main(argv=None) -> int:

@@ -20,9 +20,18 @@ from omegaconf import OmegaConf
 from ccfdm.harness.benchmark import EPISODE_ENV_STEPS
 from ccfdm.harness.method_labels import config_label
 from ccfdm.harness.provenance import run_threads, training_commits, training_platforms
-from ccfdm.harness.run_record.layout import CONFIG_NAME, EVAL_NAME, META_NAME, find_runs
-from ccfdm.harness.run_record.logs import EVAL_FIELDS, EvalFormatError, read_eval
-from ccfdm.harness.run_record.record import check_finished_digests, check_meta, read_meta
+from ccfdm.harness.run_record import (
+    CONFIG_NAME,
+    EVAL_FIELDS,
+    EVAL_NAME,
+    META_NAME,
+    EvalFormatError,
+    check_finished_digests,
+    check_meta,
+    find_runs,
+    read_eval,
+    read_meta,
+)
 
 # Columns of `RunSet.runs` (one row per loaded run).
 RUN_COLUMNS = [

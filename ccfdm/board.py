@@ -17,7 +17,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from ccfdm.harness import tensorboard_sink
-from ccfdm.harness.run_record.layout import CONFIG_NAME, find_runs
+from ccfdm.harness.run_record import CONFIG_NAME, find_runs
 
 
 def events(roots: list[Path]) -> int:

@@ -38,8 +38,7 @@ from ccfdm.harness.checkpoints import RunLoadError, default_checkpoint, load_run
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, SUITE_VERSION, Perturber, episode_rng
 from ccfdm.harness.provenance import now_iso
-from ccfdm.harness.run_record.disk import atomic_write_text
-from ccfdm.harness.run_record.layout import GENERALIZATION_CSV, GENERALIZATION_JSON
+from ccfdm.harness.run_record import GENERALIZATION_CSV, GENERALIZATION_JSON, atomic_write_text
 from ccfdm.harness.runtime import base_meta, resolve_device
 
 CSV_FIELDS = ["setting", "episodes", "mean_return", "std_return", "episode_returns", "checkpoint_env_step",

@@ -61,9 +61,7 @@ from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs
 from ccfdm.harness.perturb import SETTINGS, Perturber, episode_rng
 from ccfdm.harness.provenance import git_state
 from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE
-from ccfdm.harness.run_record.layout import EVAL_NAME, FINAL_AGENT_NAME, FINAL_RECORDING, RERUN_DIR
-from ccfdm.harness.run_record.logs import read_rows
-from ccfdm.harness.run_record.record import RunRecord
+from ccfdm.harness.run_record import EVAL_NAME, FINAL_AGENT_NAME, FINAL_RECORDING, RERUN_DIR, RunRecord, read_rows
 from ccfdm.harness.runtime import resolve_device
 
 RERUN_PIN = "rerun-sdk==0.41.*"

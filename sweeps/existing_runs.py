@@ -6,9 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ccfdm.harness.run_record.layout import META_NAME, find_runs
-from ccfdm.harness.run_record.logs import EvalFormatError, eval_returns
-from ccfdm.harness.run_record.record import read_meta
+from ccfdm.harness.run_record import META_NAME, EvalFormatError, eval_returns, find_runs, read_meta
 
 
 @dataclass

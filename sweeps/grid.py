@@ -22,7 +22,7 @@ from ccfdm.harness import validation
 from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.method_labels import split_label
 from ccfdm.harness.provenance import config_fingerprint
-from ccfdm.harness.run_record.layout import run_dir_for
+from ccfdm.harness.run_record import run_dir_for
 from sweeps.compose import SWEEPS_DIR, compose_run
 from sweeps.existing_runs import ExistingRun, read_run, scan_runs
 from sweeps.locks import is_locked

@@ -42,8 +42,7 @@ from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.benchmark import budget_label
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, RunPruned, run
-from ccfdm.harness.run_record.logs import eval_returns
-from ccfdm.harness.run_record.record import RunRecord
+from ccfdm.harness.run_record import RunRecord, eval_returns
 from sweeps.compose import compose_run
 from sweeps.locks import flock, lock_held, run_lock
 from sweeps.selection import parse_budget, parse_list, parse_seeds

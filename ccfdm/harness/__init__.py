@@ -1,4 +1,4 @@
-"""The harness every method runs on; it imports no method. Its rooms, one module (or package) each:
+"""The harness every method runs on; it imports no method. Its rooms, one module each:
 
 The algorithm's parts
     sac             the SAC core the SAC agents build on (the four named steps of an update), SAC alone;
@@ -22,9 +22,10 @@ Configs, one room per question
     method_labels   what a method label stands for, and whether a run's recorded config still is that
 The training loop and a run's records
     loop            the one training loop
-    checkpoints     atomic checkpoints of the training state; a trained run loaded for its tools
-    run_record      a run's records, a package: their layout, the atomic write, the CSV logs' readers, and
-                    `RunRecord`, their one writer, with meta.json's seal and the record digests
+    run_record      a run's records, one module: their layout, the atomic write, the CSV logs, and `RunRecord`,
+                    their one owner through a run's life (meta.json and its seal, the logs, the checkpoint, the
+                    record digests a checkpoint vouches for)
+    checkpoints     a trained run's checkpoint loaded for its tools; a finished run's final networks
     provenance      git state, fingerprints, thread counts and CPU platforms of a run
     recordings      a finished run's final Rerun recording read back, and its checks
     tensorboard_sink, wandb_sink  the scalars beside the CSVs, in TensorBoard and in W&B

@@ -1,44 +1,26 @@
-"""Checkpoints: atomic torch.save / load of a run's training state, and a trained run loaded for
-evaluation (view, generalize) with its config and checkpoint checked against each other."""
+"""A trained run's checkpoint for evaluation (view, generalize): loaded with its config, the two checked against
+each other, and set up to compute as the run did; and a finished run's networks kept as `final_agent.pt`. The
+training checkpoint itself is written and read by the run's record (`RunRecord.save_checkpoint`)."""
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
 
-from ccfdm.harness import faults
 from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.nets import ConvCompute
 from ccfdm.harness.provenance import config_fingerprint, run_threads
-from ccfdm.harness.run_record.disk import atomic_write
-from ccfdm.harness.run_record.layout import CHECKPOINT_DIR, CHECKPOINT_NAME, CONFIG_NAME, FINAL_AGENT_NAME
-from ccfdm.harness.run_record.record import RunRecord
-
-
-def save_checkpoint(record: RunRecord, state: dict) -> None:
-    """torch.save, atomically: a kill leaves the old checkpoint or the new one."""
-    record.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-    def write(f):
-        torch.save(state, f)
-        faults.hit("checkpoint.write")  # the bytes written, not yet renamed in (make soak kills here)
-
-    atomic_write(record.checkpoint_path, write)
-
-
-def read_torch_file(path: Path, map_location=None):
-    """torch.load of a checkpoint after checking every member's CRC-32 (torch.save writes a zip with them, and
-    torch.load does not check them: a flipped bit would load as other weights). ValueError naming the file."""
-    try:
-        with zipfile.ZipFile(path) as archive:
-            bad = archive.testzip()
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise ValueError(f"{path} is not a whole checkpoint ({type(exc).__name__}: {exc})") from None
-    if bad is not None:
-        raise ValueError(f"{path} is damaged: {bad} does not match its CRC-32")
-    return torch.load(path, map_location=map_location, weights_only=False)
+from ccfdm.harness.run_record import (
+    CHECKPOINT_DIR,
+    CHECKPOINT_NAME,
+    CONFIG_NAME,
+    FINAL_AGENT_NAME,
+    RunRecord,
+    atomic_write,
+    read_torch_file,
+)
 
 
 def save_final_agent(run_dir: Path) -> Path | None:
@@ -56,17 +38,6 @@ def save_final_agent(run_dir: Path) -> Path | None:
                 "last_eval_rng": state.get("last_eval_rng")}
     atomic_write(final, lambda f: torch.save(networks, f))
     return final
-
-
-def load_checkpoint(record: RunRecord, map_location=None) -> dict:
-    try:
-        return read_torch_file(record.checkpoint_path, map_location=map_location)
-    except Exception as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(
-            f"checkpoint: {record.checkpoint_path} is corrupt or unreadable ({type(exc).__name__}: {reason}). "
-            "Nothing was deleted; move it aside to start the run again, or restore it."
-        ) from None
 
 
 class RunLoadError(ValueError):

@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from ccfdm.harness.nets import ConvCompute, ConvTrunk
-from ccfdm.harness.run_record.disk import atomic_write
+from ccfdm.harness.run_record import atomic_write
 
 PRECISIONS = ("fp32", "bf16")
 CHUNK_CANDIDATES = (256, 128, 64)  # samples per pass tried below the batch size (0 = the whole batch)

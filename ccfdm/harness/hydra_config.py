@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from ccfdm.harness.ablations import ablations
 from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.benchmark import PAPER_TASKS, action_repeat_for
-from ccfdm.harness.run_record.layout import run_dir_for
+from ccfdm.harness.run_record import run_dir_for
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 

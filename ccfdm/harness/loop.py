@@ -27,13 +27,11 @@ from tqdm import tqdm
 from ccfdm.harness import compute as compute_lib
 from ccfdm.harness import faults, interrupts, tensorboard_sink, validation, wandb_sink
 from ccfdm.harness.benchmark import EVAL_SEED_OFFSET, evaluate_policy
-from ccfdm.harness.checkpoints import load_checkpoint, save_checkpoint
 from ccfdm.harness.envs import DMCEnv, configure_gl, env_kwargs, gl_renderer_string
 from ccfdm.harness.hydra_config import method_label
 from ccfdm.harness.provenance import config_fingerprint, run_threads
 from ccfdm.harness.replay import FrameReplay
-from ccfdm.harness.run_record.disk import DISK_FULL_ERRNOS
-from ccfdm.harness.run_record.record import RunRecord
+from ccfdm.harness.run_record import DISK_FULL_ERRNOS, RunRecord
 from ccfdm.harness.runtime import (
     base_meta,
     global_rng_state,
@@ -139,18 +137,15 @@ class Trainer:
         self.cfg = cfg
         self.on_eval = on_eval  # e.g. Optuna's trial.report + prune check; may raise to stop
         self.eval_hooks = eval_hooks(cfg)
-        self.record = RunRecord(cfg.run_dir)
         self.resolved = OmegaConf.to_container(cfg, resolve=True)
         self.fingerprint = config_fingerprint(self.resolved)
-        self._check_run_dir()
+        self.record = RunRecord(cfg.run_dir)
+        self.record.check_config(self.fingerprint)
+        if self.record.finished():
+            raise AlreadyFinished(str(self.record.dir))
+        recorded_threads = run_threads(self.record.meta) if self.record.exists() else None  # a resume keeps them
 
-        a = cfg.agent
-        if a.obs_type == "pixels":
-            self.gl_backend = configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl)
-        else:
-            self.gl_backend = None
         self.device = resolve_device(cfg.device)
-        recorded_threads = run_threads(self.record.meta) if self.record.exists() else None
         self.threads = compute_lib.resolve_threads(cfg.compute, recorded_threads)
         torch.set_num_threads(self.threads)  # before anything is computed
         # Adam moments of units with no gradient decay into denormal floats, which make CPU kernels
@@ -158,6 +153,8 @@ class Trainer:
         self.flush_denormal = torch.set_flush_denormal(True)
         retain_freed_memory()
         seed_everything(cfg.seed)
+        pixels = cfg.agent.obs_type == "pixels"
+        self.gl_backend = configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl) if pixels else None
         self.env = DMCEnv(cfg.task, seed=cfg.seed, **env_kwargs(cfg))
         self.eval_env = DMCEnv(cfg.task, seed=cfg.seed + EVAL_SEED_OFFSET, **env_kwargs(cfg))  # separate RNG stream
         spec = self.env.spec
@@ -171,7 +168,7 @@ class Trainer:
         self.agent = validation.instantiate_agent(cfg, spec.obs_shape, spec.action_shape, self.device)
         recorded = self.record.meta.get("conv_compute") if self.record.exists() else None
         self.conv_compute, self.conv_compute_source = compute_lib.resolve(
-            cfg.compute, next(iter(self.agent.conv_trunks()), None), a.batch_size, self.device, recorded)
+            cfg.compute, next(iter(self.agent.conv_trunks()), None), cfg.agent.batch_size, self.device, recorded)
         self.agent.set_conv_compute(self.conv_compute)
         self.speed_levers = compute_lib.apply_levers(cfg.compute, self.agent, self.device)
         self.action_rng = np.random.default_rng(cfg.seed)  # warm-up actions
@@ -187,20 +184,6 @@ class Trainer:
         self.last_checkpoint_step = -1
         self.last_checkpoint_clock = self.episode_start_clock = time.monotonic()  # wall-time checkpoints' clocks
         self.board = tensorboard_sink.Board(self.record.dir, self.resolved, enabled=False)  # train() opens the real one
-
-    # ---- run directory -------------------------------------------------------------------------
-    def _check_run_dir(self) -> None:
-        rec = self.record
-        if not rec.exists():
-            return
-        old = rec.meta.get("config_fingerprint")
-        if old is not None and old != self.fingerprint:
-            raise ValueError(
-                f"run_dir: {rec.dir} holds a run with a different config (fingerprint {old}, this one "
-                f"{self.fingerprint}); nothing was changed. Choose another run_dir."
-            )
-        if rec.meta.get("status") == "finished":
-            raise AlreadyFinished(str(rec.dir))
 
     # ---- evaluation ----------------------------------------------------------------------------
     def evaluate(self) -> list[float]:
@@ -233,7 +216,7 @@ class Trainer:
     def checkpoint(self) -> None:
         self._check_finite()
         self.replay.save_new(self.record.replay_dir)
-        save_checkpoint(self.record, {
+        self.record.save_checkpoint({
             "fingerprint": self.fingerprint,
             "agent": self.agent.state_dict(),
             "replay": self.replay.state_dict(),
@@ -247,25 +230,16 @@ class Trainer:
             "action_rng": self.action_rng.bit_generator.state,
             "env_rng": [e.rng_state() for e in (self.env, self.eval_env)],
             "last_eval_rng": self.last_eval_rng,
-            "records": self.record.digests(),  # what a resume checks its record files against
         })
         self.replay.prune_snapshots(self.record.replay_dir, self.replay.total)
         self.last_checkpoint_step = self.env_step
         self.last_checkpoint_clock = time.monotonic()
         self.board.flush()
-        self.record.end_segment_at(self.env_step)
 
     def restore(self) -> bool:
         if not self.record.checkpoint_path.exists():
             return False
-        state = load_checkpoint(self.record, map_location=self.device)
-        if state.get("fingerprint") != self.fingerprint:
-            raise ValueError(f"checkpoint: {self.record.checkpoint_path} belongs to another config")
-        if "records" not in state or "metric_window" not in state:
-            raise ValueError(f"checkpoint: {self.record.checkpoint_path} was written by an earlier suite, without the "
-                             "record digests or the metric window that an exact resume needs; move the run dir "
-                             "aside to train it again")
-        self.record.check_against(state["records"], state["counters"]["env_step"])
+        state = self.record.load_checkpoint(self.fingerprint, map_location=self.device)
         self.agent.load_state_dict(state["agent"])
         self.replay.load_snapshots(self.record.replay_dir, state["replay"])
         c = state["counters"]
@@ -461,10 +435,10 @@ def run(cfg: DictConfig, on_eval=None) -> RunRecord:
     Bad input (a field, the run dir, a checkpoint that does not fit or does not load) raises ConfigError
     before anything trains and leaves the run dir as it was; a fault during training keeps its traceback."""
     try:
-        validation.validate(cfg)
+        notes = validation.validate(cfg)
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    for note in validation.warnings_for(cfg):
+    for note in notes:
         print(note, file=sys.stderr)
     try:
         trainer = Trainer(cfg, on_eval=on_eval)

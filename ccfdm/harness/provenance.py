@@ -10,8 +10,10 @@ import json
 import os
 import re
 import subprocess
+from pathlib import Path
 
-from ccfdm.harness.run_record.layout import PROJECT_ROOT
+# The project root (the checkout): git provenance and the portable form of recorded paths.
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 # Keys that may differ between two launches of the same run without changing what it computes.
 BOOKKEEPING_KEYS = ("run_dir", "device", "train.progress", "train.replay_device",

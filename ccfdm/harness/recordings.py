@@ -6,8 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ccfdm.harness.run_record.layout import EVAL_NAME, FINAL_RECORDING, FINAL_RECORDING_MAX_BYTES, META_NAME
-from ccfdm.harness.run_record.logs import read_rows
+from ccfdm.harness.run_record import EVAL_NAME, FINAL_RECORDING, FINAL_RECORDING_MAX_BYTES, META_NAME, read_rows
 
 FINAL_PROPERTY = "final"  # the recording property that holds its provenance (ccfdm.view.final_facts)
 REPLAYED_EPISODE = "last evaluation, first episode"  # the episode a final recording replays, where it could

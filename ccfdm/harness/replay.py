@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ccfdm.harness.run_record.disk import atomic_write
+from ccfdm.harness.run_record import atomic_write
 
 _CHUNK = re.compile(r"chunk_(\d{12})_(\d{12})\.npz$")
 

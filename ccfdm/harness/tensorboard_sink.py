@@ -16,8 +16,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from ccfdm.harness.run_record.layout import EVAL_NAME, TRAIN_NAME
-from ccfdm.harness.run_record.logs import read_rows
+from ccfdm.harness.run_record import EVAL_NAME, TRAIN_NAME, read_rows
 
 BOARD_DIR = "tensorboard"  # <run_dir>/tensorboard/: the events of one run
 METRIC_TAG = "eval/mean_return"  # the HParams view's metric: its last value is the final evaluation
@@ -139,10 +138,11 @@ def rebuild(run_dir: Path, config: dict, enabled: bool = True, say=print) -> Boa
     shutil.rmtree(run_dir / BOARD_DIR, ignore_errors=True)
     board = Board(run_dir, config, enabled, say)
     if board.on:
+        train_rows, eval_rows = read_rows(run_dir / TRAIN_NAME), read_rows(run_dir / EVAL_NAME)
         board.hparams()
-        for row in read_rows(run_dir / TRAIN_NAME):
+        for row in train_rows:
             board.train_row(row)
-        for row in read_rows(run_dir / EVAL_NAME):
+        for row in eval_rows:
             board.eval_row(row)
         board.flush()
     return board

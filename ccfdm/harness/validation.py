@@ -59,8 +59,9 @@ def warnings_for(cfg: DictConfig) -> list[str]:
     return []
 
 
-def validate(cfg: DictConfig) -> None:
-    """Check every field the run depends on; the first problem raises ValueError naming it."""
+def validate(cfg: DictConfig) -> list[str]:
+    """Check every field the run depends on; the first problem raises ValueError naming it. Returns the notes on
+    valid but probably unintended settings (`warnings_for`), said before the run starts."""
     if cfg.env.gl not in ("auto", "egl", "osmesa"):
         raise ValueError(f"env.gl: must be auto, egl or osmesa, got {cfg.env.gl!r}")
     configure_gl(None if cfg.env.gl == "auto" else cfg.env.gl)  # before dm_control is imported
@@ -104,6 +105,7 @@ def validate(cfg: DictConfig) -> None:
     run_dir = Path(str(cfg.run_dir))
     if run_dir.exists() and not run_dir.is_dir():
         raise ValueError(f"run_dir: {run_dir} is a file, not a directory")
+    return warnings_for(cfg)
 
 
 def instantiate_agent(cfg: DictConfig, obs_shape, action_shape, device):

@@ -26,9 +26,7 @@ from pathlib import Path
 
 from ccfdm.harness.benchmark import budget_label
 from ccfdm.harness.hydra_config import method_label
-from ccfdm.harness.run_record.disk import atomic_write_text
-from ccfdm.harness.run_record.layout import EVAL_NAME, TRAIN_NAME
-from ccfdm.harness.run_record.logs import read_rows
+from ccfdm.harness.run_record import EVAL_NAME, TRAIN_NAME, atomic_write_text, read_rows
 from ccfdm.harness.tensorboard_sink import eval_scalars, train_scalars
 
 WANDB_DIR = "wandb"  # <run_dir>/wandb/: wandb's files and STATE_NAME

@@ -43,25 +43,27 @@ from ccfdm.harness.checkpoints import save_final_agent
 from ccfdm.harness.compute import cache_dir, check_threads
 from ccfdm.harness.loop import RunOutOfSpace
 from ccfdm.harness.provenance import (
+    PROJECT_ROOT,
     now_iso,
     run_threads,
     same_settings_where_both_have_them,
     thread_hours,
     training_platforms,
 )
-from ccfdm.harness.run_record.layout import (
+from ccfdm.harness.run_record import (
     CHECKPOINT_DIR,
     CONFIG_NAME,
     FINAL_AGENT_NAME,
     FINAL_RECORDING,
     GENERALIZATION_CSV,
     META_NAME,
-    PROJECT_ROOT,
     STOP_NAME,
     TRAIN_NAME,
+    RunRecord,
+    eval_returns,
+    read_meta,
+    read_rows,
 )
-from ccfdm.harness.run_record.logs import eval_returns, read_rows
-from ccfdm.harness.run_record.record import RunRecord, read_meta
 from sweeps.existing_runs import read_run
 from sweeps.grid import Cell, expand, load_spec, load_sweep_config, single_cells
 from sweeps.locks import flock, is_locked, lock_held, lock_holder_pid, run_lock

@@ -30,7 +30,7 @@ import sys
 import zipfile
 from pathlib import Path
 
-from ccfdm.harness.run_record.layout import PROJECT_ROOT
+from ccfdm.harness.provenance import PROJECT_ROOT
 from sweeps.operations.wheels import PROJECT_PACKAGES, build_project_wheel, pip, platform_tags
 
 TARGET_PYTHON = "3.12"

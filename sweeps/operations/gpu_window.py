@@ -47,8 +47,8 @@ from ccfdm.harness.benchmark import EPISODE_ENV_STEPS
 from ccfdm.harness.envs import DMCEnv, configure_gl, gl_renderer_string
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.measure import FixedBatchReplay, bench_agent, bench_render, make_agent, random_batch, time_updates
-from ccfdm.harness.run_record.layout import META_NAME, PROJECT_ROOT, TRAIN_NAME
-from ccfdm.harness.run_record.record import sealed_meta_text
+from ccfdm.harness.provenance import PROJECT_ROOT
+from ccfdm.harness.run_record import META_NAME, TRAIN_NAME, sealed_meta_text
 from ccfdm.harness.runtime import library_versions
 from sweeps.compose import compose_run
 from sweeps.existing_runs import read_run

@@ -23,8 +23,8 @@ from pathlib import Path, PurePosixPath
 
 from omegaconf import OmegaConf
 
-from ccfdm.harness.provenance import config_fingerprint
-from ccfdm.harness.run_record.layout import CONFIG_NAME, EVAL_NAME, META_NAME, PROJECT_ROOT, SMALL_RECORDS, run_dir_for
+from ccfdm.harness.provenance import PROJECT_ROOT, config_fingerprint
+from ccfdm.harness.run_record import CONFIG_NAME, EVAL_NAME, META_NAME, SMALL_RECORDS, run_dir_for
 from sweeps.grid import expand, load_spec
 from sweeps.operations.landing import RESULTS_RUNS, land
 

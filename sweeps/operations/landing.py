@@ -15,10 +15,13 @@ import json
 from pathlib import Path
 
 from ccfdm.harness.compute import cache_dir
-from ccfdm.harness.run_record.layout import BINARY_RECORDS, META_NAME, PROJECT_ROOT, SMALL_RECORDS
-from ccfdm.harness.run_record.record import (
+from ccfdm.harness.provenance import PROJECT_ROOT
+from ccfdm.harness.run_record import (
+    BINARY_RECORDS,
     DIGESTED_RECORDS,
+    META_NAME,
     META_SEAL,
+    SMALL_RECORDS,
     check_finished_digests,
     read_meta,
     sealed_meta_text,

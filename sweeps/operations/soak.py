@@ -59,20 +59,20 @@ from types import SimpleNamespace
 
 from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.loop import RunOutOfSpace
-from ccfdm.harness.provenance import git_state, now_iso
-from ccfdm.harness.run_record.disk import atomic_write_text
-from ccfdm.harness.run_record.layout import (
+from ccfdm.harness.provenance import PROJECT_ROOT, git_state, now_iso
+from ccfdm.harness.run_record import (
     CHECKPOINT_DIR,
     CHECKPOINT_NAME,
     CONFIG_NAME,
     EVAL_NAME,
     META_NAME,
-    PROJECT_ROOT,
     STOP_NAME,
     TRAIN_NAME,
+    atomic_write_text,
+    check_finished_digests,
+    read_meta,
+    read_rows,
 )
-from ccfdm.harness.run_record.logs import read_rows
-from ccfdm.harness.run_record.record import check_finished_digests, read_meta
 from ccfdm.harness.runtime import cpu_platform, library_versions
 from sweeps.locks import lock_holder_pid
 

@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ccfdm.harness.run_record.layout import PROJECT_ROOT
+from ccfdm.harness.provenance import PROJECT_ROOT
 
 PROJECT_PACKAGES = ("ccfdm", "baselines", "sweeps", "analysis")
 OLDEST_GLIBC = "2.28"  # the oldest glibc of the machines the wheels must run on (CUDA images: 2.28 and newer)

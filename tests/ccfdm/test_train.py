@@ -16,7 +16,7 @@ from ccfdm.harness.agent_registry import agent_names
 from ccfdm.harness.faults import FAILPOINT_ENV
 from ccfdm.harness.hydra_config import compose
 from ccfdm.harness.loop import RunFailed, run
-from ccfdm.harness.run_record.record import sealed_meta_text
+from ccfdm.harness.run_record import sealed_meta_text
 from ccfdm.harness.validation import validate
 from tests.ccfdm.test_determinism import pinned_overrides
 from tests.run_checks import assert_finished_run
@@ -222,7 +222,7 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, ti
     from omegaconf import OmegaConf
 
     from ccfdm.harness.provenance import config_fingerprint
-    from ccfdm.harness.run_record.record import RunRecord
+    from ccfdm.harness.run_record import RunRecord
 
     rec = RunRecord(run_dir)
     rec.write_meta(status="running", config_fingerprint=config_fingerprint(OmegaConf.to_container(cfg, resolve=True)))
@@ -234,7 +234,7 @@ def test_corrupt_checkpoint_is_a_clear_error_and_nothing_is_deleted(tmp_path, ti
 
 
 def test_different_config_in_an_existing_run_dir_is_refused(tmp_path, tiny_cfg):
-    from ccfdm.harness.run_record.record import RunRecord
+    from ccfdm.harness.run_record import RunRecord
 
     rec = RunRecord(tmp_path / "taken")
     rec.write_meta(status="running", config_fingerprint="0123456789abcdef")

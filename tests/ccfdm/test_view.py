@@ -117,7 +117,7 @@ def test_the_final_recording_replays_the_last_evaluations_first_episode_small_an
         ccfdm_run, tmp_path, monkeypatch, capsys):
     from ccfdm.harness.provenance import git_state
     from ccfdm.harness.recordings import FINAL_PROPERTY, REPLAYED_EPISODE, final_recording_problems, read_properties
-    from ccfdm.harness.run_record.layout import FINAL_RECORDING, FINAL_RECORDING_MAX_BYTES
+    from ccfdm.harness.run_record import FINAL_RECORDING, FINAL_RECORDING_MAX_BYTES
 
     run_dir = finished_copy(ccfdm_run, tmp_path / "run")
     monkeypatch.delenv("RERUN", raising=False)
@@ -156,7 +156,7 @@ def test_final_networks_saved_without_the_evaluations_rng_play_a_viewing_episode
     import torch
 
     from ccfdm.harness.recordings import FINAL_PROPERTY, final_recording_problems, read_properties
-    from ccfdm.harness.run_record.layout import FINAL_RECORDING
+    from ccfdm.harness.run_record import FINAL_RECORDING
 
     run_dir = finished_copy(ccfdm_run, tmp_path / "run")
     saved = torch.load(run_dir / "final_agent.pt", weights_only=False)

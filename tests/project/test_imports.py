@@ -4,6 +4,7 @@ only (no torch, no trainer)."""
 
 import ast
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -83,15 +84,31 @@ def test_the_harness_imports_no_method_and_a_method_no_other_method():
 
 # The harness modules with no dependency beyond the standard library: what analysis may share.
 STDLIB_HARNESS = {"ccfdm.harness.benchmark", "ccfdm.harness.agent_registry", "ccfdm.harness.faults",
-                  "ccfdm.harness.interrupts", "ccfdm.harness.provenance", "ccfdm.harness.run_record",
-                  "ccfdm.harness.run_record.layout", "ccfdm.harness.run_record.disk",
-                  "ccfdm.harness.run_record.logs", "ccfdm.harness.run_record.record"}
+                  "ccfdm.harness.interrupts", "ccfdm.harness.provenance", "ccfdm.harness.run_record"}
 # The harness modules that read the suite's config (OmegaConf and Hydra, no torch): the analysis composes a
 # run's preset with them to tell which label its recorded config earns.
 CONFIG_HARNESS = {"ccfdm.harness.ablations", "ccfdm.harness.hydra_config", "ccfdm.harness.method_labels"}
 CONFIG_LIBRARIES = {"omegaconf", "hydra"}
 # The harness module that reads a run's final Rerun recording back (rerun, no torch): what the results check shares.
 RECORDING_HARNESS = {"ccfdm.harness.recordings"}
+
+
+def import_time_nodes(tree: ast.AST):
+    """The nodes a module runs as it is imported: all but function bodies (where a reader of records may import
+    torch for the one call that needs it, as the checkpoint's read and write do)."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        yield node
+        yield from import_time_nodes(node)
+
+
+def test_the_record_readers_import_without_torch():
+    """What the analysis shares with the trainer imports where torch cannot be imported."""
+    code = ("import sys; sys.modules['torch'] = None; "
+            + "; ".join(f"import {m}" for m in sorted(STDLIB_HARNESS)) + "; import analysis.runs")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
 
 
 def test_analysis_reads_files_only():
@@ -110,9 +127,10 @@ def test_analysis_reads_files_only():
     for group, libraries in ((STDLIB_HARNESS, set()), (CONFIG_HARNESS, CONFIG_LIBRARIES),
                              (RECORDING_HARNESS, {"rerun"})):
         for module in group:
-            for node in ast.walk(ast.parse(mods[module].read_text())):
+            for node in import_time_nodes(ast.parse(mods[module].read_text())):
                 names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                         [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+                         [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in mods else node.module
+                          for a in node.names] if isinstance(node, ast.ImportFrom) and node.module else [])
                 for name in names:
                     top = name.split(".")[0]
                     assert top in sys.stdlib_module_names | {"__future__"} | libraries or \

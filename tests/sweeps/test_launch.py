@@ -162,8 +162,8 @@ def test_job_prints_k_of_n_as_it_starts_and_finishes(tmp_path, capsys, monkeypat
 
 
 def test_recorded_command_lines_are_relative_to_the_project_root():
+    from ccfdm.harness.provenance import PROJECT_ROOT as ROOT
     from ccfdm.harness.provenance import portable_argv
-    from ccfdm.harness.run_record.layout import PROJECT_ROOT as ROOT
 
     assert portable_argv([f"{ROOT}/sweeps/job.py", f"plan_file={ROOT}/results/sweeps/x/plan.json", "seed=1"]) == \
         ["sweeps/job.py", "plan_file=results/sweeps/x/plan.json", "seed=1"]

@@ -46,7 +46,7 @@ def test_failpoints_sit_at_io_boundaries_never_in_a_loss_or_a_policy():
     users = sorted(str(p.relative_to(root)) for folder in ("ccfdm", "baselines") for p in (root / folder).rglob("*.py")
                    if re.search(r"^from ccfdm\.harness(\.faults)? import .*\bfaults?\b|^from ccfdm\.harness\.faults",
                                 p.read_text(), re.M) and p.name != "faults.py")
-    assert users == ["ccfdm/harness/checkpoints.py", "ccfdm/harness/loop.py"], "none on the replay's sampling path"
+    assert users == ["ccfdm/harness/loop.py", "ccfdm/harness/run_record.py"], "none on the replay's sampling path"
 
 
 def test_the_replay_failpoint_hands_one_batch_of_nan_rewards(monkeypatch):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from ccfdm.harness.run_record.layout import PROJECT_ROOT
+from ccfdm.harness.provenance import PROJECT_ROOT
 from tests.sweeps.cluster import cluster_services as services
 
 DAEMONS = {"munged": signal.SIGTERM, "slurmctld": signal.SIGTERM, "slurmd": signal.SIGTERM,

@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 
 from ccfdm.harness.provenance import thread_hours
 from ccfdm.harness.recordings import final_recording_problems
-from ccfdm.harness.run_record.record import check_finished_digests
+from ccfdm.harness.run_record import check_finished_digests
 from ccfdm.harness.runtime import cpu_platform
 from sweeps.locks import flock, lock_holder_pid
 from sweeps.operations import campaign

@@ -96,7 +96,7 @@ def test_the_bundle_fits_and_installs_offline_under_python_312(tmp_path):
     # The standard-library harness modules and the analysis import anywhere; the rest needs torch, which
     # the GPU image has.
     # (ccfdm.train too: it imports torch only inside main, once it has deferred the signals)
-    assert {"ccfdm.harness.envs", "ccfdm.harness.benchmark", "ccfdm.harness.run_record.record",
+    assert {"ccfdm.harness.envs", "ccfdm.harness.benchmark", "ccfdm.harness.run_record",
             "ccfdm.harness.agent_registry", "analysis.table", "ccfdm.train"} <= set(report["imported"])
     assert {"ccfdm.harness.validation", "ccfdm.bench", "sweeps.grid"} <= set(report["needs_torch"])
     assert (tmp_path / "gl-root" / "usr" / "lib" / "x86_64-linux-gnu" / "libEGL.so.1").exists()

@@ -60,7 +60,7 @@ def test_a_scratch_folder_is_named_not_recorded(tmp_path):
 
 
 def test_a_finished_run_whose_records_differ_from_its_digests_is_not_landed(tmp_path):
-    from ccfdm.harness.run_record.record import record_digests
+    from ccfdm.harness.run_record import record_digests
 
     run = a_run(tmp_path / "run")
     (run / "config.yaml").write_text(f"run_dir: {run}\n")
@@ -74,7 +74,7 @@ def test_a_finished_run_whose_records_differ_from_its_digests_is_not_landed(tmp_
 
 
 def test_a_sealed_meta_json_is_sealed_again_once_its_paths_are_portable(tmp_path):
-    from ccfdm.harness.run_record.record import RunRecord, read_meta
+    from ccfdm.harness.run_record import RunRecord, read_meta
 
     run = tmp_path / "store" / "runs" / "t" / "m" / "100k" / "seed1"
     RunRecord(run).write_meta(run_dir=str(run), status="running")
@@ -84,7 +84,7 @@ def test_a_sealed_meta_json_is_sealed_again_once_its_paths_are_portable(tmp_path
 
 
 def test_the_trainers_csv_records_land_byte_for_byte_so_their_digests_still_hold(tmp_path):
-    from ccfdm.harness.run_record.record import CSVLog, check_finished_digests, record_digests
+    from ccfdm.harness.run_record import CSVLog, check_finished_digests, record_digests
 
     run = a_run(tmp_path / "store" / "seed1")
     (run / "eval.csv").unlink()
