@@ -1,5 +1,5 @@
 """A run's record: the one module of everything a run directory holds, all standard library (the analysis
-reads runs with it, without torch).
+reads runs with it, without torch; the checkpoint's read and write import torch where they run).
 
     the layout     the files' names, the one path of a run (`run_dir_for`), finding runs below a folder (`find_runs`)
     the writes     the suite's one atomic write (`atomic_write`) and what counts as a full disk
@@ -40,31 +40,23 @@ from ccfdm.harness.provenance import now_iso
 # The files of a run directory (see the module docstring) and what they hold.
 CONFIG_NAME, META_NAME, EVAL_NAME, TRAIN_NAME = "config.yaml", "meta.json", "eval.csv", "train.csv"
 
-
 CHECKPOINT_DIR, CHECKPOINT_NAME, REPLAY_DIR = "checkpoints", "latest.pt", "replay"
-
 
 STOP_NAME = "STOP"  # <run_dir>/STOP: the running trainer checkpoints at its next episode end and exits
 
-
 FINAL_AGENT_NAME = "final_agent.pt"  # a finished campaign run's networks (no replay)
 
-
 GENERALIZATION_CSV, GENERALIZATION_JSON = "generalization.csv", "generalization.json"  # by ccfdm.generalize
-
 
 RERUN_DIR = "rerun"  # Rerun recordings of a run (ccfdm.view); only the final one is committed
 FINAL_RECORDING = f"{RERUN_DIR}/final.rrd"  # a finished run's final agent, one episode (ccfdm.view --final)
 FINAL_RECORDING_MAX_BYTES = 3 * 2 ** 20
 
-
 GENERALIZATION_NAMES = (GENERALIZATION_CSV, GENERALIZATION_JSON)
-
 
 # What results/ commits of a run (never checkpoints or replay).
 SMALL_RECORDS = (CONFIG_NAME, META_NAME, EVAL_NAME, TRAIN_NAME, *GENERALIZATION_NAMES)
 BINARY_RECORDS = (FINAL_RECORDING,)  # committed as they are: they name no path
-
 
 STATUSES = ("running", "finished", "failed", "pruned", "interrupted")  # meta.json "status"
 
@@ -82,7 +74,6 @@ def find_runs(root: Path) -> list[Path]:
     if not root.is_dir():
         return []
     return sorted(m.parent for m in root.rglob(META_NAME) if CHECKPOINT_DIR not in m.relative_to(root).parts)
-
 
 
 # ---- writes that a kill or a full disk cannot leave half done --------------------------------------------------------
@@ -140,7 +131,6 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
-
 
 
 # ---- the CSV logs and their readers ----------------------------------------------------------------------------------
@@ -218,7 +208,6 @@ def eval_returns(run_dir: Path) -> dict[int, float]:
     """env_step -> mean_return of a run's eval.csv ({} where there is none yet)."""
     path = Path(run_dir) / EVAL_NAME
     return {r["env_step"]: r["mean_return"] for r in read_eval(path)} if path.is_file() else {}
-
 
 
 # ---- the record of one run through its life --------------------------------------------------------------------------
