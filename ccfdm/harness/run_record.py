@@ -358,9 +358,10 @@ SEGMENT_PROCESS_FIELDS = ("commit", "dirty", "host", "cpu_platform")
 
 
 class RunRecord:
-    """The records of one run directory, and the one writer of them: the trainer tells it what happened (`start`,
-    `begin_segment`, `end_segment_at`, `log_eval`, `log_train`, `finish`, `fail`, `interrupt`, `prune`) and it
-    writes config.yaml, meta.json and the CSV logs. meta.json is rewritten atomically on every change."""
+    """The records of one run directory, and their one owner: the trainer tells it what happened (`start`,
+    `begin_segment`, `save_checkpoint`, `log_eval`, `log_train`, `finish`, `fail`, `interrupt`, `prune`) and asks it
+    what a resume needs (`check_config`, `load_checkpoint`, `rewind_to`); it writes config.yaml, meta.json, the CSV
+    logs and the checkpoint. meta.json is rewritten atomically on every change."""
 
     def __init__(self, run_dir: str | os.PathLike):
         self.dir = Path(run_dir)
@@ -464,7 +465,7 @@ class RunRecord:
         """A row of train.csv: the means of the updates since the previous one."""
         self.train.write(row)
 
-    # ---- the checkpoint ------------------------------------------------------------------------
+    # ---- the checkpoint -------------------------------------------------------------------------
     def save_checkpoint(self, state: dict) -> None:
         """A training state (its `counters` hold its env step) into checkpoints/latest.pt, atomically: a kill leaves
         the old checkpoint or the new one. It carries the digests of the record files as they stand, which a resume
