@@ -207,6 +207,7 @@ def open_storage(spec: str | None, study_dir: Path, heartbeat: float = 60.0, gra
                                              heartbeat_stale_trial_callback=_retry_callback()(max_retry=3),
                                              engine_kwargs={"pool_pre_ping": True})
                     ride_out_restarts(storage.engine, grace_period)
+                    ride_out_dropped_calls(storage, grace_period)
                     storage.get_all_studies()  # connects now
                     return storage
                 except sqlalchemy.exc.IntegrityError:
@@ -483,15 +484,15 @@ class Tuner:
         return ran
 
 
-def connect_retrying(connect, errors: tuple[type[BaseException], ...], seconds: float, sleep=time.sleep,
-                     clock=time.monotonic, pause: float = 0.5, on_first_retry=None):
-    """connect(), tried again every `pause` s while it raises one of `errors`, for up to `seconds`; then the error.
+def retrying(call, errors: tuple[type[BaseException], ...], seconds: float, sleep=time.sleep,
+             clock=time.monotonic, pause: float = 0.5, on_first_retry=None):
+    """call(), tried again every `pause` s while it raises one of `errors`, for up to `seconds`; then the error.
     `on_first_retry(error)` is called once, before the first try again."""
     deadline = clock() + seconds
     retried = False
     while True:
         try:
-            return connect()
+            return call()
         except errors as err:
             if clock() >= deadline:
                 raise
@@ -516,8 +517,67 @@ def ride_out_restarts(engine, seconds: float) -> None:
 
     @event.listens_for(engine, "do_connect")
     def connect(dialect, connection_record, cargs, cparams):
-        return connect_retrying(lambda: dialect.connect(*cargs, **cparams), (dialect.loaded_dbapi.OperationalError,),
-                                seconds, on_first_retry=say)
+        return retrying(lambda: dialect.connect(*cargs, **cparams), (dialect.loaded_dbapi.OperationalError,), seconds,
+                        on_first_retry=say)
+
+
+# The RDBStorage calls a running trial makes that can simply be made again: each reads, or writes the row it
+# names (an upsert), so a second try after a first one that did commit changes nothing. Optuna's heartbeat thread
+# makes record_heartbeat every interval; a trial's evaluations make the others.
+REPEATABLE_STORAGE_CALLS = (
+    "record_heartbeat", "set_trial_intermediate_value", "set_trial_user_attr", "set_trial_system_attr",
+    "get_trial", "_get_trials", "get_trial_id_from_study_id_trial_number", "_get_best_trial_id",
+    "_get_stale_trial_ids", "get_all_studies", "get_study_id_from_name", "get_study_name_from_id",
+    "get_study_directions", "get_study_user_attrs", "get_study_system_attrs", "get_trial_user_attrs",
+    "get_trial_system_attrs",
+)
+
+
+class DroppedConnection(Exception):
+    """A storage call failed because the server closed its connection mid-call (a restart, a terminated backend)."""
+
+
+def dropped_connection(err: BaseException) -> bool:
+    """Whether `err` (Optuna wraps SQLAlchemy's errors in StorageInternalError) came from a closed connection."""
+    import sqlalchemy.exc
+
+    cause = err if isinstance(err, sqlalchemy.exc.DBAPIError) else err.__cause__
+    # connection_invalidated: the dialect judged the connection dead (psycopg: closed or broken), so the pool
+    # dropped it; any other database error is not waited out
+    return isinstance(cause, sqlalchemy.exc.DBAPIError) and cause.connection_invalidated
+
+
+def ride_out_dropped_calls(storage, seconds: float) -> None:
+    """The repeatable calls of `storage` are made again, for up to `seconds`, when the server drops them mid-call.
+
+    pool_pre_ping checks a connection when it is taken from the pool, so a restart that lands between that check
+    and the query (likeliest in the heartbeat thread, which queries every interval) still fails the query; the
+    connection is then discarded, and the call made again gets a new one (ride_out_restarts waits for the server)."""
+
+    def repeatable(name, call):
+        def call_again_if_dropped(*args, **kwargs):
+            def once():
+                try:
+                    return call(*args, **kwargs)
+                except Exception as err:
+                    if dropped_connection(err):
+                        raise DroppedConnection(str(err.__cause__ or err).splitlines()[0]) from err
+                    raise
+
+            def say(err):
+                print(f"[tune] the database dropped a connection during {name} ({err}); making it again for up "
+                      f"to {seconds:g} s", file=sys.stderr, flush=True)
+
+            try:
+                return retrying(once, (DroppedConnection,), seconds, on_first_retry=say)
+            except DroppedConnection as err:
+                raise err.__cause__ from None
+
+        return call_again_if_dropped
+
+    for name in REPEATABLE_STORAGE_CALLS:
+        if hasattr(storage, name):  # the private ones are those of the Optuna releases pyproject.toml allows
+            setattr(storage, name, repeatable(name, getattr(storage, name)))
 
 
 def _retry_callback():

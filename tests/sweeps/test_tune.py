@@ -187,7 +187,7 @@ def test_a_gamma_range_that_switches_curiosity_off_is_noted(tmp_path, capsys):
 
 
 def test_a_refused_connection_is_tried_again_until_the_server_is_back_or_the_time_is_up():
-    from sweeps.tune import connect_retrying
+    from sweeps.tune import retrying
 
     now = [0.0]
 
@@ -206,35 +206,70 @@ def test_a_refused_connection_is_tried_again_until_the_server_is_back_or_the_tim
 
     connect, calls = refused_then(3)
     said = []
-    assert connect_retrying(connect, (ConnectionRefusedError,), 10, sleep, lambda: now[0],
+    assert retrying(connect, (ConnectionRefusedError,), 10, sleep, lambda: now[0],
                             on_first_retry=said.append) == "connection"
     assert calls == [0.0, 0.5, 1.0, 1.5]
     assert [str(e) for e in said] == ["server restarting"], "said once, not at every try"
     now[0] = 0.0
     connect, calls = refused_then(100)
     with pytest.raises(ConnectionRefusedError):
-        connect_retrying(connect, (ConnectionRefusedError,), 2, sleep, lambda: now[0])
+        retrying(connect, (ConnectionRefusedError,), 2, sleep, lambda: now[0])
     assert calls[-1] == 2.0 and len(calls) == 5, "tried until the time is up, then the error"
     with pytest.raises(ValueError):  # any other error is not waited out
-        connect_retrying(lambda: (_ for _ in ()).throw(ValueError("bad password")), (ConnectionRefusedError,), 10,
+        retrying(lambda: (_ for _ in ()).throw(ValueError("bad password")), (ConnectionRefusedError,), 10,
                          sleep, lambda: now[0])
 
 
 def test_an_rdb_storage_connects_through_the_retrying_connect(tmp_path, monkeypatch):
-    """Every new connection of the storage's engine goes through connect_retrying (SQLite stands in here; the
+    """Every new connection of the storage's engine goes through retrying (SQLite stands in here; the
     server restart itself is tests/sweeps/cluster/test_tune_postgres.py)."""
     connects = []
 
-    def counted(connect, errors, seconds, *args, **kwargs):
-        connects.append(seconds)
-        return tune_connect_retrying(connect, errors, seconds, *args, **kwargs)
+    def counted(call, errors, seconds, *args, **kwargs):
+        if errors != (tune.DroppedConnection,):  # a storage call made again, not a connect
+            connects.append(seconds)
+        return tune_retrying(call, errors, seconds, *args, **kwargs)
 
-    tune_connect_retrying = tune.connect_retrying
-    monkeypatch.setattr(tune, "connect_retrying", counted)
+    tune_retrying = tune.retrying
+    monkeypatch.setattr(tune, "retrying", counted)
     storage = tune.open_storage(f"sqlite:///{tmp_path / 'study.db'}", tmp_path, grace_period=300.0)
     storage.engine.dispose()  # every pooled connection gone: the next query makes a new one through the listener
     assert storage.get_all_studies() == []
     assert connects == [300.0], "one new connection, which waits out a refusal for up to the grace period"
+
+
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage")  # a call made by hand, not by optimize
+def test_a_heartbeat_whose_connection_the_server_closed_mid_call_is_made_again_on_a_new_one(tmp_path, capsys):
+    """pool_pre_ping cannot catch a connection that dies after its check (a restart during the query): the
+    heartbeat is made again on a new connection, with one line said, and any other database error is raised."""
+    import sqlite3
+
+    import optuna
+    from sqlalchemy import event, text
+
+    storage = tune.open_storage(f"sqlite:///{tmp_path / 'study.db'}", tmp_path, heartbeat=1.0, grace_period=5.0)
+    study = optuna.create_study(storage=storage, study_name="s")
+    trial_id = study.ask()._trial_id
+    queries, fail_with = [], [sqlite3.ProgrammingError("Cannot operate on a closed database.")]
+
+    @event.listens_for(storage.engine, "before_cursor_execute")
+    def closed_mid_call(conn, cursor, statement, parameters, context, executemany):
+        if "trial_heartbeats" in statement:
+            queries.append(statement)
+            if fail_with:
+                raise fail_with.pop()  # as the driver raises it for a connection the server closed
+
+    storage.record_heartbeat(trial_id)
+    assert len(queries) >= 2, "made again after the dropped query"
+    with storage.engine.connect() as conn:
+        recorded = conn.execute(text("SELECT count(*) FROM trial_heartbeats WHERE trial_id = :t"), {"t": trial_id})
+        assert recorded.scalar() == 1, "the heartbeat is recorded"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dropped a connection during record_heartbeat" in err[0] and "up to 5 s" in err[0]
+
+    fail_with.append(sqlite3.OperationalError("database is locked"))  # not a dropped connection: not waited out
+    with pytest.raises(optuna.exceptions.StorageInternalError):
+        storage.record_heartbeat(trial_id)
 
 
 def test_tune_board_without_optuna_dashboard_says_how_to_install_it(tmp_path, monkeypatch, capsys):

@@ -1,7 +1,7 @@
 """One Optuna study on a real PostgreSQL server, shared by two worker processes started apart (as two
 machines would): no trial runs twice, a worker killed mid-trial has its trial retried by the other
 through the heartbeat (resuming its run from the checkpoint), and best.json / trials.csv agree with the
-database."""
+database; a server restart, or a connection the server ends mid-query, costs no trial."""
 
 import csv
 import json
@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import optuna
+import pytest
 
 from sweeps.tune import rdb_url
 
@@ -123,3 +124,39 @@ def test_a_server_restart_under_a_running_study_costs_no_trial_and_prints_no_tra
     assert "Traceback" not in log.read_text(), "the pooled connections the restart dropped are replaced (pre-ping)"
     study = optuna.load_study(study_name="restarted", storage=rdb_url(postgres.url))
     assert [t.state.name for t in study.trials] == ["COMPLETE"] * TRIALS
+
+
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage")  # a call made by hand, not by optimize
+def test_a_heartbeat_whose_connection_the_server_ends_mid_query_is_made_again_on_a_new_one(postgres, tmp_path, capsys):
+    """The race a restart can land in, made certain: pool_pre_ping has passed the connection, and the server ends
+    it (pg_terminate_backend) as the heartbeat's query is sent."""
+    import sqlalchemy
+    from sqlalchemy import event
+
+    from sweeps.tune import open_storage
+
+    storage = open_storage(postgres.url, tmp_path, heartbeat=1.0, grace_period=5.0)
+    study = optuna.create_study(storage=storage, study_name="terminated")
+    trial_id = study.ask()._trial_id
+    admin = sqlalchemy.create_engine(rdb_url(postgres.url))
+    ended = []
+
+    @event.listens_for(storage.engine, "before_cursor_execute")
+    def end_this_connection(conn, cursor, statement, parameters, context, executemany):
+        if "trial_heartbeats" in statement and not ended:
+            pid = conn.connection.dbapi_connection.info.backend_pid
+            with admin.connect() as other:  # waits up to 10 s for the backend to be gone
+                assert other.execute(sqlalchemy.text("SELECT pg_terminate_backend(:pid, 10000)"), {"pid": pid}).scalar()
+            ended.append(pid)
+
+    try:
+        storage.record_heartbeat(trial_id)
+        assert ended, "the heartbeat's connection was ended under it"
+        with admin.connect() as other:
+            recorded = other.execute(sqlalchemy.text("SELECT count(*) FROM trial_heartbeats WHERE trial_id = :t"),
+                                     {"t": trial_id})
+            assert recorded.scalar() == 1, "the heartbeat is recorded, on a new connection"
+    finally:
+        admin.dispose()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dropped a connection during record_heartbeat" in err[0], err
