@@ -485,16 +485,17 @@ class Tuner:
 
 
 def retrying(call, errors: tuple[type[BaseException], ...], seconds: float, sleep=time.sleep,
-             clock=time.monotonic, pause: float = 0.5, on_first_retry=None):
-    """call(), tried again every `pause` s while it raises one of `errors`, for up to `seconds`; then the error.
-    `on_first_retry(error)` is called once, before the first try again."""
+             clock=time.monotonic, pause: float = 0.5, on_first_retry=None, retry_if=None):
+    """call(), tried again every `pause` s while it raises one of `errors` (for which `retry_if(error)` holds, if
+    given), for up to `seconds`; then the error. `on_first_retry(error)` is called once, before the first try
+    again."""
     deadline = clock() + seconds
     retried = False
     while True:
         try:
             return call()
         except errors as err:
-            if clock() >= deadline:
+            if clock() >= deadline or (retry_if is not None and not retry_if(err)):
                 raise
             if not retried and on_first_retry is not None:
                 on_first_retry(err)
@@ -533,10 +534,6 @@ REPEATABLE_STORAGE_CALLS = (
 )
 
 
-class DroppedConnection(Exception):
-    """A storage call failed because the server closed its connection mid-call (a restart, a terminated backend)."""
-
-
 def dropped_connection(err: BaseException) -> bool:
     """Whether `err` (Optuna wraps SQLAlchemy's errors in StorageInternalError) came from a closed connection."""
     import sqlalchemy.exc
@@ -555,23 +552,14 @@ def ride_out_dropped_calls(storage, seconds: float) -> None:
     connection is then discarded, and the call made again gets a new one (ride_out_restarts waits for the server)."""
 
     def repeatable(name, call):
+        def say(err):
+            print(f"[tune] the database dropped a connection during {name} "
+                  f"({str(err.__cause__ or err).splitlines()[0]}); making it again for up to {seconds:g} s",
+                  file=sys.stderr, flush=True)
+
         def call_again_if_dropped(*args, **kwargs):
-            def once():
-                try:
-                    return call(*args, **kwargs)
-                except Exception as err:
-                    if dropped_connection(err):
-                        raise DroppedConnection(str(err.__cause__ or err).splitlines()[0]) from err
-                    raise
-
-            def say(err):
-                print(f"[tune] the database dropped a connection during {name} ({err}); making it again for up "
-                      f"to {seconds:g} s", file=sys.stderr, flush=True)
-
-            try:
-                return retrying(once, (DroppedConnection,), seconds, on_first_retry=say)
-            except DroppedConnection as err:
-                raise err.__cause__ from None
+            return retrying(lambda: call(*args, **kwargs), (Exception,), seconds, on_first_retry=say,
+                            retry_if=dropped_connection)
 
         return call_again_if_dropped
 

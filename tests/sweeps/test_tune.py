@@ -218,6 +218,11 @@ def test_a_refused_connection_is_tried_again_until_the_server_is_back_or_the_tim
     with pytest.raises(ValueError):  # any other error is not waited out
         retrying(lambda: (_ for _ in ()).throw(ValueError("bad password")), (ConnectionRefusedError,), 10,
                          sleep, lambda: now[0])
+    now[0] = 0.0
+    connect, calls = refused_then(3)
+    with pytest.raises(ConnectionRefusedError):  # nor one of those errors that retry_if turns down
+        retrying(connect, (ConnectionRefusedError,), 10, sleep, lambda: now[0], retry_if=lambda err: False)
+    assert calls == [0.0], "raised at its first try"
 
 
 def test_an_rdb_storage_connects_through_the_retrying_connect(tmp_path, monkeypatch):
@@ -226,7 +231,7 @@ def test_an_rdb_storage_connects_through_the_retrying_connect(tmp_path, monkeypa
     connects = []
 
     def counted(call, errors, seconds, *args, **kwargs):
-        if errors != (tune.DroppedConnection,):  # a storage call made again, not a connect
+        if kwargs.get("retry_if") is None:  # a connect, not a storage call made again (ride_out_dropped_calls)
             connects.append(seconds)
         return tune_retrying(call, errors, seconds, *args, **kwargs)
 
