@@ -186,6 +186,21 @@ def shown_storage(spec: str | None) -> str:
         return spec.split("://", 1)[0] + "://..."
 
 
+# SQLSTATEs a concurrent CREATE TABLE can end with: unique_violation (on the catalog's type names),
+# duplicate_table, duplicate_object (PostgreSQL's errcodes appendix).
+DUPLICATE_SQLSTATES = {"23505", "42P07", "42710"}
+
+
+def lost_schema_race(err) -> bool:
+    """Whether an RDB error is another worker's table creation winning over this one's (not a real fault)."""
+    import sqlalchemy.exc
+
+    if isinstance(err, sqlalchemy.exc.IntegrityError):
+        return True
+    orig = getattr(err, "orig", None)
+    return (getattr(orig, "sqlstate", None) or getattr(orig, "pgcode", None)) in DUPLICATE_SQLSTATES
+
+
 def open_storage(spec: str | None, study_dir: Path, heartbeat: float = 60.0, grace_period: float = 300.0):
     """The Optuna storage; any problem is a ValueError naming `storage` (before any run)."""
     import optuna
@@ -210,10 +225,10 @@ def open_storage(spec: str | None, study_dir: Path, heartbeat: float = 60.0, gra
                     ride_out_dropped_calls(storage, grace_period)
                     storage.get_all_studies()  # connects now
                     return storage
-                except sqlalchemy.exc.IntegrityError:
-                    # Workers started together on an empty database race to create Optuna's tables;
-                    # the loser sees a duplicate and finds the tables made on its next try.
-                    if attempt == 4:
+                except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError) as err:
+                    # Workers started together on an empty database race to create Optuna's tables (and
+                    # alembic's); the loser sees a duplicate and finds the tables made on its next try.
+                    if attempt == 4 or not lost_schema_race(err):
                         raise
                     time.sleep(0.5 + attempt)
         path = Path(spec) if spec else study_dir / "journal.log"

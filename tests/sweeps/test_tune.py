@@ -186,6 +186,21 @@ def test_a_gamma_range_that_switches_curiosity_off_is_noted(tmp_path, capsys):
     assert "note: gamma up to 0.05" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("sqlstate, lost", [("42P07", True), ("42710", True), ("42601", False), (None, False)])
+def test_only_a_duplicate_from_another_workers_table_creation_counts_as_a_lost_race(sqlstate, lost):
+    """duplicate_table / duplicate_object are retried when opening the storage; a syntax error (42601) or an
+    error without a SQLSTATE is a real fault and is reported."""
+    import sqlalchemy.exc
+
+    class DriverError(Exception):
+        pass
+
+    orig = DriverError("relation already exists")
+    orig.sqlstate = sqlstate
+    assert tune.lost_schema_race(sqlalchemy.exc.ProgrammingError("CREATE TABLE t", {}, orig)) is lost
+    assert tune.lost_schema_race(sqlalchemy.exc.IntegrityError("INSERT", {}, orig))
+
+
 def test_a_refused_connection_is_tried_again_until_the_server_is_back_or_the_time_is_up():
     from sweeps.tune import retrying
 

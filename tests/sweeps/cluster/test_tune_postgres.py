@@ -1,7 +1,8 @@
 """One Optuna study on a real PostgreSQL server, shared by two worker processes started apart (as two
 machines would): no trial runs twice, a worker killed mid-trial has its trial retried by the other
 through the heartbeat (resuming its run from the checkpoint), and best.json / trials.csv agree with the
-database; a server restart, or a connection the server ends mid-query, costs no trial."""
+database; a server restart, or a connection the server ends mid-query, costs no trial; workers that open an
+empty database at once all get the storage."""
 
 import csv
 import json
@@ -160,3 +161,94 @@ def test_a_heartbeat_whose_connection_the_server_ends_mid_query_is_made_again_on
         admin.dispose()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "dropped a connection during record_heartbeat" in err[0], err
+
+
+
+
+def open_storages_racing_for(url: str, contested: str, workers: int, tmp_path: Path):
+    """`workers` threads open the storage at once, and the race for the `contested` table or type is made certain:
+    every worker first reaches its CREATE of it (having seen it absent), then one goes on and the others send theirs
+    only once the winner has committed it, as the losers of a real race do. Returns the storages, the errors, and
+    how many CREATEs were lost."""
+    import threading
+
+    import sqlalchemy
+    from sqlalchemy import event
+
+    from sweeps.tune import open_storage
+
+    admin = sqlalchemy.create_engine(rdb_url(url))
+    arrived, lost, changed = [], [], threading.Condition()
+
+    def committed() -> bool:
+        with admin.connect() as conn:  # the schema is the URL's search_path
+            found = conn.execute(sqlalchemy.text("SELECT to_regclass(:n)::text, to_regtype(:n)::text"),
+                                 {"n": contested}).one()
+            return any(found)
+
+    def create_after_the_winner(conn, cursor, statement, parameters, context, executemany):
+        words = statement.split()
+        if words[:1] != ["CREATE"] or words[1:2] not in (["TABLE"], ["TYPE"]) or words[2] != contested:
+            return
+        with changed:
+            arrived.append(threading.get_ident())
+            changed.notify_all()
+            changed.wait_for(lambda: len(arrived) >= workers, timeout=60)
+        if arrived[0] != threading.get_ident():
+            deadline = time.time() + 60
+            while not committed() and time.time() < deadline:
+                time.sleep(0.05)
+            lost.append(contested)
+
+    barrier, errors, opened = threading.Barrier(workers), [], []
+
+    def open_at_once():
+        barrier.wait()
+        try:
+            opened.append(open_storage(url, tmp_path))
+        except ValueError as err:
+            errors.append(str(err))
+
+    event.listen(sqlalchemy.engine.Engine, "before_cursor_execute", create_after_the_winner)
+    try:
+        threads = [threading.Thread(target=open_at_once) for _ in range(workers)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(timeout=300)
+    finally:
+        event.remove(sqlalchemy.engine.Engine, "before_cursor_execute", create_after_the_winner)
+        admin.dispose()
+    return opened, errors, len(lost)
+
+
+@pytest.mark.parametrize("contested", ["studydirection", "alembic_version"])
+def test_workers_opening_a_new_database_at_once_all_get_the_storage(postgres, tmp_path, contested):
+    """Workers started together race to create the tables: Optuna's (its first CREATE is an enum type) on an empty
+    database, alembic's where Optuna's tables are there without its stamp. A loser's CREATE ends with
+    duplicate_object or duplicate_table; it opens what the winner made."""
+    import sqlalchemy
+
+    workers, schema = 4, f"new_{contested}"
+    admin = sqlalchemy.create_engine(rdb_url(postgres.url))
+    url = f"{postgres.url}?options=-csearch_path%3D{schema}"
+    try:
+        with admin.begin() as conn:
+            conn.execute(sqlalchemy.text(f"CREATE SCHEMA {schema}"))
+        if contested == "alembic_version":
+            optuna.storages.RDBStorage(rdb_url(url)).engine.dispose()
+            with admin.begin() as conn:
+                conn.execute(sqlalchemy.text(f"DROP TABLE {schema}.alembic_version"))
+        opened, errors, lost = open_storages_racing_for(url, contested, workers, tmp_path)
+        try:
+            assert lost == workers - 1, f"{lost} of {workers - 1} losing CREATEs were sent"
+            assert not errors, errors
+            assert len(opened) == workers
+        finally:
+            for storage in opened:
+                storage.engine.dispose()
+        with admin.connect() as conn:  # one schema version row, one alembic stamp
+            assert conn.execute(sqlalchemy.text(f"SELECT count(*) FROM {schema}.version_info")).scalar() == 1
+            assert conn.execute(sqlalchemy.text(f"SELECT count(*) FROM {schema}.alembic_version")).scalar() == 1
+    finally:
+        admin.dispose()
