@@ -186,9 +186,10 @@ def shown_storage(spec: str | None) -> str:
         return spec.split("://", 1)[0] + "://..."
 
 
-# SQLSTATEs a concurrent CREATE TABLE can end with: unique_violation (on the catalog's type names),
-# duplicate_table, duplicate_object (PostgreSQL's errcodes appendix).
-DUPLICATE_SQLSTATES = {"23505", "42P07", "42710"}
+# SQLSTATEs of the ProgrammingError a concurrent CREATE can end with once the winner has committed:
+# duplicate_table, duplicate_object (PostgreSQL's errcodes appendix). A unique_violation (on the catalog's
+# type names, or a row) is an IntegrityError, a lost race whatever its code.
+DUPLICATE_SQLSTATES = {"42P07", "42710"}
 
 
 def lost_schema_race(err) -> bool:
